@@ -1,0 +1,47 @@
+# LagMemo memory pipeline. `make install` then `make test`; `make localize` is the main command.
+SHELL := /bin/bash
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+SCENE ?= demo
+ARGS ?=
+export PYTHONUNBUFFERED := 1
+
+.PHONY: install test test-slow localize status clean sweep ablate bench calibrate help
+
+help:
+	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | status | clean | sweep | ablate | bench"
+
+install: $(VENV)/.installed
+
+$(VENV)/.installed: requirements.txt requirements-dev.txt pyproject.toml scripts/install.sh
+	PY=$(PY) bash scripts/install.sh
+	@touch $@
+
+test: install
+	$(BIN)/python -m pytest -q
+
+test-slow: install
+	$(BIN)/python -m pytest -q -m slow
+
+localize: install
+	$(BIN)/python -m pipeline stage=score scene=$(SCENE) $(ARGS)
+
+status: install
+	$(BIN)/python -m pipeline status scene=$(SCENE) $(ARGS)
+
+clean: install
+	$(BIN)/python -m pipeline clean scene=$(SCENE) $(ARGS)
+
+# Example sweep: three codebook sizes, two local parallel jobs, upstream stages shared through the cache.
+sweep: install
+	$(BIN)/python -m pipeline -m scene=$(SCENE) memory.codebook.k1=16,32,64 hydra/launcher=local_parallel $(ARGS)
+
+ablate: install
+	$(BIN)/python -m pipeline.eval.ablate scene=$(SCENE) $(ARGS)
+
+bench: install
+	$(BIN)/python -m benchmarks.run $(ARGS)
+
+calibrate: install
+	$(BIN)/python -m pipeline.perception.calibrate $(ARGS)

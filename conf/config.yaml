@@ -1,0 +1,28 @@
+# Top-level config. Groups: scene, explore, perception, recon, memory, baseline, localize, eval.
+# The schema (pipeline/config.py) makes unknown keys an error.
+defaults:
+  - base_config
+  - scene: demo
+  - explore: default
+  - perception: default
+  - recon: default
+  - memory: default
+  - baseline: default
+  - localize: default
+  - eval: default
+  - _self_
+
+stage: score
+command: run
+
+hydra:
+  run:
+    dir: ${paths.artifacts}/_hydra/runs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+  sweep:
+    dir: ${paths.artifacts}/_hydra/sweeps/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false
+  callbacks:
+    sweep_summary:
+      _target_: pipeline.sweep.SweepSummary

@@ -1,0 +1,1 @@
+# defaults come from the schema in pipeline/; keys set here override them

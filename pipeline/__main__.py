@@ -1,0 +1,27 @@
+"""``python -m pipeline [status|clean] [hydra overrides]``: the Hydra app behind the Makefile.
+
+* ``python -m pipeline stage=reconstruct scene=demo`` runs a stage and its upstream.
+* ``python -m pipeline status scene=demo`` lists each stage's key, cached or not, size, time.
+* ``python -m pipeline clean [clean.unreferenced=true]`` removes incomplete tmp directories
+  (and, optionally, artifacts the latest run does not reference).
+* ``python -m pipeline -m memory.codebook.k1=16,32,64`` sweeps (Hydra multirun).
+"""
+
+from __future__ import annotations
+
+import sys
+
+COMMANDS = {"run", "status", "clean"}
+
+
+def main() -> None:
+    argv = sys.argv[1:]
+    if argv and argv[0] in COMMANDS:
+        sys.argv = [sys.argv[0], *argv[1:], f"command={argv[0]}"]
+    from pipeline.cli import app
+
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,41 @@
+"""Config schema of the VLMaps baseline.
+
+Defaults follow VLMaps' public builder where it states a number (distance
+weighting sigma^2 = 0.6 m^2, mask closing 3 iterations, Gaussian smoothing
+sigma 0.8 cells); values marked "ours" fill gaps the public code leaves open
+(heat-map thresholding on cosine scores, component ranking).
+"""
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class VLMapsQueryConfig:
+    """Heat-map query (see :mod:`pipeline.baselines.vlmaps.query`)."""
+
+    smooth_sigma_cells: float = 0.8   # Gaussian smoothing of the cosine heat map (VLMaps: 0.8)
+    threshold_margin: float = 0.05    # ours: keep cells within this cosine of the map's peak
+    threshold_floor: float = 0.0      # ours: never keep cells with smoothed cosine below this
+    margin_steps: int = 6             # ours: if < top_k components, widen the margin this many times
+    margin_growth: float = 1.6        # ours: factor applied to the margin at each widening
+    closing_iters: int = 3            # binary closing of the kept mask (VLMaps: 3)
+    min_component_cells: int = 4      # ours: drop specks smaller than this (4 cells = 0.01 m^2 at 5 cm)
+    connectivity: int = 2             # 1 = 4-neighbour, 2 = 8-neighbour components
+
+
+@dataclass
+class BaselineConfig:
+    """VLMaps top-down feature grid, built from the same per-mask features LagMemo gets."""
+
+    cell_m: float = 0.05              # grid cell edge (VLMaps: 5 cm)
+    frame_stride: int = 1             # use every n-th perceived frame
+    pixel_stride: int = 2             # sample every n-th pixel in u and v (VLMaps: random 1/100 of 1080x720)
+    depth_min_m: float = 0.1          # VLMaps builder: 0.1
+    depth_max_m: float = 6.0          # VLMaps builder: 6.0
+    height_min_m: float = -0.05       # height band above the floor (floor_y) that enters the grid
+    height_max_m: float = 1.5         # VLMaps: camera_height 1.5 m voxel extent
+    obstacle_min_height_m: float = 0.1  # points above this (and inside the band) mark a cell as obstacle
+    distance_weighting: bool = True   # ConceptFusion-style weight exp(-r^2 / (2 sigma^2)), r = camera distance
+    distance_sigma_sq_m2: float = 0.6  # VLMaps builder: sigma_sq = 0.6
+    pad_m: float = 0.5                # margin around the explore map when sizing the grid
+    query: VLMapsQueryConfig = field(default_factory=VLMapsQueryConfig)

@@ -1,0 +1,147 @@
+"""Querying the VLMaps grid: cosine heat map -> components -> top-k locations.
+
+Rule (documented because the paper's top-5 ranking for VLMaps is not public)
+---------------------------------------------------------------------------
+1. Heat map: cosine similarity between the goal embedding and every cell
+   with weight > 0 (cells never observed have no score).
+2. Smoothing: normalised Gaussian convolution over observed cells
+   (``smooth(h * m) / smooth(m)``, ``m`` = observed mask), sigma
+   ``smooth_sigma_cells`` (VLMaps smooths its mask with sigma 0.8 cells).
+3. Threshold: keep observed cells with smoothed score
+   ``>= max(peak - margin, threshold_floor)``, close the kept mask
+   (``closing_iters``, as VLMaps does), label connected components and drop
+   those under ``min_component_cells``.
+4. If fewer than ``top_k`` components survive, the margin is widened by
+   ``margin_growth`` up to ``margin_steps`` times; a component found at a
+   wider margin is added only when it contains none of the cells of the
+   components already accepted (otherwise it is one of them, grown).
+5. Ranking: components by their peak smoothed score, highest first (ties:
+   larger area first). Score returned = that peak.
+6. Location: the centre of the component's bounding box on the grid
+   (VLMaps' ``get_segment_islands_pos`` rule), at the mean top-surface
+   height of its observed cells.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from pipeline.baselines.config import VLMapsQueryConfig
+from pipeline.baselines.vlmaps.build import cell_to_world
+from pipeline.errors import UserError
+
+
+def _normalise(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    n = np.linalg.norm(x, axis=axis, keepdims=True)
+    return x / np.maximum(n, 1e-12)
+
+
+def smooth_heat(heat: np.ndarray, observed: np.ndarray, sigma: float) -> np.ndarray:
+    """Normalised Gaussian smoothing of ``heat`` [Gz, Gx] over ``observed`` cells; NaN elsewhere."""
+    h = np.where(observed, heat, 0.0).astype(np.float64)
+    if sigma <= 0:
+        return np.where(observed, h, np.nan)
+    m = observed.astype(np.float64)
+    num = ndimage.gaussian_filter(h, sigma, mode="constant", truncate=3.0)
+    den = ndimage.gaussian_filter(m, sigma, mode="constant", truncate=3.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = num / den
+    return np.where(observed, out, np.nan)
+
+
+def components_from_heat(smoothed: np.ndarray, cfg: VLMapsQueryConfig, top_k: int) -> list[dict]:
+    """Components of a smoothed heat map (NaN = unobserved), ranked per the module rule.
+
+    Each component: ``{"cells": (iz [n], ix [n]), "peak": float, "area": int, "centre_izx": (cz, cx)}``.
+    """
+    observed = np.isfinite(smoothed)
+    if not observed.any():
+        return []
+    s = np.where(observed, smoothed, -np.inf)
+    peak = float(s.max())
+    structure = ndimage.generate_binary_structure(2, int(cfg.connectivity))
+    accepted: list[dict] = []
+    taken = np.zeros(s.shape, dtype=bool)
+    margin = float(cfg.threshold_margin)
+    for step in range(int(cfg.margin_steps) + 1):
+        thr = max(peak - margin, float(cfg.threshold_floor))
+        keep = s >= thr
+        if cfg.closing_iters > 0:
+            keep = ndimage.binary_closing(keep, structure=structure, iterations=int(cfg.closing_iters)) | keep
+        lab, n = ndimage.label(keep, structure=structure)
+        if n:
+            sizes = np.bincount(lab.ravel(), minlength=n + 1)
+            hit_taken = np.bincount(lab[taken], minlength=n + 1) > 0
+            # peak smoothed score per component over its observed cells
+            peaks = ndimage.maximum(np.where(observed, s, -np.inf), lab, index=np.arange(1, n + 1))
+            for c in range(1, n + 1):
+                if sizes[c] < cfg.min_component_cells or hit_taken[c] or not np.isfinite(peaks[c - 1]):
+                    continue
+                iz, ix = np.nonzero(lab == c)
+                accepted.append({
+                    "cells": (iz, ix),
+                    "peak": float(peaks[c - 1]),
+                    "area": int(sizes[c]),
+                    "centre_izx": ((iz.min() + iz.max()) / 2.0, (ix.min() + ix.max()) / 2.0),
+                })
+                taken[iz, ix] = True
+        if len(accepted) >= top_k or thr <= cfg.threshold_floor:
+            break
+        margin *= float(cfg.margin_growth)
+    accepted.sort(key=lambda c: (-c["peak"], -c["area"]))
+    return accepted[:top_k]
+
+
+class VLMapIndex:
+    """Query interface of a built VLMaps grid, same return shape as ``MemoryIndex.query``."""
+
+    def __init__(self, feature: np.ndarray, weight: np.ndarray, height: np.ndarray, origin_xz, cell_m: float,
+                 cfg: VLMapsQueryConfig | None = None):
+        feature = np.asarray(feature)
+        if feature.ndim != 3 or feature.shape[:2] != np.asarray(weight).shape:
+            raise UserError(f"vlmaps grid: feature {feature.shape} and weight {np.asarray(weight).shape} disagree; rebuild the vlmaps stage")
+        self.shape = feature.shape[:2]
+        self.dim = feature.shape[2]
+        self.observed = np.asarray(weight) > 0                        # [Gz, Gx]
+        self._cells = np.nonzero(self.observed)                         # (iz [n], ix [n])
+        self._feat = _normalise(feature[self._cells].astype(np.float32))  # [n, D] unit rows
+        self.height = np.asarray(height, dtype=np.float32)
+        self.origin_xz = (float(origin_xz[0]), float(origin_xz[1]))
+        self.cell_m = float(cell_m)
+        self.cfg = cfg if cfg is not None else VLMapsQueryConfig()
+
+    @classmethod
+    def from_artifact(cls, art, cfg=None) -> "VLMapIndex":
+        """Open the ``grid.zarr`` of a ``vlmaps`` artifact. ``cfg``: query config (default: the one stored in attrs)."""
+        g = art.zarr("grid")
+        attrs = art.attrs
+        if cfg is None:
+            stored = attrs.get("query", {})
+            cfg = VLMapsQueryConfig(**{k: v for k, v in stored.items() if k in VLMapsQueryConfig.__dataclass_fields__})
+        return cls(np.asarray(g["feature"][:]), np.asarray(g["weight"][:]), np.asarray(g["height"][:]),
+                   attrs["origin_xz"], attrs["cell_m"], cfg)
+
+    def heat_map(self, embedding: np.ndarray) -> np.ndarray:
+        """Cosine of ``embedding`` [D] against every observed cell, [Gz, Gx] (NaN where unobserved)."""
+        e = np.asarray(embedding, dtype=np.float32).reshape(-1)
+        if e.shape[0] != self.dim:
+            raise UserError(f"vlmaps query: embedding has {e.shape[0]} dims but the grid has {self.dim}; use the perception encoder the grid was built with")
+        heat = np.full(self.shape, np.nan, dtype=np.float64)
+        heat[self._cells] = self._feat @ _normalise(e)
+        return heat
+
+    def query(self, embedding: np.ndarray, top_k: int = 5) -> tuple[np.ndarray, np.ndarray]:
+        """Top-k goal locations: (xyz [k', 3] f32 world metres, scores [k'] f32), k' <= top_k, best first."""
+        heat = self.heat_map(embedding)
+        sm = smooth_heat(heat, self.observed, float(self.cfg.smooth_sigma_cells))
+        comps = components_from_heat(sm, self.cfg, int(top_k))
+        xyz = np.zeros((len(comps), 3), dtype=np.float32)
+        scores = np.zeros(len(comps), dtype=np.float32)
+        for i, c in enumerate(comps):
+            x, z = cell_to_world(np.array([c["centre_izx"]]), self.origin_xz, self.cell_m)[0]
+            hs = self.height[c["cells"]]
+            hs = hs[np.isfinite(hs)]
+            xyz[i] = (x, float(hs.mean()) if len(hs) else np.nan, z)
+            scores[i] = c["peak"]
+        return xyz, scores

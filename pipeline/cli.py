@@ -1,0 +1,96 @@
+"""The Hydra task function: dispatches run / status / clean and turns user errors into one line."""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+import time
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+import pipeline.config  # noqa: F401  (registers the structured schema)
+from pipeline.config import resolve_path
+from pipeline.errors import StageFailed, UserError
+
+log = logging.getLogger("pipeline")
+
+
+def _print_status(rows: list[dict]) -> None:
+    print(f"{'stage':<12} {'key':<17} {'cached':<7} {'size MB':>8} {'wall s':>8} {'peak MB':>8}")
+    for r in rows:
+        f = lambda v: "-" if v is None else v  # noqa: E731
+        print(f"{r['stage']:<12} {r['key']:<17} {str(r['cached']):<7} {f(r['size_mb']):>8} {f(r['wall_s']):>8} {f(r['peak_rss_mb']):>8}")
+
+
+def _print_scores(arts: dict) -> dict:
+    score = arts.get("score")
+    if score is None:
+        return {}
+    df = score.table("scores")
+    try:
+        from pipeline.eval.report import format_scores_table
+
+        text = format_scores_table(df)
+    except ImportError:
+        text = df.to_string(index=False)
+    print(f"\nScores for scene {score.manifest.get('scene')} ({score.path}):\n{text}")
+    return {f"{r.method}/{r.modality}": float(r.success) for r in df.itertuples()}
+
+
+def _run(cfg: DictConfig) -> None:
+    from pipeline import runner
+
+    runner.configure_threads(cfg)
+    if cfg.command == "status":
+        _print_status(runner.status(cfg))
+        return
+    if cfg.command == "clean":
+        from pipeline.store import Store
+
+        removed = Store(resolve_path(cfg.paths.artifacts)).clean(
+            scene=None if cfg.scene.name == "all" else str(cfg.scene.name), unreferenced=bool(cfg.clean.unreferenced))
+        for p in removed:
+            print(f"removed {p}")
+        print(f"{len(removed)} director{'y' if len(removed) == 1 else 'ies'} removed")
+        return
+    if cfg.command != "run":
+        raise UserError(f"unknown command {cfg.command!r}; use run, status or clean")
+    t0 = time.perf_counter()
+    arts = runner.run_target(cfg)
+    scores = _print_scores(arts)
+    elapsed = time.perf_counter() - t0
+    print(f"\n{cfg.stage} for scene {cfg.scene.name}: {elapsed:.1f}s")
+    _write_job_result(cfg, arts, scores, elapsed)
+
+
+def _write_job_result(cfg: DictConfig, arts: dict, scores: dict, elapsed: float) -> None:
+    """Each job leaves result.json in its Hydra output dir; the sweep callback tabulates them."""
+    try:
+        hc = HydraConfig.get()
+    except ValueError:
+        return
+    out = resolve_path(hc.runtime.output_dir) / "result.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({
+        "overrides": list(hc.overrides.task), "scene": str(cfg.scene.name), "stage": str(cfg.stage),
+        "keys": {n: a.key for n, a in arts.items()}, "scores": scores, "seconds": round(elapsed, 2),
+    }, indent=2))
+
+
+@hydra.main(config_path="../conf", config_name="config", version_base="1.3")
+def app(cfg: DictConfig) -> None:
+    logging.getLogger().setLevel(str(cfg.runtime.log_level).upper())
+    try:
+        _run(cfg)
+    except (UserError, StageFailed) as e:
+        if cfg.runtime.debug:
+            raise
+        kind = "error" if isinstance(e, UserError) else "stage failed"
+        print(f"{kind}: {e}", file=sys.stderr)
+        sys.exit(2 if isinstance(e, UserError) else 3)
+    except KeyboardInterrupt:
+        print("interrupted: the cache is still valid; rerun to continue", file=sys.stderr)
+        sys.exit(130)

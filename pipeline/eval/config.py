@@ -1,0 +1,38 @@
+"""Config schema of goal localisation and scoring."""
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class LocalizeConfig:
+    """Goal encoding and querying of every method."""
+
+    top_k: int = 5
+    # "lagmemo" = the memory input (named from its attrs: lagmemo, lagmemo-no-keyframes, ...); "vlmaps" = the grid.
+    methods: list = field(default_factory=lambda: ["lagmemo", "vlmaps"])
+    object_template: str = "{}"       # text given to encode_text for an object goal ({} = category)
+
+
+@dataclass
+class FailureConfig:
+    """When is the right instance 'in the memory at all' (failure breakdown of LagMemo misses)."""
+
+    box_margin_m: float = 0.1         # grow the ground-truth box by this on every side
+    min_gaussians: int = 3            # an entry overlaps the instance if this many of its Gaussian means are inside
+    point_radius_m: float = 0.5       # without boxes (GOAT-Core): a sphere of this radius around each position
+
+
+@dataclass
+class PlotConfig:
+    goals_per_modality: int = 3       # goals drawn on the top-down prediction map, per modality
+    dpi: int = 110
+
+
+@dataclass
+class EvalConfig:
+    """Scoring: success if any of the top-k predictions is within the radius on the ground plane (x, z)."""
+
+    success_radius_m: float = 1.5     # GOAT-Core reference evaluation
+    top_k: int = 5
+    failure: FailureConfig = field(default_factory=FailureConfig)
+    plot: PlotConfig = field(default_factory=PlotConfig)

@@ -1,0 +1,106 @@
+"""Goal localisation: encode every goal, query every method, collect top-k predictions.
+
+No runner import: the ``localize`` stage feeds it artifacts' contents.
+An *index* is any object with ``query(embedding [D], top_k) -> (xyz [k, 3], scores [k])``
+(``pipeline.memory.query.MemoryIndex``, ``pipeline.baselines.vlmaps.VLMapIndex``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from pipeline.errors import UserError
+
+PRED_COLUMNS = ["method", "goal_id", "rank", "x", "y", "z", "score"]
+
+
+def goal_text(goal, object_template: str = "{}") -> str:
+    """The text encoded for an object goal (template on the category) or a text goal (its description)."""
+    if goal["modality"] == "object":
+        cat = goal.get("category") or goal["query"]
+        return object_template.format(cat)
+    return str(goal["query"])
+
+
+@dataclass
+class EncodedGoals:
+    goal_ids: list          # [G] goal ids, in goals.parquet order (scorable only)
+    modality: list          # [G]
+    embedding: np.ndarray   # [G, D] f32, L2-normalised
+    encode_ms: np.ndarray   # [G] wall time of encoding each goal
+    skipped: int            # goals not scorable (skipped, counted)
+
+
+def encode_goals(goals: pd.DataFrame, goal_images, encoder, object_template: str = "{}",
+                 progress: bool = False) -> EncodedGoals:
+    """Encode each scorable goal: object/text via ``encoder.encode_text``, image via ``encoder.encode_image``
+    on ``goal_images["rgb"][image_index]`` with its instance and depth buffers (None when absent)."""
+    from tqdm import tqdm
+
+    scorable = goals["scorable"].astype(bool).to_numpy() if "scorable" in goals else np.ones(len(goals), bool)
+    g = goals[scorable]
+    ids, mods, embs, ms = [], [], [], []
+    for _, goal in tqdm(g.iterrows(), total=len(g), desc="localize: encode", disable=not progress):
+        t0 = time.perf_counter()
+        if goal["modality"] in ("object", "text"):
+            e = np.asarray(encoder.encode_text([goal_text(goal, object_template)]), dtype=np.float32)[0]
+        elif goal["modality"] == "image":
+            i = int(goal["image_index"])
+            if goal_images is None or i < 0 or i >= len(goal_images["rgb"]):
+                raise UserError(f"goal {goal['goal_id']}: image_index {i} not in goal_images.zarr; rerun the goals stage")
+            inst = goal_images["instance"][i] if "instance" in goal_images else None
+            depth = goal_images["depth"][i] if "depth" in goal_images else None
+            e = np.asarray(encoder.encode_image(np.asarray(goal_images["rgb"][i]),
+                                                instance=None if inst is None else np.asarray(inst),
+                                                depth=None if depth is None else np.asarray(depth, np.float32)),
+                           dtype=np.float32).reshape(-1)
+        else:
+            raise UserError(f"goal {goal['goal_id']}: unknown modality {goal['modality']!r} (expected object/text/image)")
+        ms.append((time.perf_counter() - t0) * 1e3)
+        n = np.linalg.norm(e)
+        embs.append(e / n if n > 0 else e)
+        ids.append(goal["goal_id"])
+        mods.append(goal["modality"])
+    dim = getattr(encoder, "dim", embs[0].shape[0] if embs else 0)
+    emb = np.stack(embs).astype(np.float32) if embs else np.zeros((0, dim), np.float32)
+    return EncodedGoals(ids, mods, emb, np.asarray(ms, dtype=np.float64), int((~scorable).sum()))
+
+
+def query_methods(indexes: dict, enc: EncodedGoals, top_k: int = 5, progress: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Query every index with every goal embedding.
+
+    Returns (predictions {method, goal_id, rank 1..k, x, y, z, score},
+    queries {goal_id, modality, method, encode_ms, lookup_ms}: one row per goal and method).
+    """
+    from tqdm import tqdm
+
+    preds, qrows = [], []
+    for method, index in indexes.items():
+        for gi in tqdm(range(len(enc.goal_ids)), desc=f"localize: {method}", disable=not progress):
+            t0 = time.perf_counter()
+            xyz, scores = index.query(enc.embedding[gi], top_k=top_k)
+            lookup = (time.perf_counter() - t0) * 1e3
+            xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)[:top_k]
+            scores = np.asarray(scores, dtype=np.float64).reshape(-1)[:top_k]
+            for r in range(len(xyz)):
+                preds.append((method, enc.goal_ids[gi], r + 1, *xyz[r], scores[r]))
+            qrows.append((enc.goal_ids[gi], enc.modality[gi], method, float(enc.encode_ms[gi]), lookup))
+    pred = pd.DataFrame(preds, columns=PRED_COLUMNS).astype(
+        {"rank": "int32", "x": "float32", "y": "float32", "z": "float32", "score": "float32"})
+    q = pd.DataFrame(qrows, columns=["goal_id", "modality", "method", "encode_ms", "lookup_ms"])
+    return pred, q
+
+
+def lagmemo_method_name(memory_attrs: dict, reconstruct_keyframes: bool | None = None) -> str:
+    """``lagmemo`` plus ``-no-keyframes`` (keyframe retrieval off) and/or ``-autoencoder`` (autoencoder quantizer)."""
+    name = "lagmemo"
+    kf = memory_attrs.get("keyframes", reconstruct_keyframes)
+    if kf is not None and not bool(kf):
+        name += "-no-keyframes"
+    if str(memory_attrs.get("quantizer", "codebook")) == "autoencoder":
+        name += "-autoencoder"
+    return name

@@ -1,0 +1,287 @@
+"""Stage graph, content-keyed caching, inter-process locking and the run loop.
+
+A stage module (``stages/<name>.py``) exposes ``SPEC: StageSpec`` and
+``run(ctx: StageContext) -> dict``. Its artifact key is the first 16 hex
+digits of sha256 over canonical JSON of ``{stage, version, config, upstream}``
+where ``config`` is the declared config groups without non-semantic keys and
+``upstream`` maps each input stage to its key. Same inputs, same key, on any
+machine.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+import logging
+import os
+import platform
+import socket
+import subprocess
+import threading
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import psutil
+from omegaconf import DictConfig, OmegaConf
+
+import pipeline
+from pipeline.config import CONF_DIR, NON_SEMANTIC_GROUPS, REPO_ROOT, resolve_path, semantic
+from pipeline.errors import UserError
+from pipeline.store import Artifact, ArtifactWriter, Store
+
+log = logging.getLogger("pipeline")
+
+#: every stage, in an order compatible with the graph
+STAGE_NAMES = ("explore", "goals", "perceive", "reconstruct", "memory", "vlmaps", "localize", "score")
+
+
+@dataclass(frozen=True)
+class StageSpec:
+    name: str
+    version: int
+    inputs: tuple[str, ...] = ()
+    config: tuple[str, ...] = ()
+
+
+@dataclass
+class StageContext:
+    """What a stage sees: its config groups (+ runtime, paths), its inputs, its writer."""
+
+    scene: str
+    cfg: DictConfig
+    inputs: Mapping[str, Artifact]
+    out: ArtifactWriter
+    key: str
+    progress: bool = True
+
+
+@dataclass
+class Stage:
+    spec: StageSpec
+    run: Callable[[StageContext], dict | None]
+
+
+def load_registry(names: tuple[str, ...] = STAGE_NAMES) -> dict[str, Stage]:
+    """Import ``stages.<name>`` for every stage name."""
+    reg = {}
+    for n in names:
+        mod = importlib.import_module(f"stages.{n}")
+        reg[n] = Stage(mod.SPEC, mod.run)
+    return reg
+
+
+def upstream_order(registry: Mapping[str, Stage], target: str) -> list[str]:
+    """The target and everything it depends on, dependencies first."""
+    if target not in registry:
+        raise UserError(f"unknown stage {target!r}; choose one of: {', '.join(registry)}")
+    order: list[str] = []
+    visiting: set[str] = set()
+
+    def visit(n: str) -> None:
+        if n in order:
+            return
+        if n in visiting:
+            raise RuntimeError(f"stage graph has a cycle through {n}")
+        visiting.add(n)
+        for u in registry[n].spec.inputs:
+            if u not in registry:
+                raise RuntimeError(f"stage {n} depends on unknown stage {u}")
+            visit(u)
+        visiting.discard(n)
+        order.append(n)
+
+    visit(target)
+    return order
+
+
+def stage_config(cfg: DictConfig, spec: StageSpec) -> dict:
+    """The semantic config of a stage: its declared groups without non-semantic keys."""
+    return {g: semantic(cfg[g]) for g in spec.config}
+
+
+def compute_key(spec: StageSpec, cfg: DictConfig, upstream: Mapping[str, str]) -> str:
+    payload = {"stage": spec.name, "version": spec.version, "config": stage_config(cfg, spec),
+               "upstream": {k: upstream[k] for k in sorted(upstream)}}
+    blob = json.dumps(payload, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def compute_keys(registry: Mapping[str, Stage], cfg: DictConfig, target: str) -> dict[str, str]:
+    keys: dict[str, str] = {}
+    for n in upstream_order(registry, target):
+        spec = registry[n].spec
+        keys[n] = compute_key(spec, cfg, {u: keys[u] for u in spec.inputs})
+    return keys
+
+
+def _git_commit() -> str:
+    try:
+        out = subprocess.run(["git", "-C", str(REPO_ROOT), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5)
+        dirty = subprocess.run(["git", "-C", str(REPO_ROOT), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5)
+        return out.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "") if out.returncode == 0 else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+class _PeakMemory:
+    """Samples this process tree's RSS in a thread; ``peak`` in bytes."""
+
+    def __init__(self, interval: float = 0.2):
+        self.interval, self.peak, self._stop = interval, 0, threading.Event()
+        self._proc = psutil.Process()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+
+    def _rss(self) -> int:
+        rss = self._proc.memory_info().rss
+        for c in self._proc.children(recursive=True):
+            try:
+                rss += c.memory_info().rss
+            except psutil.Error:
+                pass
+        return rss
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            self.peak = max(self.peak, self._rss())
+            self._stop.wait(self.interval)
+
+    def __enter__(self) -> "_PeakMemory":
+        self.peak = self._rss()
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, self._rss())
+
+
+def _stage_cfg(cfg: DictConfig, spec: StageSpec) -> DictConfig:
+    groups = list(spec.config) + sorted(NON_SEMANTIC_GROUPS)
+    sub = OmegaConf.create({g: OmegaConf.to_container(cfg[g], resolve=True) for g in groups})
+    OmegaConf.set_readonly(sub, True)
+    return sub
+
+
+def _execute(store: Store, stage: Stage, cfg: DictConfig, scene: str, key: str,
+             inputs: dict[str, Artifact]) -> Artifact:
+    spec = stage.spec
+    writer = store.begin(scene, spec.name, key)
+    ctx = StageContext(scene=scene, cfg=_stage_cfg(cfg, spec), inputs=inputs, out=writer, key=key,
+                       progress=bool(cfg.runtime.progress))
+    start = datetime.now(timezone.utc)
+    t0, cpu0 = time.perf_counter(), psutil.Process().cpu_times()
+    try:
+        with _PeakMemory() as mem:
+            summary = stage.run(ctx) or {}
+    except BaseException:
+        store.abort(writer)
+        raise
+    cpu1 = psutil.Process().cpu_times()
+    manifest = {
+        "key": key, "stage": spec.name, "version": spec.version, "scene": scene,
+        "config": stage_config(cfg, spec), "upstream": {u: inputs[u].key for u in spec.inputs},
+        "start_time": start.isoformat(), "end_time": datetime.now(timezone.utc).isoformat(),
+        "wall_seconds": round(time.perf_counter() - t0, 3),
+        "cpu_seconds": round((cpu1.user - cpu0.user) + (cpu1.system - cpu0.system), 3),
+        "peak_rss_bytes": int(mem.peak),
+        "package_version": pipeline.__version__, "git_commit": _git_commit(),
+        "host": socket.gethostname(), "platform": platform.platform(),
+        "summary": summary,
+    }
+    return store.commit(writer, manifest)
+
+
+def run_target(cfg: DictConfig, stage: str | None = None, registry: Mapping[str, Stage] | None = None,
+               report: Callable[[str], None] | None = None) -> dict[str, Artifact]:
+    """Run ``stage`` (default ``cfg.stage``) and its upstream, reusing cached artifacts.
+
+    Two processes asking for the same key serialise on the key's lock: the
+    second waits and then reuses what the first wrote. Returns the artifact
+    of every stage in the target's closure.
+    """
+    registry = registry if registry is not None else load_registry()
+    target = stage or cfg.stage
+    report = report or log.info
+    scene = str(cfg.scene.name)
+    store = Store(resolve_path(cfg.paths.artifacts))
+    arts: dict[str, Artifact] = {}
+    order = upstream_order(registry, target)
+    for n in order:
+        st = registry[n]
+        key = compute_key(st.spec, cfg, {u: arts[u].key for u in st.spec.inputs})
+        art = store.get(scene, n, key)
+        if art is not None:
+            report(f"[{n}] cached {key} (computed in {art.manifest.get('wall_seconds', 0):.1f}s) - reused")
+        else:
+            lock = store.lock(scene, n, key)
+            if not _try_acquire(lock):
+                report(f"[{n}] {key} is being computed by another process - waiting")
+                lock.acquire()
+            try:
+                art = store.get(scene, n, key)
+                if art is not None:
+                    report(f"[{n}] cached {key} (computed by another process) - reused")
+                else:
+                    report(f"[{n}] computing {key}")
+                    art = _execute(store, st, cfg, scene, key, {u: arts[u] for u in st.spec.inputs})
+                    report(f"[{n}] done {key} in {art.manifest['wall_seconds']:.1f}s")
+            finally:
+                lock.release()
+        arts[n] = art
+    store.write_latest(scene, {n: a.key for n, a in arts.items()})
+    return arts
+
+
+def _try_acquire(lock) -> bool:
+    from filelock import Timeout
+
+    try:
+        lock.acquire(timeout=0)
+        return True
+    except Timeout:
+        return False
+
+
+def status(cfg: DictConfig, registry: Mapping[str, Stage] | None = None) -> list[dict]:
+    """Per stage of the scene's graph: key, cached, size, wall time."""
+    registry = registry if registry is not None else load_registry()
+    target = cfg.stage
+    store = Store(resolve_path(cfg.paths.artifacts))
+    rows = []
+    for n, key in compute_keys(registry, cfg, target).items():
+        art = store.get(str(cfg.scene.name), n, key)
+        rows.append({"stage": n, "key": key, "cached": art is not None,
+                     "size_mb": round(art.manifest.get("size_bytes", 0) / 1e6, 2) if art else None,
+                     "wall_s": art.manifest.get("wall_seconds") if art else None,
+                     "peak_rss_mb": round(art.manifest.get("peak_rss_bytes", 0) / 1e6) if art else None})
+    return rows
+
+
+def compose(overrides: list[str] | None = None, config_name: str = "config") -> DictConfig:
+    """The resolved config for ``overrides`` (Hydra's compose API; for tests, notebooks and scripts)."""
+    from hydra import compose as hcompose
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    import pipeline.config  # noqa: F401  (registers the schema)
+
+    if GlobalHydra.instance().is_initialized():
+        GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = hcompose(config_name=config_name, overrides=list(overrides or []))
+    return cfg
+
+
+def configure_threads(cfg: DictConfig) -> None:
+    n = int(cfg.runtime.torch_threads)
+    if n > 0:
+        import torch
+
+        torch.set_num_threads(n)
+        os.environ.setdefault("OMP_NUM_THREADS", str(n))
