@@ -12,7 +12,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 import pipeline.config  # noqa: F401  (registers the structured schema)
-from pipeline.config import resolve_path
+from pipeline.config import CONF_DIR, resolve_path
 from pipeline.errors import StageFailed, UserError
 
 log = logging.getLogger("pipeline")
@@ -80,7 +80,7 @@ def _write_job_result(cfg: DictConfig, arts: dict, scores: dict, elapsed: float)
     }, indent=2))
 
 
-@hydra.main(config_path="../conf", config_name="config", version_base="1.3")
+@hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")
 def app(cfg: DictConfig) -> None:
     logging.getLogger().setLevel(str(cfg.runtime.log_level).upper())
     try:

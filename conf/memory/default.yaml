@@ -1,1 +1,46 @@
-# defaults come from the schema in pipeline/; keys set here override them
+# LagMemo language memory, CPU profile (2 cores, about 5 minutes on the demo house).
+# Paper / GPU values in the comments; every key is documented in pipeline/memory/config.py.
+quantizer: codebook
+dim: 6
+views:
+  frame_stride: 2          # GPU: 1
+  max_views: 160           # GPU: 0 (all)
+  resolution_scale: 0.5    # GPU: 1.0
+  min_mask_pixels: 6
+  min_weight: 0.005
+features:
+  iters: 300               # GPU: 10000
+  lr: 0.01
+  init_scale: 0.1
+  min_silhouette: 0.5
+  cohesion_weight: 1.0
+  separation_weight: 0.1
+  separation_eps: 0.1
+  separation_rank_decay: 0.5
+  max_pixels_per_mask: 256
+codebook:
+  k1: 32
+  k2: 5
+  pos_weight: 1.0
+  kmeans_iters: 30
+  st_iters: 80             # GPU: 5000
+  lr: 0.005
+  reassign_every: 20
+  min_opacity: 0.0
+  min_seen_weight: 0.05
+association:
+  frame_stride: 1
+  entry_silhouette: 0.3
+  threshold: 0.2
+  distance: l1
+  min_occupancy: 2
+  one_mask_per_entry: true
+  weighting: mean
+query:
+  top_k: 5
+  min_opacity: 0.1
+  nms_radius: 1.0          # 0 = the paper's plain top-k
+  location: mean
+  mode_cell_m: 0.5
+render_backend: auto
+seed: 0

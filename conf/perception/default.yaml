@@ -1,1 +1,7 @@
-# defaults come from the schema in pipeline/; keys set here override them
+# Offline default (procedural scenes): the simulator's instance buffer with the documented
+# error model, and the simulated VLM sensor in all-MiniLM-L6-v2 space (docs/perception.md).
+# Every key and its meaning: pipeline/perception/config.py.
+segmenter: sim
+encoder: sim_vlm
+frame_stride: 1
+seed: 0

@@ -1,1 +1,43 @@
-# defaults come from the schema in pipeline/; keys set here override them
+# SplaTAM-style mapping with known poses (pipeline/splat/mapping.py, docs/reconstruction.md).
+# CPU profile for 2 cores (the demo house in under 10 minutes). Paper / GPU values are in
+# recon=gpu; where this profile differs, the paper value is given in the comment.
+backend: auto            # auto = gsplat on CUDA, else the tiled torch rasteriser
+device: auto
+frame_stride: 8          # map every 8th frame (paper: every frame); eval still renders all
+resolution_scale: 1.0    # relative to the explore frames (demo: 160x120 already)
+depth_downsample: min
+seed: 0
+
+iters_current: 10        # p1 (paper: 30)
+iters_keyframes: 20      # p2 (paper: 60)
+keyframes: true
+no_keyframes_iters: current   # keyframes=false: p2 iterations go to the current frame
+keyframe_power: 4.0
+psnr_refresh_every: 10   # full PSNR-table refresh every k mapped frames (paper: "every few")
+psnr_floor_db: 1.0
+
+lr_means: 1.0e-4         # SplaTAM learning rates
+lr_rgb: 2.5e-3
+lr_opacity: 0.05
+lr_log_radius: 1.0e-3
+adam_eps: 1.0e-15
+
+w_color: 0.5             # L = 0.5 (0.8 L1 + 0.2 (1 - SSIM)) + 1.0 L1(depth)
+w_l1: 0.8
+w_depth: 1.0
+ssim_window: 11
+ssim_sigma: 1.5
+depth_loss_alpha_min: 0.5
+
+densify_alpha: 0.5
+densify_depth_factor: 50.0
+densify_pixel_stride: 2  # one candidate per 2x2 block, offset cycling (paper: every pixel = 1)
+init_opacity: 0.5
+init_radius_scale: 1.0
+
+prune_opacity: 0.005
+prune_radius_factor: 0.1
+scene_radius_depth_ratio: 3.0
+prune_radius_init_factor: 1.5   # low-resolution guard (0 = SplaTAM rule alone), see docs
+
+n_comparisons: 4

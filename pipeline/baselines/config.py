@@ -18,6 +18,7 @@ class VLMapsQueryConfig:
     threshold_floor: float = 0.0      # ours: never keep cells with smoothed cosine below this
     margin_steps: int = 6             # ours: if < top_k components, widen the margin this many times
     margin_growth: float = 1.6        # ours: factor applied to the margin at each widening
+    exclusion_m: float = 0.5          # ours: at a wider margin, ignore cells this close to accepted components
     closing_iters: int = 3            # binary closing of the kept mask (VLMaps: 3)
     min_component_cells: int = 4      # ours: drop specks smaller than this (4 cells = 0.01 m^2 at 5 cm)
     connectivity: int = 2             # 1 = 4-neighbour, 2 = 8-neighbour components
@@ -29,7 +30,8 @@ class BaselineConfig:
 
     cell_m: float = 0.05              # grid cell edge (VLMaps: 5 cm)
     frame_stride: int = 1             # use every n-th perceived frame
-    pixel_stride: int = 2             # sample every n-th pixel in u and v (VLMaps: random 1/100 of 1080x720)
+    pixel_stride: int = 1             # sample every n-th pixel in u and v (VLMaps: random 1/100 of 1080x720;
+                                      # our CPU frames are 160x120, so every pixel is ~19k samples)
     depth_min_m: float = 0.1          # VLMaps builder: 0.1
     depth_max_m: float = 6.0          # VLMaps builder: 6.0
     height_min_m: float = -0.05       # height band above the floor (floor_y) that enters the grid

@@ -50,7 +50,7 @@ def encode_goals(goals: pd.DataFrame, goal_images, encoder, object_template: str
             e = np.asarray(encoder.encode_text([goal_text(goal, object_template)]), dtype=np.float32)[0]
         elif goal["modality"] == "image":
             i = int(goal["image_index"])
-            if goal_images is None or i < 0 or i >= len(goal_images["rgb"]):
+            if goal_images is None or i < 0 or i >= goal_images["rgb"].shape[0]:
                 raise UserError(f"goal {goal['goal_id']}: image_index {i} not in goal_images.zarr; rerun the goals stage")
             inst = goal_images["instance"][i] if "instance" in goal_images else None
             depth = goal_images["depth"][i] if "depth" in goal_images else None

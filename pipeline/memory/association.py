@@ -1,7 +1,9 @@
 """2D-3D association: codebook entries <-> masks, giving each entry a vision-language feature.
 
 Per view, one rasteriser pass (no gradient) renders ``E`` one-hot entry channels
-together with the ``d`` instance-feature channels. Channel ``e`` of a pixel is
+together with the ``d`` instance-feature channels (with a
+:class:`~pipeline.memory.render.WeightCache`, the entry channels are a scatter of
+the cached compositing weights over the entry index, the same numbers). Channel ``e`` of a pixel is
 the alpha-compositing weight of entry ``e``'s Gaussians there, so the
 silhouettes of all entries come out at once, occlusion included (an entry
 hidden behind another has no silhouette there, as in the mask).
@@ -73,10 +75,12 @@ def associate(render_fn: RenderFn, entry: torch.Tensor, n_entries: int, inst: to
     """
     n, d = feat.shape
     e_count = n_entries
-    onehot = torch.zeros(n, e_count + d)
-    ok = entry >= 0
-    onehot[ok.nonzero().flatten(), entry[ok]] = 1.0
-    onehot[:, e_count:] = feat
+    sparse = hasattr(render_fn, "label_channels")     # WeightCache: entry channels by scatter, no [N, E]
+    if not sparse:
+        onehot = torch.zeros(n, e_count + d)
+        ok = entry >= 0
+        onehot[ok.nonzero().flatten(), entry[ok]] = 1.0
+        onehot[:, e_count:] = feat
     lang_sum = torch.zeros(e_count, mask_features.shape[1])
     w_sum = torch.zeros(e_count)
     occupancy = torch.zeros(e_count, dtype=torch.long)
@@ -84,7 +88,12 @@ def associate(render_fn: RenderFn, entry: torch.Tensor, n_entries: int, inst: to
     mask_matched = torch.zeros(mask_features.shape[0], dtype=torch.bool)
     for view in tqdm(views[:: max(cfg.frame_stride, 1)], desc="memory: association", disable=not progress, leave=False):
         with torch.no_grad():
-            img, alpha = render_fn(view, onehot)                              # [H, W, E + d], [H, W]
+            if sparse:
+                f_img, alpha = render_fn(view, feat)                              # [H, W, d], [H, W]
+                e_img = render_fn.label_channels(view, entry, e_count)            # [H, W, E]
+                img = torch.cat([e_img, f_img], -1)
+            else:
+                img, alpha = render_fn(view, onehot)                              # [H, W, E + d], [H, W]
         img = img.reshape(-1, e_count + d)
         sil = img[:, :e_count] > cfg.entry_silhouette                         # [P, E]
         labels = view.labels.reshape(-1)

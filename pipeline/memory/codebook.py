@@ -107,14 +107,22 @@ def _refine(render_fn: RenderFn, raw: torch.Tensor, centres: torch.Tensor, reass
 
 def build_codebook(render_fn: RenderFn, raw: torch.Tensor, means: torch.Tensor, opacity: torch.Tensor,
                    views: list[View], cfg, cfg_feat, generator: torch.Generator,
-                   progress: bool = False) -> Codebook:
-    """Two-level codebook of the raw features raw [N, d] of Gaussians at ``means`` [N, 3] (metres)."""
+                   progress: bool = False, seen_weight: torch.Tensor | None = None) -> Codebook:
+    """Two-level codebook of the raw features raw [N, d] of Gaussians at ``means`` [N, 3] (metres).
+
+    Gaussians with opacity < ``cfg.min_opacity`` or, when ``seen_weight`` [N] (total compositing
+    weight over the training views) is given, with seen_weight < ``cfg.min_seen_weight`` get no
+    entry (-1): their features were never trained, so they would only fill entries with noise.
+    """
     n, d = raw.shape
     k1, k2, w = cfg.k1, cfg.k2, cfg.pos_weight
     include = opacity >= cfg.min_opacity                                            # [N]
+    if seen_weight is not None:
+        include &= seen_weight >= cfg.min_seen_weight
     inc_idx = torch.nonzero(include).flatten()
     if len(inc_idx) == 0:
-        raise StageFailed(f"memory: no Gaussian has opacity >= memory.codebook.min_opacity={cfg.min_opacity}")
+        raise StageFailed(f"memory: no Gaussian has opacity >= memory.codebook.min_opacity={cfg.min_opacity} "
+                          f"and seen weight >= memory.codebook.min_seen_weight={cfg.min_seen_weight}")
     pos_w = means * w                                                               # [N, 3]
 
     # ---- coarse level ---------------------------------------------------------------------------

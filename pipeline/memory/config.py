@@ -17,6 +17,7 @@ class ViewsConfig:
     max_views: int = 160             # cap after striding, evenly spaced (GPU: 0 = no cap)
     resolution_scale: float = 0.5    # relative to the explore frames (GPU: 1.0)
     min_mask_pixels: int = 6         # masks smaller than this at the render resolution are ignored
+    min_weight: float = 0.005        # cached compositing weights below this are dropped (memory bound)
 
 
 @dataclass
@@ -25,6 +26,7 @@ class FeatureConfig:
 
     iters: int = 300                 # optimisation steps, one view each (GPU: 10 000)
     lr: float = 0.01                 # Adam on the raw per-Gaussian features
+    init_scale: float = 0.1          # raw features start as init_scale x N(0, 1) (small: fast angular moves)
     min_silhouette: float = 0.5      # pixels with rendered alpha below this are ignored
     cohesion_weight: float = 1.0     # pixels close to their mask mean
     separation_weight: float = 0.1   # mask means far apart
@@ -45,6 +47,7 @@ class CodebookConfig:
     lr: float = 0.005                # Adam on raw features and centres during the straight-through steps
     reassign_every: int = 20         # re-assign Gaussians to their nearest centre every k steps
     min_opacity: float = 0.0         # Gaussians below this opacity get entry -1
+    min_seen_weight: float = 0.05    # ... and so do Gaussians whose total weight over the views is below this
 
 
 @dataclass
@@ -83,7 +86,8 @@ class AutoencoderConfig:
     ae_lr: float = 0.003
     render_iters: int = 300          # latent-splatting steps, one view each
     render_lr: float = 0.01
-    query_bins: int = 2048           # decode this many latent k-means codes per query (0 = every Gaussian)
+    query_grid: int = 32             # latents binned on a grid of this many cells per axis, one decode per
+    #                                  occupied cell at query time (0 = decode every Gaussian)
     top_fraction: float = 0.02       # highest-scoring fraction of the Gaussians clustered into candidates
     cluster_cell_m: float = 0.5      # ground-plane cell of the candidate clustering
     min_cluster_gaussians: int = 5

@@ -99,7 +99,7 @@ def learn_instance_features(render_fn: RenderFn, n: int, views: list[View], cfg,
     One view per step, visiting the views in a fresh random order each epoch. Returns the raw
     features and a loss history (one dict per step).
     """
-    raw = torch.randn(n, dim, generator=generator).requires_grad_(True)
+    raw = (cfg.init_scale * torch.randn(n, dim, generator=generator)).requires_grad_(True)
     opt = torch.optim.Adam([raw], lr=cfg.lr)
     history: list[dict] = []
     order: list[int] = []
@@ -115,5 +115,6 @@ def learn_instance_features(render_fn: RenderFn, n: int, views: list[View], cfg,
         if total.requires_grad:
             total.backward()
             opt.step()
-        history.append({"step": it, "loss": float(total), "cohesion": float(coh), "separation": float(sep)})
+        history.append({"step": it, "loss": float(total.detach()), "cohesion": float(coh.detach()),
+                        "separation": float(sep.detach())})
     return raw.detach(), history

@@ -1,45 +1,114 @@
 """Feature splatting through the project's rasteriser (``pipeline.splat``), geometry frozen.
 
-The memory never rasterises by itself: every feature image (instance
-features, quantised features, one-hot entry channels, autoencoder latents)
-goes through :func:`pipeline.splat.render` with the frozen means, colours,
-radii and opacities, so it composites exactly like the colour the geometry
-was fitted to.
+The memory never rasterises by itself. Two equivalent paths:
+
+* :class:`FeatureRenderer` calls :func:`pipeline.splat.render` with the feature channels every
+  time (the reference path; differentiable through the rasteriser).
+* :class:`WeightCache` calls it once per view with ``return_weights=True`` and keeps the sparse
+  compositing weights ``w_i(p) = T_i alpha_i`` (pixel, Gaussian, weight). Because the geometry is
+  frozen, a feature image is then the linear map ``F(p) = sum_i w_i(p) f_i``, one ``index_add``
+  (differentiable in ``f``), so thousands of training steps and the association's one-hot
+  entry channels cost a scatter instead of a rasterisation. Weights below ``min_weight`` are
+  dropped to bound memory (the silhouette keeps the full sum); ``tests/memory`` compares the
+  two paths.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable
 
 import torch
+from tqdm import tqdm
 
 from pipeline.memory.data import GaussianScene, View
 
-#: (view, features [N, C]) -> (features [H, W, C], alpha [H, W])
+#: (view, features [N, C]) -> (features [H, W, C] (alpha-weighted sums), alpha [H, W])
 RenderFn = Callable[[View, torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
 
 
+def _camera(view: View):
+    from pipeline.splat import Camera
+
+    return Camera(viewmat=view.viewmat, K=torch.as_tensor(view.intr.K, dtype=torch.float32),
+                  width=view.intr.width, height=view.intr.height)
+
+
 class FeatureRenderer:
-    """Renders per-Gaussian feature channels of a frozen :class:`GaussianScene` into a :class:`View`."""
+    """Reference path: rasterises the feature channels of a frozen :class:`GaussianScene` per call."""
 
     def __init__(self, gs: GaussianScene, backend: str = "auto"):
-        from pipeline.splat import Camera, render  # the rasteriser package of the geometry engineer
-
-        self._render, self._camera = render, Camera
         self.gs, self.backend = gs, backend
 
-    def camera(self, view: View):
-        return self._camera(viewmat=view.viewmat, K=torch.as_tensor(view.intr.K, dtype=torch.float32),
-                            width=view.intr.width, height=view.intr.height)
-
     def __call__(self, view: View, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """features [N, C] -> (rendered features [H, W, C] (alpha-weighted sums), alpha [H, W])."""
+        from pipeline.splat import render
+
         gs = self.gs
-        out = self._render(gs.means, gs.rgb, gs.radius, gs.opacity, self.camera(view), features=features,
-                           backend=self.backend)
+        out = render(gs.means, gs.rgb, gs.radius, gs.opacity, _camera(view), features=features, backend=self.backend)
         return out.features, out.alpha
 
 
+@dataclass
+class ViewWeights:
+    pixel: torch.Tensor    # [M] int32 raster index v * W + u
+    gaussian: torch.Tensor  # [M] int32 Gaussian index
+    weight: torch.Tensor   # [M] float32 compositing weight T_i alpha_i
+    alpha: torch.Tensor    # [H, W] float32 full silhouette (before dropping small weights)
+
+    @property
+    def nbytes(self) -> int:
+        return sum(t.element_size() * t.numel() for t in (self.pixel, self.gaussian, self.weight, self.alpha))
+
+
+class WeightCache:
+    """Sparse compositing weights of every view, rendered once through :func:`pipeline.splat.render`."""
+
+    def __init__(self, gs: GaussianScene, views: list[View], backend: str = "auto", min_weight: float = 0.0,
+                 progress: bool = False):
+        from pipeline.splat import render
+
+        self.n = gs.n
+        self._index: dict[int, int] = {}
+        self.weights: list[ViewWeights] = []
+        #: [N] total compositing weight of every Gaussian over all views (0 = never seen)
+        self.seen_weight = torch.zeros(gs.n)
+        with torch.no_grad():
+            for i, view in enumerate(tqdm(views, desc="memory: view weights", disable=not progress, leave=False)):
+                out = render(gs.means, gs.rgb, gs.radius, gs.opacity, _camera(view), backend=backend,
+                             return_weights=True)
+                pw = out.weights
+                keep = pw.weight > min_weight
+                self.weights.append(ViewWeights(pw.pixel[keep].to(torch.int32), pw.gaussian[keep].to(torch.int32),
+                                                pw.weight[keep].float(), out.alpha.detach().float()))
+                self._index[id(view)] = i
+                self.seen_weight.index_add_(0, self.weights[-1].gaussian.long(), self.weights[-1].weight)
+
+    @property
+    def nbytes(self) -> int:
+        return sum(w.nbytes for w in self.weights)
+
+    def get(self, view: View) -> ViewWeights:
+        return self.weights[self._index[id(view)]]
+
+    def __call__(self, view: View, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """features [N, C] -> (rendered features [H, W, C], alpha [H, W]); differentiable in features."""
+        w = self.get(view)
+        h, wd = w.alpha.shape
+        vals = features[w.gaussian.long()] * w.weight[:, None].to(features.dtype)          # [M, C]
+        img = torch.zeros(h * wd, features.shape[1], dtype=features.dtype).index_add(0, w.pixel.long(), vals)
+        return img.view(h, wd, features.shape[1]), w.alpha
+
+    def label_channels(self, view: View, labels: torch.Tensor, num_labels: int) -> torch.Tensor:
+        """One-hot label channels [H, W, num_labels] of per-Gaussian labels [N] (-1 ignored), no [N, K] tensor."""
+        w = self.get(view)
+        h, wd = w.alpha.shape
+        lab = labels.long()[w.gaussian.long()]
+        keep = lab >= 0
+        out = torch.zeros(h * wd * num_labels).index_add_(0, w.pixel.long()[keep] * num_labels + lab[keep],
+                                                          w.weight[keep])
+        return out.view(h, wd, num_labels)
+
+
 def normalised_by_alpha(feat: torch.Tensor, alpha: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
-    """Rendered features [H, W, C] divided by the silhouette [H, W]: the weighted mean of the contributors."""
+    """Rendered features [..., C] divided by the silhouette [...]: the weighted mean of the contributors."""
     return feat / alpha.clamp_min(eps)[..., None]

@@ -51,7 +51,7 @@ class ClassicalSegmenterConfig:
     colour_scale: float = 6.0      # CIELAB units that count as one unit of edge weight
     depth_rel_scale: float = 0.04  # relative depth jump |dz| / z that counts as one unit
     normal_scale: float = 0.15     # (1 - cos angle) between normals that counts as one unit
-    blur_sigma: float = 0.6        # Gaussian blur of the colour image before edges (pixels)
+    blur_sigma: float = 0.0        # Gaussian blur of the colour image before edges (pixels)
     pre_merge: float = 0.35        # edges below this weight are merged before the region graph
     k: float = 60.0                # Felzenszwalb scale: larger gives larger regions (pixels)
     min_size_px: int = 25          # regions smaller than this are merged into a neighbour
@@ -124,7 +124,6 @@ class SimVLMConfig:
     image_center_sigma: float = 0.3     # std of the prior, fraction of the image diagonal
     image_structure_weight: float = 0.1  # walls / floor / ceiling count this much
     catalogue: list[str] = field(default_factory=list)  # extra confusion candidates besides the scene's categories
-    text_batch_size: int = 64
 
 
 @dataclass

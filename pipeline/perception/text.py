@@ -8,8 +8,8 @@ from the package's ``model.safetensors`` and the tokenizer from its
 ``tokenizer.json`` with the ``tokenizers`` library; nothing touches the network.
 ``tests/perception/test_text.py`` compares it with transformers' BertModel.
 
-Loaded models are shared within the process; embeddings are cached in memory
-per encoder object (never on disk).
+Loaded models and computed text embeddings are shared within the process
+(in memory only, never on disk).
 """
 
 from __future__ import annotations
@@ -23,7 +23,8 @@ import torch
 
 from pipeline.errors import UserError
 
-_MODELS: dict[str, "_MiniLM"] = {}
+_MODELS: dict[str, tuple] = {}
+_EMBEDDINGS: dict[str, dict[str, np.ndarray]] = {}   # per model path: text -> embedding (this process only)
 _LOCK = threading.Lock()
 
 
@@ -104,7 +105,6 @@ def _load(path: Path) -> tuple["_MiniLM", object]:
             if sbert.is_file():
                 max_len = int(json.loads(sbert.read_text()).get("max_seq_length", max_len))
             tok.enable_truncation(max_len)
-            tok.enable_padding(pad_id=conf.get("pad_token_id", 0), pad_token="[PAD]")
             _MODELS[key] = (model, tok)
         return _MODELS[key]
 
@@ -116,25 +116,31 @@ class MiniLMTextEncoder:
     dim = 384
 
     def __init__(self, batch_size: int = 64):
+        path = minilm_path()
         self.batch_size = int(batch_size)
-        self.model, self.tokenizer = _load(minilm_path())
-        self._cache: dict[str, np.ndarray] = {}
+        self.model, self.tokenizer = _load(path)
+        self._cache = _EMBEDDINGS.setdefault(str(path), {})
 
-    def _forward(self, texts: list[str]) -> np.ndarray:
-        enc = self.tokenizer.encode_batch(texts)
-        ids = torch.tensor([e.ids for e in enc], dtype=torch.long)
-        mask = torch.tensor([e.attention_mask for e in enc], dtype=torch.long)
-        return self.model(ids, mask).numpy().astype(np.float32)
+    def _forward(self, ids: list[list[int]]) -> np.ndarray:
+        """Token ids of equal length [B, T] (no padding) -> [B, 384]."""
+        t = torch.tensor(ids, dtype=torch.long)
+        return self.model(t, torch.ones_like(t)).numpy().astype(np.float32)
 
     def encode_text(self, texts: list[str]) -> np.ndarray:
+        """[N, 384] float32 L2-normalised. Texts are batched only with texts of the same token
+        length (no padding), so an embedding does not depend on the other texts of the batch."""
         if isinstance(texts, str):
             raise UserError("encode_text takes a list of strings, got one string; wrap it in a list")
         texts = [str(t) for t in texts]
         todo = sorted({t for t in texts if t not in self._cache})
-        for i in range(0, len(todo), self.batch_size):
-            chunk = todo[i:i + self.batch_size]
-            for t, e in zip(chunk, self._forward(chunk)):
-                self._cache[t] = e
+        by_len: dict[int, list[tuple[str, list[int]]]] = {}
+        for t, enc in zip(todo, self.tokenizer.encode_batch(todo) if todo else []):
+            by_len.setdefault(len(enc.ids), []).append((t, enc.ids))
+        for group in by_len.values():
+            for i in range(0, len(group), self.batch_size):
+                chunk = group[i:i + self.batch_size]
+                for (t, _), e in zip(chunk, self._forward([ids for _, ids in chunk])):
+                    self._cache[t] = e
         if not texts:
             return np.zeros((0, self.dim), np.float32)
         return np.stack([self._cache[t] for t in texts]).astype(np.float32)

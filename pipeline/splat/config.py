@@ -59,6 +59,9 @@ class ReconConfig:
     prune_opacity: float = 0.005
     prune_radius_factor: float = 0.1       # prune radius > factor x scene radius
     scene_radius_depth_ratio: float = 3.0  # scene radius = max valid depth / ratio (SplaTAM)
+    # low-resolution guard: the radius threshold is at least this x the largest radius a new
+    # Gaussian can get (max depth / mean focal x stride); 0 = SplaTAM's rule alone
+    prune_radius_init_factor: float = 1.5
 
     # --- outputs ---------------------------------------------------------------------
     n_comparisons: int = 4   # rendered-vs-observed PNGs, frames evenly spread

@@ -83,7 +83,7 @@ def downsample_depth(depth: np.ndarray, width: int, height: int, mode: str = "mi
     depth = np.asarray(depth, dtype=np.float32)
     h, w = depth.shape
     if (h, w) == (height, width):
-        return depth.copy()
+        return np.where(np.isfinite(depth) & (depth > 0), depth, 0.0).astype(np.float32)
     if mode == "min" and height <= h and width <= w:
         d = np.where(np.isfinite(depth) & (depth > 0), depth, np.inf)
         d = np.minimum.reduceat(d, _bins(h, height), axis=0)
@@ -176,6 +176,19 @@ def scene_radius(depth: np.ndarray, ratio: float) -> float:
     return float(valid.max() / ratio) if valid.size else 0.0
 
 
+def prune_radius(cfg: ReconConfig, radius_of_scene: float, intr: Intrinsics) -> float:
+    """Radius (m) above which Gaussians are pruned.
+
+    SplaTAM's ``prune_radius_factor x scene radius``, raised to ``prune_radius_init_factor`` x the
+    largest radius a new Gaussian can get (``max depth / mean focal x densify stride``) so that at
+    low render resolutions freshly added far Gaussians are not removed at once.
+    """
+    mean_f = 0.5 * (intr.fx + intr.fy)
+    max_depth = radius_of_scene * cfg.scene_radius_depth_ratio
+    largest_new = max_depth / mean_f * cfg.densify_pixel_stride * cfg.init_radius_scale
+    return max(cfg.prune_radius_factor * radius_of_scene, cfg.prune_radius_init_factor * largest_new)
+
+
 def resolve_device(device: str) -> torch.device:
     if device in ("auto", None):
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -253,6 +266,7 @@ class Mapper:
         self.lr = LearningRates.from_config(cfg)
         self.rng = np.random.default_rng(cfg.seed)
         self.scene_radius = radius_of_scene if radius_of_scene is not None else scene_radius(frames.depth, cfg.scene_radius_depth_ratio)
+        self.max_radius = prune_radius(cfg, self.scene_radius, frames.intr)
         self.mapped: list[int] = []                 # frame positions (into `frames`) mapped so far
         self.psnr_table: dict[int, float] = {}       # frame position -> PSNR (dB) of its latest render
         self.skipped_no_depth: list[int] = []        # frame ids skipped for lack of valid depth
@@ -350,7 +364,7 @@ class Mapper:
         frame_id = int(self.frames.frame_ids[self._current if self._current is not None else i])
         if not torch.isfinite(loss):
             raise StageFailed(
-                f"reconstruct: loss is {float(loss)} while mapping frame {frame_id} (iteration {it}, "
+                f"reconstruct: loss is {float(loss.detach())} while mapping frame {frame_id} (iteration {it}, "
                 f"rendering frame {int(self.frames.frame_ids[i])}); lower the recon learning rates or check that frame's depth and pose"
             )
         opt.zero_grad(set_to_none=True)
@@ -417,8 +431,7 @@ class Mapper:
             for j in targets:
                 self._step(opt, j, it)
                 it += 1
-        max_radius = cfg.prune_radius_factor * self.scene_radius
-        n_pruned = self.gaussians.prune(cfg.prune_opacity, max_radius) if max_radius > 0 else 0
+        n_pruned = self.gaussians.prune(cfg.prune_opacity, self.max_radius) if self.max_radius > 0 else 0
         self.mapped.append(i)
         p, d_l1 = self.frame_metrics(i)
         self.psnr_table[i] = p

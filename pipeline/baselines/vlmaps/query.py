@@ -12,9 +12,10 @@ Rule (documented because the paper's top-5 ranking for VLMaps is not public)
    (``closing_iters``, as VLMaps does), label connected components and drop
    those under ``min_component_cells``.
 4. If fewer than ``top_k`` components survive, the margin is widened by
-   ``margin_growth`` up to ``margin_steps`` times; a component found at a
-   wider margin is added only when it contains none of the cells of the
-   components already accepted (otherwise it is one of them, grown).
+   ``margin_growth`` up to ``margin_steps`` times. At a wider margin the
+   cells within ``exclusion_m`` of an accepted component are removed before
+   labelling, so that what is left are new regions (not the accepted ones,
+   grown); each new component there is accepted.
 5. Ranking: components by their peak smoothed score, highest first (ties:
    larger area first). Score returned = that peak.
 6. Location: the centre of the component's bounding box on the grid
@@ -50,7 +51,7 @@ def smooth_heat(heat: np.ndarray, observed: np.ndarray, sigma: float) -> np.ndar
     return np.where(observed, out, np.nan)
 
 
-def components_from_heat(smoothed: np.ndarray, cfg: VLMapsQueryConfig, top_k: int) -> list[dict]:
+def components_from_heat(smoothed: np.ndarray, cfg: VLMapsQueryConfig, top_k: int, cell_m: float = 0.05) -> list[dict]:
     """Components of a smoothed heat map (NaN = unobserved), ranked per the module rule.
 
     Each component: ``{"cells": (iz [n], ix [n]), "peak": float, "area": int, "centre_izx": (cz, cx)}``.
@@ -64,19 +65,22 @@ def components_from_heat(smoothed: np.ndarray, cfg: VLMapsQueryConfig, top_k: in
     accepted: list[dict] = []
     taken = np.zeros(s.shape, dtype=bool)
     margin = float(cfg.threshold_margin)
+    r = int(np.ceil(float(cfg.exclusion_m) / cell_m))
+    disk = np.hypot(*np.mgrid[-r:r + 1, -r:r + 1]) <= r if r > 0 else np.ones((1, 1), bool)
     for step in range(int(cfg.margin_steps) + 1):
         thr = max(peak - margin, float(cfg.threshold_floor))
         keep = s >= thr
         if cfg.closing_iters > 0:
             keep = ndimage.binary_closing(keep, structure=structure, iterations=int(cfg.closing_iters)) | keep
+        if taken.any():
+            keep &= ~ndimage.binary_dilation(taken, structure=disk)
         lab, n = ndimage.label(keep, structure=structure)
         if n:
             sizes = np.bincount(lab.ravel(), minlength=n + 1)
-            hit_taken = np.bincount(lab[taken], minlength=n + 1) > 0
             # peak smoothed score per component over its observed cells
-            peaks = ndimage.maximum(np.where(observed, s, -np.inf), lab, index=np.arange(1, n + 1))
+            peaks = ndimage.maximum(s, lab, index=np.arange(1, n + 1))
             for c in range(1, n + 1):
-                if sizes[c] < cfg.min_component_cells or hit_taken[c] or not np.isfinite(peaks[c - 1]):
+                if sizes[c] < cfg.min_component_cells or not np.isfinite(peaks[c - 1]):
                     continue
                 iz, ix = np.nonzero(lab == c)
                 accepted.append({
@@ -135,7 +139,7 @@ class VLMapIndex:
         """Top-k goal locations: (xyz [k', 3] f32 world metres, scores [k'] f32), k' <= top_k, best first."""
         heat = self.heat_map(embedding)
         sm = smooth_heat(heat, self.observed, float(self.cfg.smooth_sigma_cells))
-        comps = components_from_heat(sm, self.cfg, int(top_k))
+        comps = components_from_heat(sm, self.cfg, int(top_k), self.cell_m)
         xyz = np.zeros((len(comps), 3), dtype=np.float32)
         scores = np.zeros(len(comps), dtype=np.float32)
         for i, c in enumerate(comps):

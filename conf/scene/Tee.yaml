@@ -1,0 +1,17 @@
+# GOAT-Core scene 00800-TEEsavR23oF (HM3D val): recording under ${paths.goat_core}, real queries under scene.queries_dir.
+name: Tee
+kind: goat_core
+full_id: 00800-TEEsavR23oF
+sequence: "0"
+queries_dir: ${paths.shared}/goat-core/queries
+frame_stride: 1
+max_frames: 0
+camera:
+  width: 640
+  height: 480
+  fx: 388.19
+  fy: 388.19
+  cx: 319.5
+  cy: 239.5
+  height_m: 0.88
+  resolution_scale: 0.25

@@ -1,0 +1,98 @@
+"""Failure breakdown of LagMemo misses (as in the paper's analysis).
+
+For each scorable goal LagMemo missed:
+
+* ``not_in_memory``: no codebook entry's Gaussians overlap the ground-truth
+  instance (fewer than ``min_gaussians`` Gaussian means of any entry inside
+  the instance box grown by ``box_margin_m``; without boxes, e.g.
+  GOAT-Core, a cube of half-size ``point_radius_m`` around each position);
+* ``ranked_too_low``: some entry overlaps the instance, but the best of them
+  ranks below ``top_k`` by cosine with the goal embedding;
+* ``mislocated``: an overlapping entry ranks within ``top_k`` but the
+  predicted location (its Gaussians' mean) is still beyond the success radius
+  (an entry that mixes several objects, or whose location is off).
+
+Ranks are over all codebook rows (1 = most similar to the goal).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+REASONS = ("not_in_memory", "ranked_too_low", "mislocated")
+
+
+def goal_boxes(goal, instances: pd.DataFrame | None, margin_m: float, point_radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """World boxes (min [B, 3], max [B, 3]) of a goal's ground-truth instances."""
+    lo, hi = [], []
+    ids = list(goal.get("instance_ids", []) or [])
+    if instances is not None and len(ids) and "box_min" in instances:
+        sel = instances[instances["instance_id"].isin(ids)]
+        for _, r in sel.iterrows():
+            lo.append(np.asarray(r["box_min"], np.float64) - margin_m)
+            hi.append(np.asarray(r["box_max"], np.float64) + margin_m)
+    if not lo:
+        for p in goal["positions"]:
+            p = np.asarray(p, np.float64)
+            lo.append(p - point_radius_m)
+            hi.append(p + point_radius_m)
+    return np.asarray(lo).reshape(-1, 3), np.asarray(hi).reshape(-1, 3)
+
+
+def entries_in_boxes(means: np.ndarray, entry: np.ndarray, box_min: np.ndarray, box_max: np.ndarray,
+                     min_gaussians: int) -> np.ndarray:
+    """Entry ids with at least ``min_gaussians`` Gaussian means [N, 3] inside any box (entry [N], -1 = none)."""
+    inside = np.zeros(len(means), dtype=bool)
+    for lo, hi in zip(box_min, box_max):
+        inside |= np.all((means >= lo) & (means <= hi), axis=1)
+    e = entry[inside & (entry >= 0)].astype(np.int64)
+    if len(e) == 0:
+        return np.zeros(0, np.int64)
+    counts = np.bincount(e)
+    return np.flatnonzero(counts >= min_gaussians)
+
+
+def entry_ranks(embedding: np.ndarray, entry_ids: np.ndarray, entry_features: np.ndarray) -> np.ndarray:
+    """1-based rank of every codebook row by cosine with ``embedding`` [D]; returns ranks of ``entry_ids``.
+
+    ``entry_features`` [E, D] is indexed by position; ``entry_ids`` are positions.
+    """
+    f = entry_features / np.maximum(np.linalg.norm(entry_features, axis=1, keepdims=True), 1e-12)
+    e = embedding / max(np.linalg.norm(embedding), 1e-12)
+    s = f @ e                                                         # [E]
+    order = np.argsort(-s, kind="stable")
+    rank = np.empty(len(s), dtype=np.int64)
+    rank[order] = np.arange(1, len(s) + 1)
+    return rank[entry_ids]
+
+
+def failure_breakdown(misses: pd.DataFrame, goals: pd.DataFrame, instances: pd.DataFrame | None,
+                      means: np.ndarray, entry: np.ndarray, codebook_entry: np.ndarray, codebook_feature: np.ndarray,
+                      embeddings: dict, cfg, top_k: int = 5) -> pd.DataFrame:
+    """Classify each missed goal (rows of ``misses``: method, goal_id, modality, best_distance_m).
+
+    ``means`` [N, 3] Gaussian means and ``entry`` [N] their codebook entry; ``codebook_entry`` [E] entry id of
+    each codebook row and ``codebook_feature`` [E, D] its language feature; ``embeddings`` goal_id -> [D].
+    """
+    pos_of = {int(e): i for i, e in enumerate(codebook_entry)}
+    gidx = goals.set_index("goal_id")
+    rows = []
+    for _, m in misses.iterrows():
+        goal = gidx.loc[m["goal_id"]]
+        lo, hi = goal_boxes(goal, instances, cfg.box_margin_m, cfg.point_radius_m)
+        ents = [e for e in entries_in_boxes(means, entry, lo, hi, cfg.min_gaussians) if int(e) in pos_of]
+        best_rank = -1
+        if not ents:
+            reason = "not_in_memory"
+        else:
+            emb = embeddings[m["goal_id"]]
+            ranks = entry_ranks(np.asarray(emb, np.float64), np.array([pos_of[int(e)] for e in ents]),
+                                np.asarray(codebook_feature, np.float64))
+            best_rank = int(ranks.min())
+            reason = "ranked_too_low" if best_rank > top_k else "mislocated"
+        rows.append({"method": m["method"], "goal_id": m["goal_id"], "modality": m["modality"], "reason": reason,
+                     "n_overlapping_entries": len(ents), "best_entry_rank": best_rank,
+                     "best_distance_m": float(m["best_distance_m"])})
+    return pd.DataFrame(rows, columns=["method", "goal_id", "modality", "reason", "n_overlapping_entries",
+                                       "best_entry_rank", "best_distance_m"])

@@ -1,0 +1,150 @@
+"""Goal look-up in the language memory: embedding -> top-k world locations.
+
+Public API (used by the ``localize`` stage)::
+
+    index = MemoryIndex.from_artifact(memory_artifact)
+    xyz, scores = index.query(embedding, top_k=5)   # [k, 3] float32 world, [k] float32
+
+``from_artifact`` picks the index type from the artifact's ``quantizer`` attr:
+
+* ``codebook`` (LagMemo): cosine similarity of the goal embedding with every kept
+  entry's language feature; entries ranked by it; location = the entry's stored
+  centroid (mean of its Gaussians with opacity >= ``query.min_opacity``).
+* ``autoencoder`` (ablation): per-Gaussian similarity of the decoded latent; the
+  highest-scoring Gaussians are clustered on the ground plane and the clusters ranked.
+
+Distinct locations (a rule beyond the paper, ``query.nms_radius`` > 0): walking
+down the ranking, a candidate whose location lies within ``nms_radius`` metres
+(ground plane x, z) of an already chosen one is skipped, so one object split
+across several entries cannot take all k slots; skipped candidates fill the
+remaining slots only if fewer than k distinct ones exist. ``nms_radius = 0`` is
+the paper's plain top-k.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from pipeline.errors import UserError
+
+GROUND = (0, 2)   # world x, z: the ground plane (y is up)
+
+
+def distinct_top_k(order: np.ndarray, locations: np.ndarray, k: int, radius: float) -> np.ndarray:
+    """Greedy selection of k indices from ``order`` (best first) with ground-plane spacing > radius."""
+    if radius <= 0 or len(order) <= 1:
+        return order[:k]
+    chosen: list[int] = []
+    skipped: list[int] = []
+    g = locations[:, GROUND]
+    for i in order:
+        if len(chosen) == k:
+            break
+        if chosen and np.min(np.linalg.norm(g[chosen] - g[i], axis=1)) <= radius:
+            skipped.append(int(i))
+            continue
+        chosen.append(int(i))
+    if len(chosen) < k:
+        chosen += skipped[: k - len(chosen)]
+    return np.asarray(chosen, dtype=np.int64)
+
+
+def _as_query(embedding, dim: int) -> np.ndarray:
+    q = np.asarray(embedding, dtype=np.float32).reshape(-1)
+    if q.shape[0] != dim:
+        raise UserError(f"memory query: embedding has {q.shape[0]} dims but the memory's language features have {dim}; "
+                        "use the same perception encoder for the memory and the goals")
+    n = float(np.linalg.norm(q))
+    if not np.isfinite(n) or n == 0:
+        raise UserError("memory query: the goal embedding is zero or not finite; check the goal's encoder input")
+    return q / n
+
+
+class MemoryIndex:
+    """LagMemo codebook index: one language feature and one location per kept entry."""
+
+    quantizer = "codebook"
+
+    def __init__(self, features: np.ndarray, locations: np.ndarray, nms_radius: float = 0.0,
+                 entries: np.ndarray | None = None):
+        self.features = np.ascontiguousarray(features, dtype=np.float32)     # [E, D], rows L2-normalised
+        self.locations = np.ascontiguousarray(locations, dtype=np.float32)   # [E, 3] world
+        self.entries = np.arange(len(self.features)) if entries is None else np.asarray(entries)
+        self.nms_radius = float(nms_radius)
+        if len(self.features) == 0:
+            raise UserError("memory index is empty: no codebook entry was matched in >= min_occupancy views; "
+                            "lower memory.association.min_occupancy or memory.association.threshold")
+
+    @property
+    def dim(self) -> int:
+        return int(self.features.shape[1])
+
+    @staticmethod
+    def from_artifact(art) -> "MemoryIndex":
+        """Open the index of a ``memory`` artifact (either quantizer)."""
+        quantizer = art.attrs.get("quantizer", "codebook")
+        qcfg = art.attrs.get("query", {})
+        if quantizer == "autoencoder":
+            from pipeline.memory.autoencoder import AutoencoderIndex
+            return AutoencoderIndex.from_artifact(art)
+        if quantizer != "codebook":
+            raise UserError(f"memory artifact {art.path} has unknown quantizer {quantizer!r}; rerun the memory stage")
+        cb = art.arrow("codebook")
+        keep = np.asarray(cb.column("keep").to_numpy(zero_copy_only=False), dtype=bool) if "keep" in cb.column_names \
+            else np.ones(cb.num_rows, dtype=bool)
+        feats = np.asarray(cb.column("feature").combine_chunks().flatten().to_numpy(zero_copy_only=False), dtype=np.float32)
+        feats = feats.reshape(cb.num_rows, -1)
+        cent = np.asarray(cb.column("centroid").combine_chunks().flatten().to_numpy(zero_copy_only=False), dtype=np.float32)
+        cent = cent.reshape(cb.num_rows, 3)
+        entries = np.asarray(cb.column("entry").to_numpy(zero_copy_only=False))
+        norms = np.linalg.norm(feats, axis=1, keepdims=True)
+        keep &= norms[:, 0] > 0
+        feats = feats / np.maximum(norms, 1e-12)
+        return MemoryIndex(feats[keep], cent[keep], float(qcfg.get("nms_radius", 0.0)), entries[keep])
+
+    def scores(self, embedding) -> np.ndarray:
+        """Cosine similarity [E] of the goal embedding with every entry."""
+        return self.features @ _as_query(embedding, self.dim)
+
+    def query(self, embedding, top_k: int = 5) -> tuple[np.ndarray, np.ndarray]:
+        """Top-k locations [k, 3] float32 (world) and scores [k] float32 for a goal embedding [D]."""
+        s = self.scores(embedding)
+        order = np.argsort(-s, kind="stable")
+        pick = distinct_top_k(order, self.locations, top_k, self.nms_radius)
+        return self.locations[pick].copy(), s[pick].astype(np.float32)
+
+
+def entry_locations(entry: torch.Tensor, means: torch.Tensor, opacity: torch.Tensor, n_entries: int,
+                    min_opacity: float = 0.1, rule: str = "mean", cell_m: float = 0.5) -> np.ndarray:
+    """Location [E, 3] of every entry from its Gaussians (entry [N], means [N, 3] world, opacity [N]).
+
+    ``mean`` (paper): mean position of the entry's Gaussians with opacity >= min_opacity (all of
+    them if none passes). ``mode``: the ground-plane cell of side ``cell_m`` holding most of those
+    Gaussians, then the mean of the Gaussians in it and its 8 neighbours, so an entry made of two
+    separate pieces is located on its larger piece rather than between them. NaN where empty.
+    """
+    if rule not in ("mean", "mode"):
+        raise UserError(f"memory.query.location must be mean or mode, got {rule!r}")
+    e = entry.numpy()
+    m = means.numpy().astype(np.float64)
+    strong = opacity.numpy() >= min_opacity
+    out = np.full((n_entries, 3), np.nan, dtype=np.float64)
+    ok = e >= 0
+    order = np.argsort(e[ok], kind="stable")
+    idx_all = np.nonzero(ok)[0][order]
+    bounds = np.searchsorted(e[idx_all], np.arange(n_entries + 1))
+    for k in range(n_entries):
+        idx = idx_all[bounds[k]: bounds[k + 1]]
+        if len(idx) == 0:
+            continue
+        s = idx[strong[idx]]
+        pts = m[s] if len(s) else m[idx]
+        if rule == "mode" and len(pts) > 1:
+            cell = np.floor(pts[:, GROUND] / cell_m).astype(np.int64)
+            uniq, inv, cnt = np.unique(cell, axis=0, return_inverse=True, return_counts=True)
+            best = uniq[np.argmax(cnt)]
+            near = np.all(np.abs(cell - best) <= 1, axis=1)
+            pts = pts[near]
+        out[k] = pts.mean(0)
+    return out.astype(np.float32)

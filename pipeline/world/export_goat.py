@@ -1,0 +1,75 @@
+"""Export a scene's ``explore`` + ``goals`` artifacts as a GOAT-Core recording and query folder.
+
+Usage (Hydra-style overrides select the scene; runs / reuses the two stages)::
+
+    .venv/bin/python -m pipeline.world.export_goat out=/tmp/goat scene=tiny [other overrides]
+
+writes ``<out>/<scene id>/<seq>/{rgb,depth,local_pos.txt}`` and
+``<out>/queries/<scene hash>/<episode>/<NN><category>/...`` where the scene id is
+``scene.full_id`` or ``00000-<name>s<seed>`` for procedural scenes, and prints the overrides
+that read the export back as a GOAT-Core scene.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.camera import Intrinsics
+from pipeline.world.goat_core import scene_hash, write_queries, write_recording
+from pipeline.world.tables import c2w_from_trajectory
+
+
+def export_scene_id(scene) -> str:
+    return str(scene.full_id) if scene.full_id else f"00000-{scene.name}s{int(scene.seed)}"
+
+
+def export_artifacts(explore, goals, out: str | Path, scene_id: str, sequence: str = "0") -> dict:
+    """Write the GOAT-Core layout from an explore and a goals :class:`pipeline.store.Artifact`."""
+    out = Path(out)
+    fr = explore.zarr("frames")
+    rgb, depth = np.asarray(fr["rgb"]), np.asarray(fr["depth"]).astype(np.float32)
+    c2w = c2w_from_trajectory(explore.arrow("trajectory"))
+    rec = write_recording(out / scene_id / sequence, rgb, depth, c2w)
+    rows = goals.arrow("goals").to_pylist()
+    gi = goals.zarr("goal_images")
+    images = np.asarray(gi["rgb"]) if "rgb" in gi and gi["rgb"].shape[0] else None
+    q = write_queries(out / "queries" / scene_hash(scene_id), rows, images)
+    return {"recording": rec, "queries": q, "intrinsics": Intrinsics.from_dict(explore.attrs["intrinsics"])}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from pipeline.errors import UserError
+    from pipeline.runner import compose, run_target
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    outs = [a for a in argv if a.startswith("out=")]
+    if not outs:
+        print("usage: python -m pipeline.world.export_goat out=DIR [scene=tiny] [hydra overrides]", file=sys.stderr)
+        return 2
+    out = Path(outs[-1].split("=", 1)[1]).expanduser().resolve()
+    overrides = [a for a in argv if not a.startswith("out=")]
+    try:
+        cfg = compose(overrides)
+        arts = run_target(cfg, "explore")
+        arts.update(run_target(cfg, "goals"))
+        sid = export_scene_id(cfg.scene)
+        res = export_artifacts(arts["explore"], arts["goals"], out, sid)
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    intr = res["intrinsics"]
+    print(f"wrote recording {res['recording']}\nwrote queries   {res['queries']}")
+    print("read it back with:\n  .venv/bin/python -m pipeline stage=goals scene=5cd "
+          f"scene.name={cfg.scene.name}_goat scene.full_id={sid} paths.goat_core={out} "
+          f"scene.queries_dir={out / 'queries'} scene.camera.width={intr.width} scene.camera.height={intr.height} "
+          f"scene.camera.fx={intr.fx} scene.camera.fy={intr.fy} scene.camera.cx={intr.cx} scene.camera.cy={intr.cy} "
+          f"scene.camera.resolution_scale=1.0 scene.goals.camera.width={intr.width} "
+          f"scene.goals.camera.height={intr.height} scene.goals.camera.resolution_scale=1.0")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

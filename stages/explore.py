@@ -1,0 +1,49 @@
+"""Stage `explore`: frames, trajectory and maps of one exploration of the scene.
+
+Procedural scenes (``scene.kind=procedural``): generate the house from ``scene.seed``, run
+frontier exploration and render every step. GOAT-Core scenes (``scene.kind=goat_core``): read
+the recording under ``paths.goat_core``. Writes ``frames.zarr``, ``trajectory.parquet``,
+``instances.parquet`` (procedural), ``map.zarr``, ``topdown.png`` and attrs (intrinsics,
+depth_range, source, floor_y); see docs/architecture.md and docs/world.md.
+"""
+
+from __future__ import annotations
+
+from pipeline.config import resolve_path
+from pipeline.errors import UserError
+from pipeline.runner import StageContext, StageSpec
+from pipeline.world.explore import explore_house, explore_outputs, recording_outputs
+from pipeline.world.goat_core import read_recording, recording_dir
+from pipeline.world.house import generate_house
+from pipeline.world.render import camera_intrinsics
+from pipeline.world.topdown import write_png
+
+SPEC = StageSpec(name="explore", version=1, inputs=(), config=("scene", "explore"))
+
+
+def run(ctx: StageContext) -> dict:
+    scene, ex = ctx.cfg.scene, ctx.cfg.explore
+    if scene.kind == "procedural":
+        house = generate_house(scene)
+        res = explore_house(house, scene, ex, progress=ctx.progress)
+        out = explore_outputs(house, res, scene)
+    elif scene.kind == "goat_core":
+        if not scene.full_id:
+            raise UserError(f"scene {scene.name}: scene.full_id is empty; set it to the HM3D id, e.g. 00853-5cdEh9F2hJL")
+        folder = recording_dir(resolve_path(ctx.cfg.paths.goat_core), scene.full_id, scene.sequence)
+        cam = scene.camera
+        rec = read_recording(folder, camera_intrinsics(cam, scaled=False), cam.resolution_scale, scene.frame_stride,
+                             scene.max_frames, (cam.depth_min, cam.depth_max), progress=ctx.progress)
+        out = recording_outputs(rec, scene, ex)
+    else:
+        raise UserError(f"scene.kind={scene.kind!r} is not known; use 'procedural' or 'goat_core'")
+
+    ctx.out.write_arrays("frames", out["frames"])
+    ctx.out.write_table("trajectory", out["trajectory"])
+    if out.get("instances") is not None:
+        ctx.out.write_table("instances", out["instances"])
+    ctx.out.write_arrays("map", out["map"], attrs=out["map_attrs"])
+    write_png(ctx.out.file("topdown.png"), out["topdown"])
+    ctx.out.attrs.update(out["attrs"])
+    a = out["attrs"]
+    return {k: a[k] for k in ("n_frames", "coverage", "collisions", "floor_area_m2", "n_instances") if k in a}

@@ -1,0 +1,56 @@
+"""Stage `localize`: encode every goal and query LagMemo's memory and the VLMaps grid (top-k each)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+
+from pipeline.baselines.vlmaps import VLMapIndex
+from pipeline.errors import UserError
+from pipeline.eval.localize import encode_goals, lagmemo_method_name, query_methods
+from pipeline.runner import StageContext, StageSpec
+
+SPEC = StageSpec(name="localize", version=1, inputs=("memory", "vlmaps", "goals", "explore"),
+                 config=("localize", "perception"))
+
+
+def _instances(explore):
+    return explore.table("instances") if (explore.path / "instances.parquet").exists() else None
+
+
+def run(ctx: StageContext) -> dict:
+    from pipeline.memory.query import MemoryIndex
+    from pipeline.perception import build_encoder
+
+    cfg = ctx.cfg.localize
+    memory, vlmaps, goals_art, explore = (ctx.inputs[n] for n in ("memory", "vlmaps", "goals", "explore"))
+    indexes = {}
+    for m in cfg.methods:
+        if m == "lagmemo":
+            indexes[lagmemo_method_name(memory.attrs)] = MemoryIndex.from_artifact(memory)
+        elif m == "vlmaps":
+            indexes["vlmaps"] = VLMapIndex.from_artifact(vlmaps)
+        else:
+            raise UserError(f"localize.methods: unknown method {m!r}; choose from lagmemo, vlmaps")
+    goals = goals_art.table("goals")
+    gimg = goals_art.zarr("goal_images") if (goals_art.path / "goal_images.zarr").exists() else None
+    encoder = build_encoder(ctx.cfg.perception, instances=_instances(explore))
+    enc = encode_goals(goals, gimg, encoder, str(cfg.object_template), progress=ctx.progress)
+    pred, queries = query_methods(indexes, enc, int(cfg.top_k), progress=ctx.progress)
+    ctx.out.write_table("predictions", pred)
+    ctx.out.write_table("queries", queries)
+    d = enc.embedding.shape[1]
+    ctx.out.write_table("goal_embeddings", pa.table({
+        "goal_id": pa.array(enc.goal_ids, pa.string()),
+        "embedding": pa.FixedSizeListArray.from_arrays(pa.array(enc.embedding.reshape(-1), pa.float32()), d),
+    }))
+    lookup = {m: round(float(queries.loc[queries["method"] == m, "lookup_ms"].mean()), 3) if len(queries) else None
+              for m in indexes}
+    ctx.out.attrs.update({
+        "methods": list(indexes), "n_goals": len(enc.goal_ids), "n_skipped": enc.skipped, "top_k": int(cfg.top_k),
+        "encoder": getattr(encoder, "name", type(encoder).__name__),
+        "mean_encode_ms": round(float(np.mean(enc.encode_ms)), 3) if len(enc.encode_ms) else None,
+        "mean_lookup_ms": lookup,
+    })
+    return {"n_goals": len(enc.goal_ids), "n_skipped": enc.skipped, "mean_lookup_ms": lookup}

@@ -1,0 +1,25 @@
+"""Stage `memory`: the LagMemo language memory (instance features, two-level codebook, 2D-3D association).
+
+All the method lives in :mod:`pipeline.memory`; this module reads the upstream artifacts,
+calls :func:`pipeline.memory.build.build_memory` and writes ``features.zarr``,
+``codebook.parquet``, ``memory.ply`` (and ``decoder.zarr`` for the autoencoder ablation).
+"""
+
+from __future__ import annotations
+
+from pipeline.memory.build import build_memory, validate_config, write_memory
+from pipeline.memory.data import load_inputs
+from pipeline.runner import StageContext, StageSpec
+
+SPEC = StageSpec(name="memory", version=1, inputs=("reconstruct", "perceive", "explore"), config=("memory",))
+
+
+def run(ctx: StageContext) -> dict:
+    cfg = ctx.cfg.memory
+    validate_config(cfg)
+    inputs = load_inputs(ctx.inputs["reconstruct"], ctx.inputs["perceive"], ctx.inputs["explore"], cfg.views)
+    build = build_memory(inputs, cfg, progress=ctx.progress)
+    write_memory(ctx.out, build, inputs.gaussians.means.numpy())
+    ctx.out.attrs["keyframes"] = bool(ctx.inputs["reconstruct"].attrs.get("keyframes", True))
+    ctx.out.attrs["perception"] = {k: ctx.inputs["perceive"].attrs.get(k) for k in ("encoder", "segmenter", "dim")}
+    return build.summary

@@ -1,0 +1,59 @@
+"""The command line on the real stage graph: one-line errors, status, caching through the CLI."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def cli(*args, root, timeout=300):
+    env = {**os.environ, "LAGMEMO_ARTIFACTS": str(root), "PYTHONPATH": str(REPO)}
+    return subprocess.run([sys.executable, "-m", "pipeline", *args, "runtime.progress=false"], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_unknown_stage_is_one_line_error(tmp_path):
+    r = cli("stage=nosuch", "scene=tiny", root=tmp_path)
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "unknown stage 'nosuch'" in r.stderr
+    assert "Traceback" not in r.stderr
+    assert not any(tmp_path.iterdir()) or not (tmp_path / "tiny").exists()
+
+
+def test_override_typo_is_an_error(tmp_path):
+    r = cli("stage=explore", "scene=tiny", "memory.codebok.k1=3", root=tmp_path)
+    assert r.returncode != 0 and "memory.codebok" in r.stderr
+    assert not (tmp_path / "tiny").exists()
+
+
+def test_unknown_scene_is_an_error(tmp_path):
+    r = cli("stage=explore", "scene=nosuch", root=tmp_path)
+    assert r.returncode != 0 and "scene/nosuch" in r.stderr
+
+
+def test_missing_goat_core_data_names_the_path(tmp_path):
+    missing = tmp_path / "no-goat-data"
+    r = cli("stage=explore", "scene=5cd", f"paths.goat_core={missing}", root=tmp_path)
+    assert r.returncode == 2, r.stderr
+    line = r.stderr.strip().splitlines()[-1]
+    assert str(missing) in line and "Traceback" not in r.stderr
+    assert not list((tmp_path / "5cd").rglob("manifest.json")) if (tmp_path / "5cd").exists() else True
+
+
+def test_status_then_run_then_cached(tmp_path):
+    r = cli("status", "scene=tiny", "stage=explore", root=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "explore" in r.stdout and "False" in r.stdout
+    r = cli("stage=goals", "scene=tiny", root=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "[goals] computing" in r.stderr + r.stdout
+    r = cli("stage=goals", "scene=tiny", "runtime.device=cpu", "runtime.workers=1", root=tmp_path)
+    assert r.returncode == 0 and "[goals] cached" in r.stderr + r.stdout
+    r = cli("status", "scene=tiny", "stage=goals", root=tmp_path)
+    assert "True" in r.stdout

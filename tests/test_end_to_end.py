@@ -1,0 +1,73 @@
+"""Tiny end-to-end run: `scene=tiny` with every group's fast profile through `score`, in a temporary root.
+
+Budget: under 3 minutes on 2 cores (override the ceiling with LAGMEMO_E2E_LIMIT_S on a loaded machine).
+"""
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.runner import compose, run_target
+
+ROOT = Path(__file__).resolve().parents[1]
+LIMIT_S = float(os.environ.get("LAGMEMO_E2E_LIMIT_S", "180"))
+
+
+def fast_overrides() -> list[str]:
+    groups = sorted(p.parent.name for p in (ROOT / "conf").glob("*/fast.yaml") if p.parent.name not in ("scene", "hydra"))
+    return ["scene=tiny"] + [f"{g}=fast" for g in groups]
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("artifacts")
+    cfg = compose(fast_overrides() + [f"paths.artifacts={root}", "runtime.progress=false"])
+    t0 = time.perf_counter()
+    arts = run_target(cfg, "score", report=lambda s: None)
+    return arts, time.perf_counter() - t0, root
+
+
+def test_runs_every_stage_within_budget(run):
+    arts, elapsed, root = run
+    assert set(arts) == {"explore", "goals", "perceive", "reconstruct", "memory", "vlmaps", "localize", "score"}
+    assert all(Path(a.path).is_relative_to(root) for a in arts.values())
+    assert elapsed < LIMIT_S, f"tiny end-to-end took {elapsed:.0f}s (budget {LIMIT_S:.0f}s)"
+
+
+def test_report_structure(run):
+    arts, _, _ = run
+    sc = arts["score"]
+    scores = sc.table("scores")
+    assert list(scores.columns)[:5] == ["method", "modality", "n", "success", "mean_best_distance_m"]
+    methods = set(scores["method"])
+    assert "vlmaps" in methods and any(m.startswith("lagmemo") for m in methods)
+    for m in methods:
+        sub = scores[scores["method"] == m].set_index("modality")
+        assert set(sub.index) == {"object", "text", "image", "average"}
+        assert sub.loc["average", "n"] == sub.loc[["object", "text", "image"], "n"].sum() > 0
+        assert sub["success"].dropna().between(0, 1).all()
+    md = sc.file("report.md").read_text()
+    for heading in ("# Goal localisation", "## Top-5 success rate (%)", "## Mean distance", "## Failure breakdown"):
+        assert heading in md
+    assert md.count("| lagmemo") >= 2 and "| vlmaps |" in md
+    for png in ("topdown_predictions.png", "success_bars.png"):
+        assert sc.file(png).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_predictions_land_in_the_house(run):
+    arts, _, _ = run
+    pred = arts["localize"].table("predictions")
+    assert len(pred) > 0 and pred["rank"].between(1, 5).all()
+    xyz = pred[["x", "y", "z"]].to_numpy()
+    assert np.isfinite(xyz).all()
+    m = arts["explore"].zarr("map")
+    cell = float(m.attrs["cell_m"])
+    ox, oz = m.attrs["origin_xz"]
+    house = np.asarray(m["navigable"][:], bool) | np.asarray(m["occupied"][:], bool)
+    iz, ix = np.nonzero(house)
+    x0, x1 = ox + ix.min() * cell - 0.5, ox + ix.max() * cell + 0.5
+    z0, z1 = oz + iz.min() * cell - 0.5, oz + iz.max() * cell + 0.5
+    assert ((xyz[:, 0] >= x0) & (xyz[:, 0] <= x1) & (xyz[:, 2] >= z0) & (xyz[:, 2] <= z1)).all()

@@ -1,0 +1,88 @@
+"""Procedural goal sets: GOAT-Core rules, ground truth, goal images, determinism."""
+
+import numpy as np
+import pytest
+
+from pipeline.camera import project
+from pipeline.world import catalogue as cat
+from pipeline.world.goals import generate_goals
+from pipeline.world.house import generate_house
+from pipeline.world.render import camera_intrinsics
+from pipeline.world.tables import goals_table
+
+from .conftest import tiny_scene
+
+
+@pytest.fixture(scope="module")
+def tiny_goals():
+    sc = tiny_scene()
+    house = generate_house(sc)
+    rows, imgs = generate_goals(house, sc, progress=False)
+    return sc, house, rows, imgs
+
+
+def test_three_episodes_of_twenty_balanced_modalities(tiny_goals):
+    sc, house, rows, imgs = tiny_goals
+    assert len(rows) == 60
+    assert sorted({r["episode"] for r in rows}) == [0, 1, 2]
+    assert all(sorted(r["subtask"] for r in rows if r["episode"] == e) == list(range(20)) for e in range(3))
+    counts = {m: sum(r["modality"] == m for r in rows) for m in ("object", "text", "image")}
+    assert counts == {"object": 20, "text": 20, "image": 20}
+    assert len({r["goal_id"] for r in rows}) == 60
+    t = goals_table(rows)
+    assert t.schema.field("positions").type.value_type.list_size == 3
+
+
+def test_ground_truth_matches_instances(tiny_goals):
+    sc, house, rows, imgs = tiny_goals
+    inst = {i.instance_id: i for i in house.instances}
+    for r in rows:
+        assert r["instance_ids"], r
+        for iid, p in zip(r["instance_ids"], r["positions"]):
+            np.testing.assert_allclose(p, inst[iid].center)
+            assert inst[iid].category == r["category"] and not inst[iid].is_structure
+        if r["modality"] == "object":
+            # every instance of the category, queried by the split's word
+            all_ids = sorted(i.instance_id for i in house.instances if i.category == r["category"])
+            assert sorted(r["instance_ids"]) == [i for i in all_ids if i in r["instance_ids"]]
+            assert len(r["query"].split()) <= 3 and r["query"] == cat.query_name(r["category"])
+        if r["modality"] == "text":
+            assert len(r["query"].split()) > 3
+            i0 = inst[r["instance_ids"][0]]
+            assert i0.colour in r["query"] and i0.room in r["query"]
+        assert r["split"] == cat.split_of(r["category"])
+
+
+def test_goal_images_show_the_target_from_1_to_2_5_m(tiny_goals):
+    sc, house, rows, imgs = tiny_goals
+    intr = camera_intrinsics(sc.goals.camera)
+    img_rows = [r for r in rows if r["modality"] == "image"]
+    assert imgs["rgb"].shape == (len(img_rows), intr.height, intr.width, 3)
+    assert imgs["instance"].shape[0] == imgs["depth"].shape[0] == imgs["c2w"].shape[0] == len(img_rows)
+    inst = {i.instance_id: i for i in house.instances}
+    for r in img_rows:
+        k = r["image_index"]
+        iid = r["instance_ids"][0]
+        frac = (imgs["instance"][k] == iid).mean()
+        assert frac >= sc.goals.image_min_pixels_frac
+        c2w = imgs["c2w"][k]
+        c = inst[iid].center
+        d = np.hypot(c2w[0, 3] - c[0], c2w[2, 3] - c[2])
+        assert sc.goals.image_dist_min_m - 1e-6 <= d <= sc.goals.image_dist_max_m + 1e-6
+        np.testing.assert_allclose(c2w[1, 3], sc.goals.camera.height_m)
+        uv, z = project(c[None], intr, c2w)                   # the camera looks at the centre
+        np.testing.assert_allclose(uv[0], [intr.cx, intr.cy], atol=1e-6)
+
+
+def test_same_seed_same_goals():
+    sc = tiny_scene()
+    sc.goals.n_episodes = 1
+    r1, i1 = generate_goals(generate_house(sc), sc, progress=False)
+    r2, i2 = generate_goals(generate_house(sc), sc, progress=False)
+    assert r1 == r2
+    np.testing.assert_array_equal(i1["rgb"], i2["rgb"])
+    sc3 = tiny_scene()
+    sc3.goals.n_episodes = 1
+    sc3.goals.seed_offset = 7
+    r3, _ = generate_goals(generate_house(sc3), sc3, progress=False)
+    assert [r["query"] for r in r3] != [r["query"] for r in r1]
