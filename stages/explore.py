@@ -18,7 +18,7 @@ from pipeline.world.house import generate_house
 from pipeline.world.render import camera_intrinsics
 from pipeline.world.topdown import write_png
 
-SPEC = StageSpec(name="explore", version=1, inputs=(), config=("scene", "explore"))
+SPEC = StageSpec(name="explore", version=2, inputs=(), config=("scene", "explore"))
 
 
 def run(ctx: StageContext) -> dict:

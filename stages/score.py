@@ -7,7 +7,7 @@ import numpy as np
 from pipeline.baselines.vlmaps.io import fixed_list_to_numpy, trajectory_c2w
 from pipeline.eval.failures import failure_breakdown
 from pipeline.eval.metrics import aggregate_scores, per_goal_scores
-from pipeline.eval.plots import pick_goals, success_bars, topdown_predictions
+from pipeline.eval.plots import house_image, pick_goals, success_bars, topdown_predictions
 from pipeline.eval.report import build_report
 from pipeline.runner import StageContext, StageSpec
 
@@ -57,14 +57,14 @@ def run(ctx: StageContext) -> dict:
 
     # figures
     m = explore.zarr("map")
-    house = np.zeros(m["navigable"].shape, np.uint8)
-    house[np.asarray(m["navigable"][:], bool)] = 1
-    house[np.asarray(m["occupied"][:], bool)] = 2
+    occ = m["occupied_sensed"] if "occupied_sensed" in m else m["occupied"]
+    house = house_image(m["seen"][:] if "seen" in m else None, m["navigable"][:], occ[:])
     c2w = trajectory_c2w(explore)
     traj = c2w[np.isfinite(c2w).all(axis=(1, 2))][:, [0, 2], 3]
     pngs = ["topdown_predictions.png", "success_bars.png"]
     topdown_predictions(ctx.out.file(pngs[0]), house, m.attrs["origin_xz"], float(m.attrs["cell_m"]), traj,
-                        pick_goals(goals, int(cfg.plot.goals_per_modality)), pred, dpi=int(cfg.plot.dpi))
+                        pick_goals(goals, int(cfg.plot.goals_per_modality)), pred, dpi=int(cfg.plot.dpi),
+                        rooms=m.attrs.get("rooms"))
     success_bars(ctx.out.file(pngs[1]), scores, dpi=int(cfg.plot.dpi))
 
     meta = {"top_k": int(cfg.top_k), "radius_m": float(cfg.success_radius_m),

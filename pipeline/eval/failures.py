@@ -26,7 +26,8 @@ REASONS = ("not_in_memory", "ranked_too_low", "mislocated")
 def goal_boxes(goal, instances: pd.DataFrame | None, margin_m: float, point_radius_m: float) -> tuple[np.ndarray, np.ndarray]:
     """World boxes (min [B, 3], max [B, 3]) of a goal's ground-truth instances."""
     lo, hi = [], []
-    ids = list(goal.get("instance_ids", []) or [])
+    raw = goal.get("instance_ids", None)
+    ids = [] if raw is None else [int(i) for i in np.asarray(raw).reshape(-1)]
     if instances is not None and len(ids) and "box_min" in instances:
         sel = instances[instances["instance_id"].isin(ids)]
         for _, r in sel.iterrows():

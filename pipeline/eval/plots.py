@@ -27,10 +27,21 @@ def pick_goals(goals: pd.DataFrame, per_modality: int) -> pd.DataFrame:
     return pd.concat([g[g["modality"] == m].head(per_modality) for m in MODALITIES], ignore_index=True)
 
 
+def house_image(seen: np.ndarray | None, navigable: np.ndarray, occupied: np.ndarray) -> np.ndarray:
+    """[Gz, Gx] u8 codes for :func:`topdown_predictions`: 0 unseen, 1 seen, 2 navigable, 3 occupied."""
+    img = np.zeros(navigable.shape, np.uint8)
+    if seen is not None:
+        img[np.asarray(seen, bool)] = 1
+    img[np.asarray(navigable, bool)] = 2
+    img[np.asarray(occupied, bool)] = 3
+    return img
+
+
 def topdown_predictions(path: Path, house: np.ndarray, origin_xz, cell_m: float, trajectory_xz: np.ndarray,
-                        goals: pd.DataFrame, predictions: pd.DataFrame, dpi: int = 110) -> Path:
-    """One panel per modality: house map ([Gz, Gx] 0 free / 1 navigable / 2 occupied), trajectory (x, z),
-    ground truth (stars) and each method's top-5 predictions (one marker per method, one colour per goal)."""
+                        goals: pd.DataFrame, predictions: pd.DataFrame, dpi: int = 110, rooms: list | None = None) -> Path:
+    """One panel per modality: house map (codes of :func:`house_image`), room outlines (``rooms``: dicts with
+    ``rect_xz`` [x0, z0, x1, z1] and ``name``), trajectory (x, z), ground truth (stars) and each method's
+    top-5 predictions (one marker per method, one colour per goal)."""
     plt = _plt()
     gz, gx = house.shape
     extent = (origin_xz[0] - cell_m / 2, origin_xz[0] + (gx - 0.5) * cell_m,
@@ -39,7 +50,11 @@ def topdown_predictions(path: Path, house: np.ndarray, origin_xz, cell_m: float,
     fig, axes = plt.subplots(1, 3, figsize=(15, 5.5))
     colours = plt.get_cmap("tab10")
     for ax, mod in zip(axes, MODALITIES):
-        ax.imshow(house, cmap="Greys", vmin=0, vmax=2.5, extent=extent, interpolation="nearest")
+        ax.imshow(house, cmap="Greys", vmin=0, vmax=4, extent=extent, interpolation="nearest")
+        for r in rooms or []:
+            x0, z0, x1, z1 = r["rect_xz"]
+            ax.add_patch(plt.Rectangle((x0, z0), x1 - x0, z1 - z0, fill=False, ec="tab:brown", lw=1))
+            ax.text(x0 + 0.1, z0 + 0.3, str(r.get("name", "")), fontsize=6, color="tab:brown")
         if len(trajectory_xz):
             ax.plot(trajectory_xz[:, 0], trajectory_xz[:, 1], "-", color="tab:cyan", lw=0.8, alpha=0.7, label="trajectory")
         sub = goals[goals["modality"] == mod]

@@ -104,22 +104,23 @@ class SimVLMConfig:
               + far_noise * max(0, depth - ref_depth_m) + trunc_noise * truncation
 
     (capped at ``max_noise``), normalised. With probability ``confusion_prob`` the
-    dominant instance is seen as a similar category instead (drawn with a softmax
-    over text similarity at temperature ``confusion_temperature``).
+    dominant instance is seen as one of the ``confusion_top_k`` most similar categories
+    instead (drawn with a softmax over text similarity at ``confusion_temperature``).
     Calibration and measured numbers: docs/perception.md.
     """
 
     instance_template: str = "{attributes} {category}"
     instance_jitter: float = 0.45
-    base_noise: float = 0.55
-    small_noise: float = 0.25      # per halving of the area below ref_area_frac
+    base_noise: float = 1.0
+    small_noise: float = 0.8       # per halving of the area below ref_area_frac
     ref_area_frac: float = 0.05    # masks covering at least this fraction of the image get no size noise
     far_noise: float = 0.15        # per metre of mean depth beyond ref_depth_m
     ref_depth_m: float = 2.0
     trunc_noise: float = 0.4       # times the truncation (share of the mask outline on the image border)
-    max_noise: float = 2.5
-    confusion_prob: float = 0.08
+    max_noise: float = 4.0
+    confusion_prob: float = 0.1
     confusion_temperature: float = 0.05
+    confusion_top_k: int = 5            # confusions go to one of the k most text-similar categories
     # image goals (encode_image): instances weighted by a Gaussian centre prior
     image_center_sigma: float = 0.3     # std of the prior, fraction of the image diagonal
     image_structure_weight: float = 0.1  # walls / floor / ceiling count this much

@@ -35,26 +35,58 @@ from pipeline.perception.config import ClassicalSegmenterConfig
 from pipeline.perception.masks import relabel
 
 
+def _one_sided(P: np.ndarray, q: np.ndarray, ok: np.ndarray, axis: int) -> tuple[np.ndarray, np.ndarray]:
+    """Tangent [H, W, 3] along ``axis`` from the forward or backward difference, whichever side is
+    more planar (smaller change of the inverse-depth difference over the next step), so a pixel next
+    to a crease or a depth discontinuity takes its tangent from its own surface. Also its validity."""
+    P = np.moveaxis(P, axis, 1)
+    q = np.moveaxis(q, axis, 1)
+    ok = np.moveaxis(ok, axis, 1)
+    H, W = q.shape
+    inf = np.full((H, 1), np.inf)
+    g = q[:, 1:] - q[:, :-1]                                            # [H, W-1] forward at x
+    gv = ok[:, 1:] & ok[:, :-1]
+    g = np.where(gv, g, np.nan)
+    curv = np.abs(g[:, 1:] - g[:, :-1])                                 # [H, W-2] between edges x, x+1
+    curv = np.where(np.isnan(curv), np.inf, curv)
+    # forward side of pixel x uses edges x, x+1; backward side uses edges x-1, x-2
+    cf = np.concatenate([curv, inf, inf], axis=1)                       # [H, W]
+    cb = np.concatenate([inf, inf, curv], axis=1)
+    fwd_ok = np.concatenate([gv, np.zeros((H, 1), bool)], axis=1)
+    bwd_ok = np.concatenate([np.zeros((H, 1), bool), gv], axis=1)
+    # with a single usable edge on a side, fall back to it
+    cf = np.where(fwd_ok & np.isinf(cf), 1e9, cf)
+    cb = np.where(bwd_ok & np.isinf(cb), 1e9, cb)
+    use_f = fwd_ok & (~bwd_ok | (cf <= cb))
+    D = np.zeros_like(P)
+    D[:, :-1] = P[:, 1:] - P[:, :-1]
+    Db = np.zeros_like(P)
+    Db[:, 1:] = P[:, 1:] - P[:, :-1]
+    T = np.where(use_f[..., None], D, Db)
+    return np.moveaxis(T, 1, axis), np.moveaxis(fwd_ok | bwd_ok, 1, axis)
+
+
 def depth_normals(depth: np.ndarray, fx: float, fy: float, cx: float, cy: float) -> tuple[np.ndarray, np.ndarray]:
-    """Unit normals [H, W, 3] (OpenCV camera frame) from depth [H, W] metres, and their validity [H, W] bool."""
+    """Unit normals [H, W, 3] (OpenCV camera frame) from depth [H, W] metres, and their validity [H, W] bool.
+
+    Tangents are one-sided differences taken on the more planar side (see _one_sided), so
+    normals do not mix two surfaces at creases or depth discontinuities.
+    """
     z = np.asarray(depth, np.float64)
     ok = np.isfinite(z) & (z > 0)
     z = np.where(ok, z, 0.0)
     H, W = z.shape
-    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
-    P = np.stack([(u - cx) / fx * z, (v - cy) / fy * z, z], axis=-1)          # [H, W, 3]
     if H < 2 or W < 2:
         return np.zeros((H, W, 3)), np.zeros((H, W), bool)
-    du = np.gradient(P, axis=1)
-    dv = np.gradient(P, axis=0)
+    u, v = np.meshgrid(np.arange(W, dtype=np.float64), np.arange(H, dtype=np.float64))
+    P = np.stack([(u - cx) / fx * z, (v - cy) / fy * z, z], axis=-1)          # [H, W, 3]
+    q = np.where(ok, 1.0 / np.where(ok, z, 1.0), 0.0)
+    du, oku = _one_sided(P, q, ok, axis=1)
+    dv, okv = _one_sided(P, q, ok, axis=0)
     n = np.cross(du, dv)
     norm = np.linalg.norm(n, axis=-1, keepdims=True)
     n = n / np.maximum(norm, 1e-12)
-    okn = ok.copy()
-    okn[:, 1:] &= ok[:, :-1]; okn[:, :-1] &= ok[:, 1:]
-    okn[1:, :] &= ok[:-1, :]; okn[:-1, :] &= ok[1:, :]
-    okn &= norm[..., 0] > 0
-    return n, okn
+    return n, ok & oku & okv & (norm[..., 0] > 0)
 
 
 def _jumps_along(q: np.ndarray, ok: np.ndarray) -> np.ndarray:
@@ -140,11 +172,6 @@ class ClassicalSegmenter:
                 terms_r.append(jr / c.depth_rel_scale)
                 terms_d.append(jd / c.depth_rel_scale)
                 n, okn = depth_normals(z, *self._intr(H, W))
-                # normals next to a depth discontinuity mix two surfaces: ignore them there
-                jump = np.zeros((H, W), bool)
-                br, bd = jr > c.depth_rel_scale, jd > c.depth_rel_scale
-                jump[:, 1:] |= br; jump[:, :-1] |= br; jump[1:] |= bd; jump[:-1] |= bd
-                okn &= ~jump
                 for terms, a, b, oa, ob in ((terms_r, n[:, 1:], n[:, :-1], okn[:, 1:], okn[:, :-1]),
                                             (terms_d, n[1:], n[:-1], okn[1:], okn[:-1])):
                     dn = 1.0 - np.clip((a * b).sum(-1), -1.0, 1.0)

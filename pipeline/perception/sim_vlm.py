@@ -13,8 +13,8 @@ Model (all vectors unit length, D = 384):
   u_i a fixed Gaussian direction per (seed, instance id) with E|u_i| = 1;
 * mask feature: w_i = pixels of instance i under the mask / mask pixels with an
   instance; mix = normalise(sum_i w_i e_i); with probability ``confusion_prob``
-  the dominant instance's embedding is replaced by the same text with a similar
-  category; feature = normalise(mix + sigma * n), n ~ N(0, I / D), sigma from
+  the dominant instance's embedding is replaced by the same text with one of
+  the ``confusion_top_k`` most similar categories; feature = normalise(mix + sigma * n), n ~ N(0, I / D), sigma from
   the mask's area fraction, mean depth and truncation (see the config);
 * image goal: the same, with the whole image as the mask, instances weighted by
   a Gaussian centre prior and structure (walls, floor, ceiling) down-weighted;
@@ -77,15 +77,21 @@ class SimVLMEncoder:
         cat_emb = self.text.encode_text(self.catalogue)                                 # [C, D]
         sim = cat_emb @ cat_emb.T
         np.fill_diagonal(sim, -np.inf)
-        logits = sim / max(c.confusion_temperature, 1e-6)
+        k = max(1, min(c.confusion_top_k, len(self.catalogue) - 1))
+        top = np.argsort(-sim, axis=1, kind="stable")[:, :k]                                # [C, k]
+        logits = np.take_along_axis(sim, top, 1) / max(c.confusion_temperature, 1e-6)
         logits -= logits.max(1, keepdims=True)
         p = np.exp(logits)
-        self._confusion_p = p / p.sum(1, keepdims=True)                                   # [C, C]
+        self._confusion_top = top
+        self._confusion_p = p / p.sum(1, keepdims=True)                                   # [C, k]
         cat_index = {k: i for i, k in enumerate(self.catalogue)}
         self._cat_of = np.array([cat_index[k] for k in cats], np.int64)
         self._attrs = attrs
         texts = [self._inst_text(a, k) for a, k in zip(attrs, cats)]
         base = self.text.encode_text(texts)                                              # [K, D]
+        if len(self.catalogue) > 1 and c.confusion_prob > 0:     # every confusion text, in one batched call
+            self.text.encode_text([self._inst_text(a, self.catalogue[o]) for a, k in zip(attrs, cats)
+                                   for o in self._confusion_top[self.catalogue.index(k)]])
         jit = np.stack([np.random.default_rng([self.seed & 0xFFFFFFFF, 7919, int(i) & 0xFFFFFFFF])
                         .standard_normal(self.dim) for i in ids]) / np.sqrt(self.dim) if len(ids) else base * 0
         self._emb = _normalise(base + c.instance_jitter * jit).astype(np.float32)        # [K, D]
@@ -123,9 +129,12 @@ class SimVLMEncoder:
         return np.where(found, self._sorted_rows[pos], -1)
 
     def _confused(self, row: int, rng: np.random.Generator) -> np.ndarray:
-        """Embedding of instance ``row`` seen as a similar category (same attributes and jitter)."""
+        """Embedding of instance ``row`` seen as one of the ``confusion_top_k`` most similar categories
+        (softmax over text similarity), with the same attributes and jitter."""
         c = self._cat_of[row]
-        other = int(rng.choice(len(self.catalogue), p=self._confusion_p[c])) if len(self.catalogue) > 1 else c
+        if len(self.catalogue) < 2:
+            return self._emb[row].astype(np.float64)
+        other = int(self._confusion_top[c][rng.choice(self._confusion_top.shape[1], p=self._confusion_p[c])])
         t = self.text.encode_text([self._inst_text(self._attrs[row], self.catalogue[other])])[0]
         return _normalise(t + self.cfg.instance_jitter * self._jit[row])
 

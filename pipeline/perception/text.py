@@ -105,6 +105,7 @@ def _load(path: Path) -> tuple["_MiniLM", object]:
             if sbert.is_file():
                 max_len = int(json.loads(sbert.read_text()).get("max_seq_length", max_len))
             tok.enable_truncation(max_len)
+            tok.no_padding()             # texts are grouped by length instead (see encode_text)
             _MODELS[key] = (model, tok)
         return _MODELS[key]
 

@@ -274,20 +274,23 @@ class Mapper:
         self._current: int | None = None
 
     # --- data ---------------------------------------------------------------------
-    def _frame(self, i: int):
-        """(rgb [H,W,3] f32 0..1, depth [H,W] f32, camera) of frame position ``i`` on the device."""
-        if i not in self._cache:
-            if len(self._cache) > 512:
-                self._cache.clear()
-            rgb = torch.as_tensor(self.frames.rgb[i], device=self.device).float() / 255.0
-            depth = torch.as_tensor(self.frames.depth[i], device=self.device).float()
-            cam = make_camera(self.frames.c2w[i], self.frames.intr, self.device)
-            self._cache[i] = (rgb, depth, cam)
-        return self._cache[i]
+    def _frame(self, i: int, cache: bool = True):
+        """(rgb [H,W,3] f32 0..1, depth [H,W] f32, camera) of frame position ``i`` on the device.
 
-    def render(self, i: int):
+        Mapped frames are kept on the device (they are replayed); others (``cache=False``) are not.
+        """
+        if i in self._cache:
+            return self._cache[i]
+        rgb = torch.as_tensor(self.frames.rgb[i], device=self.device).float() / 255.0
+        depth = torch.as_tensor(self.frames.depth[i], device=self.device).float()
+        cam = make_camera(self.frames.c2w[i], self.frames.intr, self.device)
+        if cache:
+            self._cache[i] = (rgb, depth, cam)
+        return rgb, depth, cam
+
+    def render(self, i: int, cache: bool = True):
         """Render the current map from frame position ``i`` (differentiable)."""
-        _, _, cam = self._frame(i)
+        _, _, cam = self._frame(i, cache)
         g = self.gaussians
         return self.render_fn(g.means, g.rgb, g.radius, g.opacity, cam, backend=self.cfg.backend)
 
@@ -297,10 +300,10 @@ class Mapper:
         return torch.zeros((h, w, 3), device=self.device), z, z
 
     @torch.no_grad()
-    def _render_eval(self, i: int):
+    def _render_eval(self, i: int, cache: bool = True):
         if len(self.gaussians) == 0:
             return self._empty_render()
-        out = self.render(i)
+        out = self.render(i, cache)
         return out.color, out.depth, out.alpha
 
     # --- densification --------------------------------------------------------------
@@ -398,12 +401,17 @@ class Mapper:
             self.psnr_table[j] = float(psnr(color, self._frame(j)[0]))
 
     @torch.no_grad()
-    def frame_metrics(self, i: int) -> tuple[float, float]:
-        """(PSNR dB, depth L1 m over valid observed pixels; NaN if none) of frame position ``i``."""
-        rgb, depth, _ = self._frame(i)
-        color, r_depth, _ = self._render_eval(i)
+    def frame_metrics(self, i: int, cache: bool = True, images: bool = False):
+        """(PSNR dB, depth L1 m over valid observed pixels; NaN if none) of frame position ``i``.
+
+        With ``images=True`` also the rendered (colour [H,W,3], depth [H,W]).
+        """
+        rgb, depth, _ = self._frame(i, cache)
+        color, r_depth, _ = self._render_eval(i, cache)
         valid = depth > 0
         d_l1 = float((r_depth - depth).abs()[valid].mean()) if valid.any() else float("nan")
+        if images:
+            return float(psnr(color, rgb)), d_l1, (color, r_depth)
         return float(psnr(color, rgb)), d_l1
 
     def map_frame(self, i: int) -> FrameResult | None:
@@ -484,11 +492,10 @@ def evaluate(mapper: Mapper, progress: bool = False, n_comparisons: int = 0) -> 
     rows, comps = [], {}
     for i in tqdm(range(n), desc="reconstruct: evaluate", disable=not progress, leave=False):
         t0 = time.perf_counter()
-        p, d_l1 = mapper.frame_metrics(i)
+        p, d_l1, (color, r_depth) = mapper.frame_metrics(i, cache=False, images=True)
         rows.append(dict(frame=int(frames.frame_ids[i]), psnr=p, depth_l1=d_l1, n_gaussians=len(mapper.gaussians),
                          seconds=time.perf_counter() - t0, kind="eval"))
         if i in show:
-            color, r_depth, _ = mapper._render_eval(i)
             ren = (color.clamp(0, 1).cpu().numpy() * 255 + 0.5).astype(np.uint8)
             comps[int(frames.frame_ids[i])] = comparison_image(frames.rgb[i], ren, frames.depth[i], r_depth.cpu().numpy(), depth_max)
     return rows, comps

@@ -91,10 +91,11 @@ class Camera:
 class PixelWeights(NamedTuple):
     """Sparse compositing weights of one render (``render(..., return_weights=True)``).
 
-    One row per (pixel, Gaussian) contribution with non-zero weight, sorted by pixel (raster index
-    ``v * W + u``) and, within a pixel, front to back. ``pixel`` [M] int64, ``gaussian`` [M] int64
-    (index into the ``means`` passed to :func:`render`), ``weight`` [M] (``w_i = T_i alpha_i``,
-    detached). ``sum`` of weights per pixel is the silhouette; any per-Gaussian quantity ``q`` renders
+    One row per (pixel, Gaussian) contribution with non-zero weight: ``pixel`` [M] int64 raster index
+    ``v * W + u``, ``gaussian`` [M] int64 (index into the ``means`` passed to :func:`render`), ``weight``
+    [M] (``w_i = T_i alpha_i``, detached). The contributions of one pixel always appear front to back,
+    but rows need not be grouped by pixel (the torch backend emits them tile-wise; :meth:`sorted`
+    groups them). The weights of a pixel sum to its silhouette; any per-Gaussian quantity ``q`` renders
     as ``scatter_add(pixel, w * q[gaussian])`` (see :func:`splat_labels` and :meth:`topk`).
     """
 
@@ -103,6 +104,11 @@ class PixelWeights(NamedTuple):
     weight: torch.Tensor
     height: int
     width: int
+
+    def sorted(self) -> "PixelWeights":
+        """The same rows grouped by pixel (stable: front to back within a pixel)."""
+        order = torch.argsort(self.pixel, stable=True)
+        return PixelWeights(self.pixel[order], self.gaussian[order], self.weight[order], self.height, self.width)
 
     def topk(self, k: int) -> tuple[torch.Tensor, torch.Tensor]:
         """The ``k`` largest-weight contributions per pixel: (index [H, W, k] int64, -1 = none; weight [H, W, k])."""

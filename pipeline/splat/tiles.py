@@ -10,24 +10,28 @@ Algorithm
    *entries* with ``repeat_interleave``; entries are stably sorted by tile id (so they stay front to
    back inside a tile) and per-tile offsets come from ``bincount``/``cumsum``. Every tile list is
    bounded to its ``max_per_tile`` nearest Gaussians.
-3. Block layout: each tile's list is padded to a multiple of ``block`` rows, giving a regular
-   ``[R, t*t]`` (row = entry, column = pixel of the tile) array cut into ``[R / block, block, t*t]``
-   blocks that each belong to one tile. The Gaussian exponent at a pixel is a quadratic polynomial
-   in the pixel offset from the tile centre, so ``log(o) - m^2 / 2`` for a whole row is one
-   ``[R, 6] @ [6, t*t]`` matmul with the monomial basis ``(1, x, y, x^2, xy, y^2)``.
-4. Transmittance is a segmented prefix sum of ``log(1 - alpha)`` along rows within each tile:
-   a lower-triangular ``[block, block]`` matmul inside blocks plus a float64 carry across a tile's
-   blocks. Channels (colour, depth, features, and a column of ones for the silhouette) are
-   accumulated per tile with one batched matmul ``w^T @ attrs``.
+3. Block layout: each tile's list is padded to a multiple of ``block`` rows, giving blocks
+   ``[block, t*t]`` (row = entry, column = pixel of the tile) that each belong to one tile. The
+   Gaussian exponent at a pixel is a quadratic polynomial in the pixel offset from the tile centre,
+   so ``q = log(o) - m^2 / 2`` for a whole block is one ``[block, 6] @ [6, t*t]`` matmul with the
+   monomial basis ``(1, x, y, x^2, xy, y^2)``; no per-pair gathers, no per-pair sort.
+4. Compositing walks block *ranks* front to back (rank k = the k-th block of every tile, batched):
+   the transmittance is a prefix sum of ``log(1 - alpha)`` (a lower-triangular ``[block, block]``
+   matmul inside the block plus the tile's running log-transmittance), and every channel (colour,
+   depth, features and a column of ones for the silhouette) is accumulated with one batched matmul
+   ``w^T @ attrs``. A tile leaves the loop once all its pixels have terminated (T < 1e-4), so
+   Gaussians hidden behind opaque surfaces cost almost nothing; only live blocks are kept.
 5. Backward (:class:`_Composite`): the 3DGS gradient ``dL/dalpha_i = T_i g_i - S_i / (1 - alpha_i)``
-   with ``g_i = dL/dw_i`` (a batched matmul) and the suffix sum ``S_i = sum_{j>i} w_j g_j``
-   (segmented scan), chained through clamp and exp to the six polynomial coefficients with one
-   matmul; autograd carries those O(entries) coefficients back to means, radius and opacity.
+   with ``g_i = dL/dw_i`` (a batched matmul) and the per-pixel suffix sum ``S_i = sum_{j>i} w_j g_j``
+   (strict upper-triangular matmul plus a running per-tile sum, ranks back to front), chained
+   analytically through the clamp, the exp and the polynomial coefficients to the per-Gaussian
+   (u, v, conic, log opacity); autograd carries those O(N) quantities back to means, radius and opacity.
 
-Cost is O(R t^2) for the block layout (no per-pair gathers, no per-pair sort); memory is a few
-``[R, t*t]`` float32 arrays. Wide features (many channels, e.g. one-hot labels) are accumulated in
-channel chunks; for one-hot labels prefer ``return_weights=True`` with
-:func:`pipeline.splat.splat_labels`, whose cost does not grow with the number of labels.
+Cost is O(live blocks x block x t^2) plus O(entries) for the binning; memory for the backward is a
+few float32 arrays per live block. Wide features (e.g. C = 200 one-hot labels under no_grad) go
+through the same batched matmul; for one-hot labels ``return_weights=True`` with
+:func:`pipeline.splat.splat_labels` costs O(contributions) independent of the number of labels.
+Pixels of border tiles outside the image are computed and cropped (pixel columns are independent).
 """
 
 from __future__ import annotations
@@ -41,10 +45,9 @@ from pipeline.splat.rasterize import (ALPHA_MAX, ALPHA_MIN, T_MIN, Camera, Pixel
 
 LOG_T_MIN = math.log(T_MIN)
 LOG_ALPHA_MIN = math.log(ALPHA_MIN)
-DEFAULT_TILE = 4            # tile side in pixels (benchmarked: 4 beats 8 and 16 for 1-3 px Gaussians)
-DEFAULT_BLOCK = 16          # rows per scan block (entries of a tile are padded to a multiple)
+DEFAULT_TILE = 4            # tile side in pixels (benchmarked: 4 beats 2, 8 and 16 for 1-3 px Gaussians)
+DEFAULT_BLOCK = 32          # rows per scan block (entries of a tile are padded to a multiple)
 DEFAULT_MAX_PER_TILE = 4096  # bound on each tile's list (nearest first)
-CHANNEL_CHUNK = 64          # feature channels accumulated per batched matmul
 PAD_EXPONENT = -1e4         # exponent of padding rows (alpha = 0)
 
 
@@ -234,7 +237,6 @@ class _Composite(torch.autograd.Function):
             g_q = free * (T * gw - S / (1.0 - free))
             gc = torch.matmul(g_q, basis_t)                                  # [nk, B, 6]
             gp.index_add_(0, flat_g, _coefficient_grad(gc, P, rg, dx0, dy0).reshape(-1, 6))
-        ctx.groups = ctx.P = None
         return gp[:n], (ga[:n, : K1 - 1] if ga is not None else None), None, None
 
 
@@ -244,7 +246,9 @@ def render_tiles(means, rgb, radius, opacity, camera: Camera, features=None, ret
     """Tiled render; same arguments and output as :func:`pipeline.splat.render`.
 
     ``tile_size``: square tile side in pixels; ``block``: rows per scan block; ``max_per_tile``: bound
-    on each tile's list (its nearest Gaussians are kept; None = unbounded).
+    on each tile's list (its nearest Gaussians are kept; None = unbounded). The defaults were picked
+    by ``benchmarks/bench_raster.py`` at 160x120 with ~1-3 px Gaussians; ``max_per_tile`` = 4096 is
+    never reached there (a tile terminates long before).
     """
     H, W = camera.height, camera.width
     proj = project_gaussians(means, radius, camera)
@@ -272,7 +276,10 @@ def render_tiles(means, rgb, radius, opacity, camera: Camera, features=None, ret
 
 
 def _pixel_weights(blk, w, lay: _Layout, vis) -> PixelWeights:
-    """Compact the live block weights ``w`` [nL, B, tt] (blocks ``blk``) into a per-pixel sorted :class:`PixelWeights`."""
+    """Compact the live block weights ``w`` [nL, B, tt] (blocks ``blk``, rank-major) into :class:`PixelWeights`.
+
+    Rows come rank by rank, so the contributions of any one pixel appear front to back (not grouped).
+    """
     tt, t, B = lay.t * lay.t, lay.t, lay.block
     row_gauss = torch.cat([vis, vis.new_full((1,), -1)])[lay.row_g.reshape(-1)]   # [R] original index
     flat = torch.nonzero(w.reshape(-1) > 0).squeeze(1)
@@ -284,5 +291,4 @@ def _pixel_weights(blk, w, lay: _Layout, vis) -> PixelWeights:
     pix = (y * lay.W + x)[inside]
     gauss = row_gauss[blk[lb] * B + rr][inside]
     wts = w.reshape(-1)[flat][inside]
-    order = torch.argsort(pix, stable=True)                                  # rows stay front to back
-    return PixelWeights(pix[order], gauss[order], wts[order], lay.H, lay.W)
+    return PixelWeights(pix, gauss, wts, lay.H, lay.W)                       # front to back within each pixel

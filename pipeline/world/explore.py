@@ -160,31 +160,48 @@ class FrontierExplorer:
         self.since_plan = 0
         self.r_cells = cfg.base_radius_m / grid.cell_m
 
-    def _traversable(self, mapper: OccupancyMapper, state: AgentState) -> np.ndarray:
-        blocked = ndimage.binary_dilation(mapper.occupied, structure=disk(self.r_cells))
+    def _traversable(self, mapper: OccupancyMapper, state: AgentState, radius_cells: float) -> np.ndarray:
+        blocked = ndimage.binary_dilation(mapper.occupied, structure=disk(radius_cells)) if radius_cells > 0 \
+            else mapper.occupied.copy()
         trav = ~blocked
+        # never mask the agent itself: free a disc slightly larger than the base so that it can
+        # leave a spot next to an obstacle it is touching
         r, c = self.grid.to_cell(state.x, state.z)
-        k = max(int(self.r_cells // 2), 1)
-        trav[max(r - k, 0): r + k + 1, max(c - k, 0): c + k + 1] = True  # never mask the agent itself
+        k = disk(radius_cells + 1)
+        h = k.shape[0] // 2
+        r0, c0 = r - h, c - h
+        rs, cs = slice(max(r0, 0), min(r0 + k.shape[0], trav.shape[0])), slice(max(c0, 0), min(c0 + k.shape[1], trav.shape[1]))
+        sub = k[rs.start - r0: rs.stop - r0, cs.start - c0: cs.stop - c0]
+        trav[rs, cs] |= sub & ~mapper.occupied[rs, cs]
+        trav[r, c] = True
         trav[0, :] = trav[-1, :] = trav[:, 0] = trav[:, -1] = False
         return trav
 
     def plan(self, mapper: OccupancyMapper, state: AgentState) -> bool:
-        """Pick the nearest reachable frontier cluster; returns False when none is left."""
+        """Pick the nearest reachable frontier cluster; returns False when none is left.
+
+        Plans with the full base radius first and, when no frontier is reachable that way
+        (e.g. a sensed obstacle closes a doorway in the map), once more with half of it.
+        """
         self.since_plan = 0
-        trav = self._traversable(mapper, state)
+        for radius in (self.r_cells, self.r_cells / 2):
+            if self._plan(mapper, state, radius):
+                return True
+        self.goal, self.field = None, None
+        return False
+
+    def _plan(self, mapper: OccupancyMapper, state: AgentState, radius_cells: float) -> bool:
+        trav = self._traversable(mapper, state, radius_cells)
         self.traversable = trav
         front = frontier_cells(mapper.explored, mapper.occupied) & trav & ~self.blacklist
         lab, n = ndimage.label(front, structure=np.ones((3, 3), bool))
         if n == 0:
-            self.goal, self.field = None, None
             return False
         sizes = np.bincount(lab.ravel(), minlength=n + 1)
         keep = sizes >= self.cfg.min_frontier_cells
         keep[0] = False
         front = keep[lab]
         if not front.any():
-            self.goal, self.field = None, None
             return False
         src = np.zeros(self.grid.shape, bool)
         r, c = self.grid.to_cell(state.x, state.z)
@@ -192,11 +209,9 @@ class FrontierExplorer:
         d_agent = geodesic_distance(trav, src, self.grid.cell_m)
         cand = np.where(front, d_agent, np.inf)
         # frontiers right under the agent are revealed by moving on: prefer ones a little away
-        near = cand < 0.5
-        cand = np.where(near, cand + 3.0, cand)
+        cand = np.where(cand < 0.5, cand + 3.0, cand)
         i = int(np.argmin(cand))
         if not np.isfinite(cand.flat[i]):
-            self.goal, self.field = None, None
             return False
         self.goal = np.unravel_index(i, self.grid.shape)
         g = np.zeros(self.grid.shape, bool)

@@ -125,7 +125,8 @@ def test_figures_are_written(tmp_path):
                          "x": np.arange(6.0) / 2, "y": 0.0, "z": 1.0, "score": 1.0})
     house = np.zeros((40, 80), np.uint8)
     house[5:35, 5:75] = 1
-    p1 = topdown_predictions(tmp_path / "top.png", house, (0.0, 0.0), 0.05, np.array([[0.5, 0.5], [2, 1]]), goals, pred)
+    p1 = topdown_predictions(tmp_path / "top.png", house, (0.0, 0.0), 0.05, np.array([[0.5, 0.5], [2, 1]]), goals, pred,
+                             rooms=[{"name": "kitchen", "rect_xz": [0.2, 0.2, 2.0, 1.8]}])
     pg = per_goal_scores(pred, goals, 1.5)
     p2 = success_bars(tmp_path / "bars.png", aggregate_scores(pg))
     for p in (p1, p2):

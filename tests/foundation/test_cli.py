@@ -57,3 +57,29 @@ def test_status_then_run_then_cached(tmp_path):
     assert r.returncode == 0 and "[goals] cached" in r.stderr + r.stdout
     r = cli("status", "scene=tiny", "stage=goals", root=tmp_path)
     assert "True" in r.stdout
+
+
+def test_sigkill_during_real_explore_stage(tmp_path):
+    """Kill the real explore stage mid-write: nothing complete is left, the rerun computes it."""
+    import signal
+    import time
+
+    env = {**os.environ, "LAGMEMO_ARTIFACTS": str(tmp_path), "PYTHONPATH": str(REPO)}
+    proc = subprocess.Popen([sys.executable, "-m", "pipeline", "stage=explore", "scene=tiny", "runtime.progress=false"],
+                            cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    stage_dir = tmp_path / "tiny" / "explore"
+    t0 = time.time()
+    while not list(stage_dir.glob("*.tmp-*")) and time.time() - t0 < 120 and proc.poll() is None:
+        time.sleep(0.05)
+    assert proc.poll() is None, "explore finished before it could be killed"
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert not list(stage_dir.glob("*/manifest.json"))
+    r = cli("stage=explore", "scene=tiny", root=tmp_path)
+    assert r.returncode == 0 and "[explore] computing" in r.stderr + r.stdout
+    (done,) = [p for p in stage_dir.iterdir() if (p / "manifest.json").is_file()]
+    assert not list(stage_dir.glob("*.tmp-*"))
+    import zarr
+
+    assert zarr.open_group(str(done / "frames.zarr"), mode="r")["rgb"].shape[0] > 0

@@ -1,7 +1,7 @@
 """Hand-made RGB-D frames with known instances, for perception tests.
 
-A room seen head-on: wall (id 0, 3 m away) above floor (id 1, depth growing
-towards the horizon), and axis-aligned boxes in front of the wall, each a flat
+A room seen head-on: wall (id 0, 3 m away) above a planar floor (id 1, camera
+0.88 m above it, meeting the wall at 3 m), and axis-aligned boxes in front of the wall, each a flat
 colour at its own depth. Everything is exact, so masks are known by construction.
 """
 
@@ -27,13 +27,14 @@ def frame(h: int = 60, w: int = 80, boxes=None):
                  (3, int(.5 * h), int(.85 * h), int(.55 * w), int(.7 * w), 1.5),
                  (5, int(.55 * h), int(.9 * h), int(.75 * w), int(.92 * w), 1.2),
                  (4, int(.2 * h), int(.5 * h), int(.5 * w), int(.54 * w), 2.5)]
+    f = (w / 2.0) / np.tan(np.deg2rad(79.0) / 2.0)       # the classical segmenter's default hfov
+    cy = (h - 1) / 2.0
+    horizon = int(np.ceil(cy + f * 0.88 / 3.0))          # first row where the floor is nearer than the wall
     inst = np.zeros((h, w), np.int32)
-    horizon = h // 2
     inst[horizon:] = 1
     depth = np.full((h, w), 3.0, np.float32)
-    f = (w / 2.0) / np.tan(np.deg2rad(79.0) / 2.0)       # the segmenter's default hfov
     v = np.arange(horizon, h, dtype=np.float64)
-    depth[horizon:] = np.minimum(f * 0.88 / (v - (h - 1) / 2.0), 3.0)[:, None]  # planar floor, camera 0.88 m up
+    depth[horizon:] = (f * 0.88 / (v - cy))[:, None]     # planar floor, camera 0.88 m above it
     for iid, y0, y1, x0, x1, d in boxes:
         inst[y0:y1, x0:x1] = iid
         depth[y0:y1, x0:x1] = d

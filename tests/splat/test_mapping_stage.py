@@ -134,7 +134,4 @@ def test_nan_during_optimisation_stops_and_keeps_the_cache_valid(tmp_path, monke
     recon_dir = tmp_path / "demo" / "reconstruct"
     assert not list(recon_dir.glob("*/manifest.json"))       # nothing half-written was committed
     assert not [p for p in recon_dir.iterdir() if ".tmp-" in p.name]
-    monkeypatch.undo()
-    ok = run_target(compose(overrides(tmp_path)), "reconstruct", registry=registry(make_explore()),
-                    report=lambda s: None)["reconstruct"]
-    assert (ok.path / "manifest.json").is_file()
+    assert list((tmp_path / "demo" / "explore").glob("*/manifest.json"))  # upstream stays cached

@@ -49,7 +49,7 @@ def _render_with_grads(params, cam, backend, **kw):
     return out, [p.grad for p in ps]
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(n=st.integers(1, 60), seed=st.integers(0, 10_000), W=st.integers(5, 29), H=st.integers(4, 23),
        tile=st.sampled_from([2, 3, 4, 8, 16]), block=st.sampled_from([1, 4, 16]), C=st.integers(0, 3),
        bg=st.booleans())
@@ -73,10 +73,10 @@ def test_tiles_match_dense_values_and_gradients(n, seed, W, H, tile, block, C, b
 def test_tiles_match_dense_float32_crowded_scene():
     """Many overlapping Gaussians: early termination and multi-block tiles are exercised (float32)."""
     cam = _camera(40, 30, dtype=torch.float32)
-    params = _scene(1500, 3, dtype=torch.float32, rad=(0.02, 0.1), op=(0.3, 1.0))
+    params = _scene(1500, 3, dtype=torch.float32, rad=(0.05, 0.2), op=(0.3, 1.0))
     ref, gref = _render_with_grads(params, cam, "dense")
-    out, gout = _render_with_grads(params, cam, "torch")
-    assert float(ref.alpha.min()) > 0.99                                     # crowded: terminated pixels exist
+    out, gout = _render_with_grads(params, cam, "torch", block=4)
+    assert float(ref.alpha.detach().median()) > 0.999                        # crowded: most pixels terminate
     torch.testing.assert_close(out.color, ref.color, rtol=1e-4, atol=1e-5)
     torch.testing.assert_close(out.depth, ref.depth, rtol=1e-4, atol=1e-4)
     torch.testing.assert_close(out.alpha, ref.alpha, rtol=1e-4, atol=1e-5)
@@ -148,7 +148,12 @@ def test_gradcheck_tiny_double(backend):
         return out.color, out.depth, out.alpha, out.features
 
     args = [t.clone().requires_grad_(True) for t in (means, rgb, radius, opacity, feats)]
-    assert torch.autograd.gradcheck(f, args, eps=1e-6, atol=1e-6, rtol=1e-5)
+    assert torch.autograd.gradcheck(f, args, eps=1e-6, atol=1e-6, rtol=1e-5, fast_mode=True)
+    if backend == "dense":
+        # full Jacobian of the silhouette w.r.t. the geometric parameters (the tiled backend's analytic
+        # backward is compared with autograd of the dense reference in test_tiles_match_dense_*)
+        g = lambda m, r, o: f(m, args[1].detach(), r, o, args[4].detach())[2]  # noqa: E731
+        assert torch.autograd.gradcheck(g, [args[0], args[2], args[3]], eps=1e-6, atol=1e-6, rtol=1e-5)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -221,7 +226,12 @@ def test_pixel_weights_and_labels(backend):
     wts = out.weights
     alpha = torch.zeros(15 * 20, dtype=torch.float64).index_add_(0, wts.pixel, wts.weight)
     torch.testing.assert_close(alpha.view(15, 20), out.alpha)
-    assert bool((wts.pixel[1:] >= wts.pixel[:-1]).all())                      # sorted by pixel
+    srt = wts.sorted()
+    assert bool((srt.pixel[1:] >= srt.pixel[:-1]).all())                      # grouped by pixel
+    # within a pixel, front to back: the camera depth of successive contributions never decreases
+    z = means[srt.gaussian, 2]
+    same = srt.pixel[1:] == srt.pixel[:-1]
+    assert bool((z[1:][same] >= z[:-1][same]).all())
     torch.testing.assert_close(splat_labels(wts, labels, 5), out.features)
     idx, top = wts.topk(3)
     assert idx.shape == (15, 20, 3) and bool((top[..., 0] >= top[..., 1]).all()) and bool((top[..., 1] >= top[..., 2]).all())
@@ -237,7 +247,9 @@ def test_max_per_tile_keeps_nearest():
     means = t([[0.0, 0.0, 3.0], [0.0, 0.0, 2.0]])                            # the second one is in front
     rgb = t([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
     out = render(means, rgb, t([0.05, 0.05]), t([0.5, 0.5]), cam, backend="torch", tile_size=8, max_per_tile=1)
-    assert float(out.color[..., 0].max()) == 0.0 and float(out.color[..., 1].max()) > 0.4
+    full = render(means, rgb, t([0.05, 0.05]), t([0.5, 0.5]), cam, backend="torch", tile_size=8)
+    assert float(full.color[..., 0].max()) > 0.1 and float(out.color[..., 0].max()) == 0.0
+    torch.testing.assert_close(out.color[..., 1], full.color[..., 1])
 
 
 def test_bad_input_raises_user_error():

@@ -117,6 +117,7 @@ def test_procedural_scene_export_roundtrip(tmp_path):
     sc = tiny_scene()
     house = generate_house(sc)
     res = explore_house(house, sc, ExploreConfig(max_steps=12), progress=False)
+    sc.goals.n_episodes = 1
     rows, imgs = generate_goals(house, sc, progress=False)
     rec_dir = write_recording(tmp_path / "00000-tinys0" / "0", res.rgb, res.depth.astype(np.float32), res.c2w)
     write_queries(tmp_path / "queries" / "tinys0", rows, imgs["rgb"])

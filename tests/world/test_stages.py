@@ -2,6 +2,7 @@
 GOAT-Core export -> read-back round trip through the same stages."""
 
 import numpy as np
+import pyarrow as pa
 import pytest
 
 from pipeline.runner import compose, run_target
@@ -32,7 +33,8 @@ def test_explore_artifact_schema(tiny_arts):
     assert ex.attrs["source"] == "procedural" and ex.attrs["depth_range"] == [0.5, 5.0]
     tr = ex.arrow("trajectory")
     assert tr.column_names == ["frame", "t", "c2w", "qx", "qy", "qz", "qw", "px", "py", "pz", "action"]
-    assert str(tr.schema.field("c2w").type) == "fixed_size_list<element: double>[16]"
+    ct = tr.schema.field("c2w").type
+    assert pa.types.is_fixed_size_list(ct) and ct.list_size == 16 and ct.value_type == pa.float64()
     assert tr.num_rows == F
     c2w = c2w_from_trajectory(tr)
     np.testing.assert_allclose(c2w[:, 1, 3], cfg.scene.camera.height_m)
@@ -60,7 +62,9 @@ def test_goals_artifact_schema(tiny_arts):
     for col in ("goal_id", "episode", "subtask", "modality", "query", "category", "image_index", "positions",
                 "instance_ids", "split", "scorable", "note"):
         assert col in t.column_names
-    assert str(t.schema.field("positions").type) == "list<item: fixed_size_list<item: float>[3]>"
+    pt = t.schema.field("positions").type
+    assert pa.types.is_list(pt) and pa.types.is_fixed_size_list(pt.value_type)
+    assert pt.value_type.list_size == 3 and pt.value_type.value_type == pa.float32()
     df = t.to_pandas()
     assert len(df) == 60 and set(df.modality) == {"object", "text", "image"}
     gi = g.zarr("goal_images")

@@ -65,27 +65,28 @@ def components_from_heat(smoothed: np.ndarray, cfg: VLMapsQueryConfig, top_k: in
     accepted: list[dict] = []
     taken = np.zeros(s.shape, dtype=bool)
     margin = float(cfg.threshold_margin)
-    r = int(np.ceil(float(cfg.exclusion_m) / cell_m))
-    disk = np.hypot(*np.mgrid[-r:r + 1, -r:r + 1]) <= r if r > 0 else np.ones((1, 1), bool)
     for step in range(int(cfg.margin_steps) + 1):
         thr = max(peak - margin, float(cfg.threshold_floor))
         keep = s >= thr
         if cfg.closing_iters > 0:
             keep = ndimage.binary_closing(keep, structure=structure, iterations=int(cfg.closing_iters)) | keep
-        if taken.any():
-            keep &= ~ndimage.binary_dilation(taken, structure=disk)
+        if taken.any():   # cells within exclusion_m of an accepted component (Euclidean, in metres)
+            keep &= ndimage.distance_transform_edt(~taken) * cell_m > float(cfg.exclusion_m)
         lab, n = ndimage.label(keep, structure=structure)
         if n:
-            sizes = np.bincount(lab.ravel(), minlength=n + 1)
-            # peak smoothed score per component over its observed cells
-            peaks = ndimage.maximum(s, lab, index=np.arange(1, n + 1))
-            for c in range(1, n + 1):
-                if sizes[c] < cfg.min_component_cells or not np.isfinite(peaks[c - 1]):
+            flat = lab.ravel()
+            sel = flat > 0
+            sizes = np.bincount(flat, minlength=n + 1)
+            peaks = np.full(n + 1, -np.inf)                   # peak smoothed score per component
+            np.maximum.at(peaks, flat[sel], s.ravel()[sel])
+            for c, sl in enumerate(ndimage.find_objects(lab), start=1):
+                if sl is None or sizes[c] < cfg.min_component_cells or not np.isfinite(peaks[c]):
                     continue
-                iz, ix = np.nonzero(lab == c)
+                iz, ix = np.nonzero(lab[sl] == c)
+                iz, ix = iz + sl[0].start, ix + sl[1].start
                 accepted.append({
                     "cells": (iz, ix),
-                    "peak": float(peaks[c - 1]),
+                    "peak": float(peaks[c]),
                     "area": int(sizes[c]),
                     "centre_izx": ((iz.min() + iz.max()) / 2.0, (ix.min() + ix.max()) / 2.0),
                 })

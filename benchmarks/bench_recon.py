@@ -1,0 +1,169 @@
+"""Reconstruction benchmark (issue #5, mapping): the demo house with the default CPU config.
+
+Measured, each from a fresh library call on the cached ``explore`` artifact (computed first if
+missing):
+
+* the default run (``recon=default``): wall time of frame preparation + mapping + the final
+  evaluation over every frame, peak RSS of the process while it runs, mean PSNR / depth L1
+  over all frames, Gaussian count. Targets: under 10 minutes on 2 cores, under 6 GB.
+* keyframe retrieval on vs off (``recon.keyframes=false``, p2 iterations spent on the current
+  frame): mean PSNR over all frames of the recording (the paper: 27.20 vs 21.15 dB).
+* cost growth: time and Gaussian count against the number of frames (the first quarter, half
+  and all of the recording) and against the render resolution (``resolution_scale`` 0.5, 1.0).
+
+Quick mode: the first 16 frames of the ``tiny`` house with ``recon=fast`` (checks that the
+script runs; numbers are not meaningful).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import psutil
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+
+PAPER_PSNR = {"on": 27.20, "off": 21.15}
+TARGET_SECONDS = 600.0
+TARGET_BYTES = 6 * 2**30
+
+
+class PeakRSS:
+    """Peak resident memory of this process, sampled every ``interval`` seconds."""
+
+    def __init__(self, interval: float = 0.1):
+        self.interval, self.peak = interval, 0
+        self._proc = psutil.Process()
+        self._stop = threading.Event()
+
+    def _loop(self):
+        while not self._stop.is_set():
+            self.peak = max(self.peak, self._proc.memory_info().rss)
+            self._stop.wait(self.interval)
+
+    def __enter__(self):
+        self.peak = self._proc.memory_info().rss
+        self._t = threading.Thread(target=self._loop, daemon=True)
+        self._t.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._t.join()
+        self.peak = max(self.peak, self._proc.memory_info().rss)
+
+
+def _load(scene: str, recon_overrides: list[str]):
+    from pipeline.runner import compose, run_target
+    from pipeline.splat.config import ReconConfig
+
+    cfg = compose([f"scene={scene}", "runtime.progress=false", *recon_overrides])
+    explore = run_target(cfg, "explore", report=lambda s: None)["explore"]
+    from omegaconf import OmegaConf
+
+    return explore, ReconConfig(**OmegaConf.to_container(cfg.recon, resolve=True))
+
+
+def _run(explore, cfg, n_frames: int | None = None) -> dict:
+    import torch
+
+    from pipeline.camera import Intrinsics
+    from pipeline.splat.mapping import prepare_frames, reconstruct
+    from stages.reconstruct import read_poses
+
+    torch.manual_seed(0)
+    z = explore.zarr("frames")
+    intr = Intrinsics.from_dict(explore.attrs["intrinsics"])
+    ids, c2w = read_poses(explore)
+    n = len(ids) if n_frames is None else min(n_frames, len(ids))
+    rgb, depth = z["rgb"], z["depth"]
+    with PeakRSS() as mem:
+        t0 = time.perf_counter()
+        frames = prepare_frames(rgb[:n], depth[:n], c2w[:n], intr, cfg, frame_ids=ids[:n])
+        res = reconstruct(frames, cfg, progress=False)
+        seconds = time.perf_counter() - t0
+    m = res.metrics
+    ev = m[m.kind == "eval"]
+    return dict(
+        frames=n, mapped=res.summary["n_mapped"], width=frames.intr.width, height=frames.intr.height,
+        seconds=round(seconds, 1), mapping_seconds=round(res.summary["mapping_seconds"], 1),
+        peak_rss_gb=round(mem.peak / 2**30, 2), n_gaussians=res.summary["n_gaussians"],
+        mean_psnr=round(float(ev.psnr.mean()), 2), mean_depth_l1=round(float(np.nanmean(ev.depth_l1)), 4),
+        mapped_frames_psnr=round(float(ev[ev.frame.isin(m[m.kind == "mapping"].frame)].psnr.mean()), 2),
+    )
+
+
+def main(quick: bool = False) -> str:
+    import torch
+
+    threads = int(os.environ.get("BENCH_THREADS", "2"))
+    torch.set_num_threads(threads)
+    scene, prof = ("tiny", ["recon=fast"]) if quick else ("demo", [])
+    explore, cfg = _load(scene, prof)
+    n_all = 16 if quick else None
+
+    default = _run(explore, cfg, n_all)
+    off = _run(explore, replace(cfg, keyframes=False), n_all)
+    n_total = default["frames"]
+    growth_frames = []
+    for frac in (0.25, 0.5):
+        growth_frames.append(_run(explore, cfg, max(1, int(round(n_total * frac)))))
+    growth_frames.append(default)
+    growth_res = [_run(explore, replace(cfg, resolution_scale=0.5 * cfg.resolution_scale), n_all), default]
+
+    out = dict(
+        scene=scene, quick=quick, torch_threads=threads,
+        config={k: getattr(cfg, k) for k in ("frame_stride", "resolution_scale", "iters_current", "iters_keyframes",
+                                             "densify_pixel_stride", "psnr_refresh_every", "backend")},
+        default=default, keyframes_off=off, growth_frames=growth_frames, growth_resolution=growth_res,
+        targets=dict(seconds=TARGET_SECONDS, peak_rss_gb=TARGET_BYTES / 2**30,
+                     time_ok=default["seconds"] < TARGET_SECONDS, memory_ok=default["peak_rss_gb"] * 2**30 < TARGET_BYTES,
+                     retrieval_wins=default["mean_psnr"] > off["mean_psnr"]),
+        paper_psnr=PAPER_PSNR,
+    )
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "recon.json").write_text(json.dumps(out, indent=1))
+
+    c = out["config"]
+    lines = [
+        "## recon: SplaTAM-style mapping (issue #5)",
+        "",
+        f"Scene `{scene}`{' (quick: first 48 frames, recon=fast)' if quick else ''}, {n_total} frames, torch "
+        f"{threads} threads, backend `{c['backend']}`; mapped every {c['frame_stride']}th frame at "
+        f"{default['width']}x{default['height']}, p1 = {c['iters_current']}, p2 = {c['iters_keyframes']}, densify stride "
+        f"{c['densify_pixel_stride']}. PSNR / depth L1 are means over **every** frame of the recording.",
+        "",
+        "| run | time (s) | peak RSS (GB) | Gaussians | mean PSNR (dB) | mean depth L1 (m) |",
+        "|---|---|---|---|---|---|",
+        f"| default (keyframes on) | {default['seconds']} | {default['peak_rss_gb']} | {default['n_gaussians']} | "
+        f"{default['mean_psnr']} | {default['mean_depth_l1']} |",
+        f"| keyframes off | {off['seconds']} | {off['peak_rss_gb']} | {off['n_gaussians']} | {off['mean_psnr']} | "
+        f"{off['mean_depth_l1']} |",
+        "",
+        f"Targets: time < {TARGET_SECONDS:.0f} s: **{'yes' if out['targets']['time_ok'] else 'NO'}**; "
+        f"peak < 6 GB: **{'yes' if out['targets']['memory_ok'] else 'NO'}**; retrieval beats no retrieval: "
+        f"**{'yes' if out['targets']['retrieval_wins'] else 'NO'}** ({default['mean_psnr']} vs {off['mean_psnr']} dB; "
+        f"paper {PAPER_PSNR['on']} vs {PAPER_PSNR['off']}).",
+        "",
+        "Cost growth:",
+        "",
+        "| frames | mapped | resolution | time (s) | mapping (s) | Gaussians | mean PSNR (dB) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in growth_frames + growth_res[:1]:
+        lines.append(f"| {r['frames']} | {r['mapped']} | {r['width']}x{r['height']} | {r['seconds']} | "
+                     f"{r['mapping_seconds']} | {r['n_gaussians']} | {r['mean_psnr']} |")
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    import sys
+
+    print(main(quick="quick" in sys.argv[1:]))
