@@ -69,13 +69,26 @@ def main(quick: bool = False) -> str:
                  "machine": platform.processor() or platform.machine(), "quick": quick}
 
     params = _scene(intr, n_main)
+    c0 = time.process_time()
     f, b, out = _time_fwd_bwd(params, cam, "torch", reps)
+    cpu_torch = (time.process_time() - c0) / (reps + (1 if reps > 1 else 0))
     pairs = _pairs(params, cam)
     visible = int(out.visible.sum())
-    fd, bd, ref = _time_fwd_bwd(params, cam, "dense", 1)
-    err = float((ref.color - out.color).abs().max())
+    # The dense reference costs exactly N x pixels, so it is timed on a band of rows (same Gaussians,
+    # principal point shifted) and scaled by H / rows; its values are checked on that band.
+    rows = H if quick else H // 4
+    v0 = (H - rows) // 2
+    Kb = cam.K.clone()
+    Kb[1, 2] -= v0
+    band = Camera(cam.viewmat, Kb, W, rows, cam.near)
+    c0 = time.process_time()
+    fd, bd, ref = _time_fwd_bwd(params, band, "dense", 1)
+    cpu_dense = (time.process_time() - c0) * H / rows
+    fd, bd = fd * H / rows, bd * H / rows
+    err = float((ref.color - out.color[v0:v0 + rows]).detach().abs().max())
     res["main"] = {"n": n_main, "visible": visible, "pairs": pairs, "torch_fwd_s": f, "torch_bwd_s": b,
-                   "dense_fwd_s": fd, "dense_bwd_s": bd, "speedup": (fd + bd) / (f + b),
+                   "dense_fwd_s": fd, "dense_bwd_s": bd, "dense_rows_timed": rows, "speedup": (fd + bd) / (f + b),
+                   "cpu_s_torch": cpu_torch, "cpu_s_dense": cpu_dense, "speedup_cpu_time": cpu_dense / cpu_torch,
                    "pairs_per_s": pairs / (f + b), "max_abs_color_diff": err}
 
     big = _scene(intr, n_big, seed=1)
@@ -120,7 +133,8 @@ def main(quick: bool = False) -> str:
         f"| {bg['visible']} visible | torch (tiled) | {1e3 * bg['torch_fwd_s']:.0f} ms | {1e3 * bg['torch_bwd_s']:.0f} ms | "
         f"{1e3 * (bg['torch_fwd_s'] + bg['torch_bwd_s']):.0f} ms | {bg['pairs'] / (bg['torch_fwd_s'] + bg['torch_bwd_s']) / 1e6:.1f} M |",
         "",
-        f"Speed-up torch vs dense (forward+backward): **{m['speedup']:.0f}x** (target >= 10x); "
+        f"Speed-up torch vs dense (forward+backward): **{m['speedup']:.0f}x** wall, {m['speedup_cpu_time']:.0f}x CPU time "
+        f"(target >= 10x; dense timed on {m['dense_rows_timed']} of {H} rows and scaled, its cost being linear in pixels); "
         f"{m['pairs']} contributing Gaussian-pixel pairs; max |colour difference| {m['max_abs_color_diff']:.1e}.",
         f"Tile-size sweep (fwd+bwd, {m['visible']} visible): {sweep}.",
         f"One-hot features, C = {oh['channels']} (no grad): as feature channels {1e3 * oh['features_s']:.0f} ms, "

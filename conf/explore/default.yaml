@@ -13,6 +13,7 @@ ray_stride: 2
 min_frontier_cells: 8
 goal_reached_m: 0.4
 replan_every: 4
+fallback_radius_frac: 0.0
 initial_spin: true
 spin_at_goal: false
 odometry_drift_m: 0.0

@@ -9,12 +9,12 @@ views:
   min_mask_pixels: 6
   min_weight: 0.005
 features:
-  iters: 300               # GPU: 10000
-  lr: 0.01
+  iters: 2000              # GPU: 10000
+  lr: 0.03
   init_scale: 0.1
   min_silhouette: 0.5
   cohesion_weight: 1.0
-  separation_weight: 0.1
+  separation_weight: 1.0
   separation_eps: 0.1
   separation_rank_decay: 0.5
   max_pixels_per_mask: 256
@@ -32,7 +32,7 @@ association:
   frame_stride: 1
   entry_silhouette: 0.3
   threshold: 0.2
-  distance: l1
+  distance: l1_mean
   min_occupancy: 2
   one_mask_per_entry: true
   weighting: mean

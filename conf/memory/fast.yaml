@@ -6,7 +6,7 @@ views:
   frame_stride: 1
   max_views: 24
 features:
-  iters: 80
+  iters: 600
 codebook:
   k1: 8
   k2: 3

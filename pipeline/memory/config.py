@@ -24,12 +24,12 @@ class ViewsConfig:
 class FeatureConfig:
     """Instance-feature learning (OpenGaussian-style), geometry frozen."""
 
-    iters: int = 300                 # optimisation steps, one view each (GPU: 10 000)
-    lr: float = 0.01                 # Adam on the raw per-Gaussian features
+    iters: int = 2000                # optimisation steps, one view each (GPU: 10 000)
+    lr: float = 0.03                 # Adam on the raw per-Gaussian features
     init_scale: float = 0.1          # raw features start as init_scale x N(0, 1) (small: fast angular moves)
     min_silhouette: float = 0.5      # pixels with rendered alpha below this are ignored
     cohesion_weight: float = 1.0     # pixels close to their mask mean
-    separation_weight: float = 0.1   # mask means far apart
+    separation_weight: float = 1.0   # mask means far apart
     separation_eps: float = 0.1      # 1 / (|mu_a - mu_b|^2 + eps): bounded when means coincide
     separation_rank_decay: float = 0.5  # pair of rank r (closest = 0) weighted decay^(r / n_masks)
     max_pixels_per_mask: int = 256   # random pixel subsample per mask and step (0 = all)
@@ -57,7 +57,7 @@ class AssociationConfig:
     frame_stride: int = 1            # on top of views.frame_stride
     entry_silhouette: float = 0.3    # pixel belongs to an entry where its rendered weight exceeds this
     threshold: float = 0.2           # accept (entry, mask) when IoU x (1 - L1) is above this
-    distance: str = "l1"             # l1 (sum over d) | l1_mean (mean over d)
+    distance: str = "l1_mean"        # l1_mean (mean |a - b| over the d dims) | l1 (sum over d)
     min_occupancy: int = 2           # drop entries matched in fewer views
     one_mask_per_entry: bool = True  # per view an entry takes only its best mask
     weighting: str = "mean"          # mean (paper) | score (weighted by the match score)

@@ -115,6 +115,7 @@ class MiniLMTextEncoder:
 
     name = "all-MiniLM-L6-v2"
     dim = 384
+    single_thread_tokens = 2048   # batches of at most this many tokens run on one thread
 
     def __init__(self, batch_size: int = 64):
         path = minilm_path()
@@ -123,9 +124,21 @@ class MiniLMTextEncoder:
         self._cache = _EMBEDDINGS.setdefault(str(path), {})
 
     def _forward(self, ids: list[list[int]]) -> np.ndarray:
-        """Token ids of equal length [B, T] (no padding) -> [B, 384]."""
+        """Token ids of equal length [B, T] (no padding) -> [B, 384].
+
+        Small batches run on one thread: their matrices are too small to gain from more, and
+        with busy cores extra intra-op threads mostly wait for each other (measured: ~15x slower).
+        """
         t = torch.tensor(ids, dtype=torch.long)
-        return self.model(t, torch.ones_like(t)).numpy().astype(np.float32)
+        threads = torch.get_num_threads()
+        small = t.numel() <= self.single_thread_tokens
+        if small and threads > 1:
+            torch.set_num_threads(1)
+        try:
+            return self.model(t, torch.ones_like(t)).numpy().astype(np.float32)
+        finally:
+            if small and threads > 1:
+                torch.set_num_threads(threads)
 
     def encode_text(self, texts: list[str]) -> np.ndarray:
         """[N, 384] float32 L2-normalised. Texts are batched only with texts of the same token

@@ -90,7 +90,7 @@ class ExploreConfig:
     turn_deg: float = 30.0
     look_deg: float = 30.0
     base_radius_m: float = 0.17
-    cell_m: float = 0.05            # occupancy / navigation grid cell
+    cell_m: float = 0.05            # occupancy / navigation grid cell (procedural houses: must be 0.05)
     obstacle_min_m: float = 0.1     # obstacle height band above the floor for the occupancy grid
     obstacle_max_m: float = 1.5
     floor_tol_m: float = 0.06       # |y - floor| below this counts as observed floor
@@ -98,6 +98,7 @@ class ExploreConfig:
     min_frontier_cells: int = 8     # smaller frontier clusters are ignored
     goal_reached_m: float = 0.4     # a frontier goal counts as reached within this distance
     replan_every: int = 4           # recompute the FMM distance field every n steps
+    fallback_radius_frac: float = 0.0  # re-plan with this x base radius when no frontier is reachable (0 = off)
     initial_spin: bool = True       # start with a 360 deg turn
     spin_at_goal: bool = False      # turn 360 deg at every reached frontier
     odometry_drift_m: float = 0.0   # std of the per-step position drift of the recorded poses

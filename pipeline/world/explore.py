@@ -181,10 +181,13 @@ class FrontierExplorer:
         """Pick the nearest reachable frontier cluster; returns False when none is left.
 
         Plans with the full base radius first and, when no frontier is reachable that way
-        (e.g. a sensed obstacle closes a doorway in the map), once more with half of it.
+        (e.g. a sensed obstacle closes a doorway in the map), once more with
+        ``fallback_radius_frac`` of it (0 = no second try).
         """
         self.since_plan = 0
-        for radius in (self.r_cells, self.r_cells / 2):
+        radii = (self.r_cells,) if self.cfg.fallback_radius_frac <= 0 else \
+            (self.r_cells, self.r_cells * self.cfg.fallback_radius_frac)
+        for radius in radii:
             if self._plan(mapper, state, radius):
                 return True
         self.goal, self.field = None, None
@@ -264,6 +267,10 @@ class FrontierExplorer:
 def explore_house(house: House, scene: SceneConfig, cfg: ExploreConfig, progress: bool = True) -> ExploreResult:
     """Run frontier exploration in ``house`` and render every step (see module docs)."""
     cam = scene.camera
+    if abs(float(cfg.cell_m) - house.grid.cell_m) > 1e-9:
+        raise UserError(f"explore.cell_m={cfg.cell_m}: procedural houses are mapped on their own "
+                        f"{house.grid.cell_m} m grid; leave explore.cell_m at {house.grid.cell_m} "
+                        f"(it only changes the grid of GOAT-Core recordings)")
     intr = camera_intrinsics(cam)
     renderer = Renderer.from_house(house)
     rng = np.random.default_rng(cfg.seed)
@@ -361,7 +368,7 @@ def explore_outputs(house: House, result: ExploreResult, scene: SceneConfig) -> 
         "rooms": [{"index": r.index, "name": r.name, "type": r.type, "rect_xz": [r.x0, r.z0, r.x1, r.z1]}
                   for r in house.rooms],
         "doors": [{"x": d.x, "z": d.z, "along": d.along, "rooms": list(d.rooms), "width": d.width} for d in house.doors],
-        "agent_radius_m": cfg_radius(result),
+        "agent_radius_m": float(result.stats.get("base_radius_m", 0.0)),
     }
     return {
         "frames": {"rgb": result.rgb, "depth": result.depth, "instance": result.instance},
@@ -388,9 +395,6 @@ def explore_outputs(house: House, result: ExploreResult, scene: SceneConfig) -> 
         "topdown": topdown_image(g, house.room_map, house.obstacle_map, result.explored, result.path_xz),
     }
 
-
-def cfg_radius(result: ExploreResult) -> float:
-    return float(result.stats.get("base_radius_m", 0.0))
 
 
 def recording_outputs(rec, scene: SceneConfig, cfg: ExploreConfig) -> dict:

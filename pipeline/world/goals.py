@@ -21,6 +21,7 @@ import numpy as np
 from tqdm import tqdm
 
 from pipeline.camera import look_at
+from pipeline.errors import UserError
 from pipeline.world import catalogue as cat
 from pipeline.world.config import SceneConfig
 from pipeline.world.house import House, Instance
@@ -65,8 +66,6 @@ def describe(inst: Instance, house: House, near_m: float) -> str:
 def _modality_plan(cfg, rng: np.random.Generator) -> list[list[str]]:
     w = np.asarray(cfg.modality_weights, float)
     if len(w) != 3 or (w < 0).any() or w.sum() <= 0:
-        from pipeline.errors import UserError
-
         raise UserError(f"scene.goals.modality_weights={list(w)}: need three non-negative weights (object, text, image)")
     total = cfg.n_episodes * cfg.subtasks_per_episode
     exact = w / w.sum() * total
@@ -169,7 +168,9 @@ def generate_goals(house: House, scene: SceneConfig, progress: bool = True) -> t
                     no_view.add(inst.instance_id)
                     pool = [i for i in pool if i.instance_id not in no_view]
                     if not pool:
-                        raise RuntimeError("no instance of the house admits a goal-image viewpoint")
+                        raise UserError(f"scene seed {scene.seed}: no instance admits a goal-image viewpoint "
+                                        f"{g.image_dist_min_m}-{g.image_dist_max_m} m away; widen "
+                                        f"scene.goals.image_dist_* or lower image_min_pixels_frac")
                 row.update(category=inst.category, split=cat.split_of(inst.category))
                 used_inst.add(inst.instance_id)
             rows.append(row)

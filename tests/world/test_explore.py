@@ -93,3 +93,13 @@ def test_odometry_drift_changes_recorded_not_rendered_poses():
     np.testing.assert_allclose(a.c2w[0], a.c2w_true[0])
     R = a.c2w[:, :3, :3]
     np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape), atol=1e-9)
+
+
+def test_explore_cell_size_must_match_the_house_grid():
+    import pytest
+
+    from pipeline.errors import UserError
+
+    sc = tiny_scene()
+    with pytest.raises(UserError, match="explore.cell_m"):
+        explore_house(generate_house(sc), sc, ExploreConfig(cell_m=0.1), progress=False)

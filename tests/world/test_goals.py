@@ -86,3 +86,18 @@ def test_same_seed_same_goals():
     sc3.goals.seed_offset = 7
     r3, _ = generate_goals(generate_house(sc3), sc3, progress=False)
     assert [r["query"] for r in r3] != [r["query"] for r in r1]
+
+
+def test_modality_weights_set_the_mix_and_bad_weights_are_user_errors():
+    from pipeline.errors import UserError
+    from pipeline.world.goals import _modality_plan
+
+    sc = tiny_scene()
+    sc.goals.modality_weights = [1.0, 0.0, 1.0]
+    plan = _modality_plan(sc.goals, np.random.default_rng(0))
+    flat = [m for ep in plan for m in ep]
+    assert len(plan) == 3 and all(len(p) == 20 for p in plan)
+    assert flat.count("object") == 30 and flat.count("image") == 30 and "text" not in flat
+    sc.goals.modality_weights = [1.0, -1.0, 0.0]
+    with pytest.raises(UserError, match="modality_weights"):
+        _modality_plan(sc.goals, np.random.default_rng(0))
