@@ -102,6 +102,7 @@ def measure(overrides: list[str], repeats: int = 3) -> dict:
 def markdown(r: dict) -> str:
     rat = r["ratio_lagmemo_over_vlmaps"]
     f = lambda x, p=2: "-" if x is None else f"{x:.{p}f}"  # noqa: E731
+    g = lambda x: "-" if x is None else f"{x:.3g}"  # noqa: E731
     return "\n".join([
         f"### Table VI(a): efficiency on scene `{r['scene']}`",
         "",
@@ -111,9 +112,9 @@ def markdown(r: dict) -> str:
         "",
         "| | LagMemo | VLMaps | LagMemo / VLMaps |",
         "|---|---:|---:|---:|",
-        f"| Build time (s) | {f(r['build_s']['lagmemo'], 1)} | {f(r['build_s']['vlmaps'], 1)} | {f(rat['build'])} |",
-        f"| Query latency (ms/goal) | {f(r['query_ms']['lagmemo'], 3)} | {f(r['query_ms']['vlmaps'], 3)} | {f(rat['query'])} |",
-        f"| Storage (MB) | {f(r['storage_bytes']['lagmemo'] / 1e6, 2)} | {f(r['storage_bytes']['vlmaps'] / 1e6, 2)} | {f(rat['storage'])} |",
+        f"| Build time (s) | {f(r['build_s']['lagmemo'], 1)} | {f(r['build_s']['vlmaps'], 1)} | {g(rat['build'])} |",
+        f"| Query latency (ms/goal) | {f(r['query_ms']['lagmemo'], 3)} | {f(r['query_ms']['vlmaps'], 3)} | {g(rat['query'])} |",
+        f"| Storage (MB) | {f(r['storage_bytes']['lagmemo'] / 1e6, 2)} | {f(r['storage_bytes']['vlmaps'] / 1e6, 2)} | {g(rat['storage'])} |",
         "",
         f"Goal encoding (shared): {f(r['encode_ms_mean'], 2)} ms/goal. LagMemo build = reconstruct "
         f"{f(r['build_s_breakdown']['reconstruct'], 1)} s + memory {f(r['build_s_breakdown']['memory'], 1)} s.",

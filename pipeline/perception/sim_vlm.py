@@ -77,13 +77,16 @@ class SimVLMEncoder:
         cat_emb = self.text.encode_text(self.catalogue)                                 # [C, D]
         sim = cat_emb @ cat_emb.T
         np.fill_diagonal(sim, -np.inf)
-        k = max(1, min(c.confusion_top_k, len(self.catalogue) - 1))
-        top = np.argsort(-sim, axis=1, kind="stable")[:, :k]                                # [C, k]
-        logits = np.take_along_axis(sim, top, 1) / max(c.confusion_temperature, 1e-6)
-        logits -= logits.max(1, keepdims=True)
-        p = np.exp(logits)
-        self._confusion_top = top
-        self._confusion_p = p / p.sum(1, keepdims=True)                                   # [C, k]
+        k = min(max(1, c.confusion_top_k), len(self.catalogue) - 1)
+        if k >= 1:
+            top = np.argsort(-sim, axis=1, kind="stable")[:, :k]                            # [C, k]
+            logits = np.take_along_axis(sim, top, 1) / max(c.confusion_temperature, 1e-6)
+            logits -= logits.max(1, keepdims=True)
+            p = np.exp(logits)
+            self._confusion_top, self._confusion_p = top, p / p.sum(1, keepdims=True)    # [C, k]
+        else:                                    # a one-category catalogue cannot be confused
+            self._confusion_top = np.zeros((len(self.catalogue), 0), np.int64)
+            self._confusion_p = np.zeros((len(self.catalogue), 0))
         cat_index = {k: i for i, k in enumerate(self.catalogue)}
         self._cat_of = np.array([cat_index[k] for k in cats], np.int64)
         self._attrs = attrs

@@ -268,8 +268,11 @@ def render(
         backend: ``auto`` (gsplat on CUDA when installed, else ``torch``), ``dense`` (O(N x pixels)
             reference), ``torch`` (tiled, pure PyTorch, CPU or GPU), ``gsplat`` (CUDA).
         bg: optional [3] background colour added as ``(1 - alpha) bg`` to ``color`` only.
-        return_weights: also return the sparse per-pixel weights (:class:`PixelWeights`).
-        backend_kwargs: backend-specific options (``torch``: ``tile_size``, ``max_per_tile``).
+        return_weights: also return the sparse per-pixel weights (:class:`PixelWeights`; ``dense`` and
+            ``torch`` backends), e.g. for top-k contributors per pixel or one-hot label silhouettes
+            through :func:`splat_labels` without an [N, labels] feature tensor.
+        backend_kwargs: backend-specific options (``torch``: ``tile_size`` = 4, ``block`` = 32,
+            ``max_per_tile`` = 4096; ``dense``: ``chunk_pixels``; ``gsplat``: ``tile_size``, ``packed``).
 
     Returns:
         :class:`RenderOutput` with ``color`` [H, W, 3], ``depth`` [H, W], ``alpha`` [H, W],

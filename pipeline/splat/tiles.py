@@ -65,20 +65,21 @@ class _Layout:
         TW, TH = (W + t - 1) // t, (H + t - 1) // t
         u, v = means2d.detach().unbind(-1)
         e = extent * (1 + 1e-4) + 1e-3                                    # margin against rounding at the boundary
-        x_lo = torch.ceil(u - e).clamp(0, W - 1).long()
-        x_hi = torch.floor(u + e).clamp(0, W - 1).long()
-        y_lo = torch.ceil(v - e).clamp(0, H - 1).long()
-        y_hi = torch.floor(v + e).clamp(0, H - 1).long()
+        i32 = torch.int32                                                    # int32 halves the memory traffic
+        x_lo = torch.ceil(u - e).clamp(0, W - 1).to(i32)
+        x_hi = torch.floor(u + e).clamp(0, W - 1).to(i32)
+        y_lo = torch.ceil(v - e).clamp(0, H - 1).to(i32)
+        y_hi = torch.floor(v + e).clamp(0, H - 1).to(i32)
         tx0, ty0 = x_lo // t, y_lo // t
         ntx = x_hi // t - tx0 + 1
         counts = ntx * (y_hi // t - ty0 + 1)                                # [n] tiles per Gaussian
         n = len(u)
-        g = torch.repeat_interleave(torch.arange(n, device=dev), counts)    # [E] visible index (depth rank)
-        local = torch.arange(len(g), device=dev) - _take(torch.cumsum(counts, 0) - counts, g)
+        g = torch.repeat_interleave(torch.arange(n, device=dev, dtype=i32), counts)   # [E] visible index (depth rank)
+        local = torch.arange(len(g), device=dev, dtype=i32) - _take(torch.cumsum(counts, 0, dtype=i32) - counts, g)
         ntx_g = _take(ntx, g)
         tile_id = (_take(ty0, g) + local // ntx_g) * TW + _take(tx0, g) + local % ntx_g
-        tile_id, order = torch.sort(tile_id.int(), stable=True)              # stable: front to back in a tile
-        g, tile_id = _take(g, order), tile_id.long()
+        tile_id, order = torch.sort(tile_id, stable=True)                    # stable: front to back in a tile
+        g = _take(g, order)
         T = TW * TH
         tcount = torch.bincount(tile_id, minlength=T)
         tstart = torch.cumsum(tcount, 0) - tcount
@@ -94,7 +95,7 @@ class _Layout:
         self.nb = int(nblk.sum())
         self.n = n
         row_g = torch.full((self.nb * block,), n, dtype=torch.long, device=dev)   # n = padding (dummy Gaussian)
-        row_g.index_copy_(0, _take(bstart, tile_id) * block + rank, g)
+        row_g.index_copy_(0, _take(bstart, tile_id) * block + rank, g.long())
         self.row_g = row_g.view(self.nb, block)                              # [nb, B] visible index per row
         brank = torch.arange(self.nb, device=dev) - self.block_first          # [nb] block rank within its tile
         self.rank_order = torch.argsort(brank, stable=True)                   # rank-major, tiles ascending

@@ -163,3 +163,21 @@ def test_query_rejects_wrong_dim():
     idx, a, b = two_blob_index()
     with pytest.raises(UserError):
         idx.query(np.ones(5), top_k=5)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.integers(1, 6))
+def test_query_properties_on_random_grids(seed, k):
+    """Scores descend, at most k results, inside the grid, and rank 1 holds the smoothed map's peak."""
+    rng = np.random.default_rng(seed)
+    gz, gx, d = 20, 30, 5
+    feat = rng.normal(size=(gz, gx, d)).astype(np.float32)
+    weight = (rng.random((gz, gx)) > 0.2).astype(np.float32)
+    cfg = VLMapsQueryConfig(min_component_cells=1)
+    idx = VLMapIndex(feat, weight, np.zeros((gz, gx), np.float32), (0.0, 0.0), 0.05, cfg)
+    e = rng.normal(size=d).astype(np.float32)
+    xyz, scores = idx.query(e, top_k=k)
+    assert 1 <= len(xyz) <= k and np.all(np.diff(scores) <= 1e-7)
+    assert np.all((xyz[:, 0] >= 0) & (xyz[:, 0] <= (gx - 1) * 0.05) & (xyz[:, 2] >= 0) & (xyz[:, 2] <= (gz - 1) * 0.05))
+    sm = smooth_heat(idx.heat_map(e), idx.observed, cfg.smooth_sigma_cells)
+    assert scores[0] == pytest.approx(np.nanmax(sm), abs=1e-6)

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pandas as pd
-import pytest
 
 from pipeline.eval.config import FailureConfig
 from pipeline.eval.failures import entries_in_boxes, entry_ranks, failure_breakdown

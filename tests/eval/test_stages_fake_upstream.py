@@ -135,7 +135,7 @@ def test_vlmaps_grid_and_query(arts):
     from pipeline.baselines.vlmaps import VLMapIndex
 
     v = arts["vlmaps"]
-    assert v.attrs["build_seconds"] >= 0 and v.attrs["cell_m"] == 0.05
+    assert v.attrs["build_seconds"] >= 0 and v.attrs["probe_query_ms"] > 0 and v.attrs["cell_m"] == 0.05
     g = v.zarr("grid")
     assert g["feature"].dtype == np.float16 and g["feature"].shape[2] == 4
     xyz, s = VLMapIndex.from_artifact(v).query(np.array(VEC["table"], np.float32), 5)

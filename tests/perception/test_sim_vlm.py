@@ -153,3 +153,12 @@ def test_build_encoder_from_config_and_dict():
         build_encoder({"encoder": "nope"})
     with pytest.raises(UserError, match="bad perception config"):
         build_encoder({"no_such_key": 1})
+
+
+def test_one_category_scene_cannot_be_confused():
+    inst_t = synth.instances().iloc[[3]]                           # just a chair
+    e = SimVLMEncoder(SimVLMConfig(**{**QUIET, "confusion_prob": 1.0}), instances=inst_t)
+    rgb, d, inst = synth.frame()
+    inst = np.where(inst == 3, 3, -1)
+    f = e.encode_masks(rgb, np.where(inst == 3, 0, -1).astype(np.int16), inst, d)
+    np.testing.assert_allclose(f[0], e.instance_embeddings()[0], atol=1e-5)

@@ -1,7 +1,6 @@
 """The perceive stage through the runner, on a hand-made explore artifact."""
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pytest
 
@@ -56,3 +55,14 @@ def test_stage_writes_the_contract(tmp_path):
 def test_recorded_scene_with_sim_backends_is_a_user_error(tmp_path):
     with pytest.raises(UserError, match="instance buffer"):
         run_target(cfg(tmp_path, "scene.kind=goat_core"), "perceive", registry=REGISTRY, report=lambda m: None)
+
+
+def test_same_config_same_artifact_bytes(tmp_path):
+    a = run_target(cfg(tmp_path / "a"), "perceive", registry=REGISTRY, report=lambda m: None)["perceive"]
+    b = run_target(cfg(tmp_path / "b"), "perceive", registry=REGISTRY, report=lambda m: None)["perceive"]
+    assert a.key == b.key
+    assert a.arrow("masks").equals(b.arrow("masks"))
+    np.testing.assert_array_equal(a.zarr("masks")["labels"][:], b.zarr("masks")["labels"][:])
+    c = run_target(cfg(tmp_path / "c", "perception.seed=1"), "perceive", registry=REGISTRY,
+                   report=lambda m: None)["perceive"]
+    assert c.key != a.key and not c.arrow("masks").column("feature").equals(a.arrow("masks").column("feature"))

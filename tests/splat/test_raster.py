@@ -51,7 +51,7 @@ def _render_with_grads(params, cam, backend, **kw):
 
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(n=st.integers(1, 60), seed=st.integers(0, 10_000), W=st.integers(5, 29), H=st.integers(4, 23),
-       tile=st.sampled_from([2, 3, 4, 8, 16]), block=st.sampled_from([1, 4, 16]), C=st.integers(0, 3),
+       tile=st.sampled_from([2, 3, 4, 8, 16]), block=st.sampled_from([1, 4, 16, 32]), C=st.integers(0, 3),
        bg=st.booleans())
 def test_tiles_match_dense_values_and_gradients(n, seed, W, H, tile, block, C, bg):
     cam = _camera(W, H)
@@ -163,12 +163,13 @@ def test_near_plane_culling(backend):
     rgb = torch.eye(3, dtype=torch.float64)
     radius = torch.full((3,), 0.05, dtype=torch.float64)
     opacity = torch.full((3,), 0.5, dtype=torch.float64, requires_grad=True)
-    out = render(means[:2], rgb[:2], radius[:2], opacity[:2], cam, backend=backend)
+    with torch.no_grad():
+        out = render(means[:2], rgb[:2], radius[:2], opacity[:2], cam, backend=backend)
     assert float(out.alpha.abs().max()) == 0.0 and float(out.color.abs().max()) == 0.0
     assert not bool(out.visible.any())
     out = render(means, rgb, radius, opacity, cam, backend=backend)
     assert out.visible.tolist() == [False, False, True]
-    assert float(out.color[..., 2].max()) > 0.0 and float(out.color[..., :2].abs().max()) == 0.0
+    assert float(out.color[..., 2].detach().max()) > 0.0 and float(out.color[..., :2].detach().abs().max()) == 0.0
     out.color.sum().backward()
     assert float(means.grad[:2].abs().max()) == 0.0 and float(opacity.grad[:2].abs().max()) == 0.0
 

@@ -91,6 +91,12 @@ def test_goat_core_export_reads_back_through_the_stages(tiny_arts, tmp_path):
     back.update(run_target(compose(over), "goals"))
     a, b = arts["explore"], back["explore"]
     assert b.attrs["source"] == "goat_core"
+    assert abs(b.attrs["floor_y"] - a.attrs["floor_y"]) < 1e-9          # camera 0.88 m above the floor
+    mb = b.zarr("map")
+    seen_b = np.asarray(mb["seen"]).sum() * float(mb.attrs["cell_m"]) ** 2
+    seen_a = np.asarray(a.zarr("map")["seen"]).sum() * 0.05 ** 2
+    assert abs(seen_b - seen_a) < 0.1 * seen_a                           # same depth -> same explored area
+    assert np.asarray(mb["navigable"]).any()
     np.testing.assert_array_equal(np.asarray(b.zarr("frames")["rgb"]), np.asarray(a.zarr("frames")["rgb"]))
     np.testing.assert_array_equal(np.asarray(b.zarr("frames")["depth"]), np.asarray(a.zarr("frames")["depth"]))
     np.testing.assert_allclose(c2w_from_trajectory(b.arrow("trajectory")), c2w_from_trajectory(a.arrow("trajectory")),
@@ -102,3 +108,19 @@ def test_goat_core_export_reads_back_through_the_stages(tiny_arts, tmp_path):
     assert gb.scorable.all()
     np.testing.assert_array_equal(np.asarray(back["goals"].zarr("goal_images")["rgb"]),
                                   np.asarray(arts["goals"].zarr("goal_images")["rgb"]))
+
+
+def test_export_command_writes_the_goat_core_layout(tiny_arts, tmp_path, capsys):
+    from pipeline.world.export_goat import main
+
+    cfg, arts, root = tiny_arts
+    assert main(["scene=tiny", f"paths.artifacts={root}", "runtime.progress=false"]) == 2   # out= is required
+    rc = main([f"out={tmp_path}", "scene=tiny", f"paths.artifacts={root}", "runtime.progress=false"])
+    assert rc == 0
+    sid = export_scene_id(cfg.scene)
+    n = arts["explore"].attrs["n_frames"]
+    assert len((tmp_path / sid / "0" / "local_pos.txt").read_text().splitlines()) == n
+    assert len(list((tmp_path / sid / "0" / "rgb").glob("img*.png"))) == n
+    subtasks = list((tmp_path / "queries" / sid.split("-", 1)[1]).glob("*/*"))
+    assert len(subtasks) == 60
+    assert "paths.goat_core=" in capsys.readouterr().out
