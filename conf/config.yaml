@@ -2,7 +2,6 @@
 # The schema (pipeline/config.py) makes unknown keys an error.
 defaults:
   - base_config
-  - scene: demo
   - explore: default
   - perception: default
   - recon: default
@@ -10,6 +9,7 @@ defaults:
   - baseline: default
   - localize: default
   - eval: default
+  - scene: demo
   - _self_
 
 stage: score

@@ -45,6 +45,8 @@ class StageSpec:
     version: int
     inputs: tuple[str, ...] = ()
     config: tuple[str, ...] = ()
+    #: dotted keys inside the declared groups that do not change this stage's output
+    ignore: tuple[str, ...] = ()
 
 
 @dataclass
@@ -63,6 +65,8 @@ class StageContext:
 class Stage:
     spec: StageSpec
     run: Callable[[StageContext], dict | None]
+    #: optional cheap check of the config (e.g. model weights on disk), run before any stage computes
+    preflight: Callable[[DictConfig], None] | None = None
 
 
 def load_registry(names: tuple[str, ...] = STAGE_NAMES) -> dict[str, Stage]:
@@ -70,7 +74,7 @@ def load_registry(names: tuple[str, ...] = STAGE_NAMES) -> dict[str, Stage]:
     reg = {}
     for n in names:
         mod = importlib.import_module(f"stages.{n}")
-        reg[n] = Stage(mod.SPEC, mod.run)
+        reg[n] = Stage(mod.SPEC, mod.run, getattr(mod, "preflight", None))
     return reg
 
 
@@ -99,8 +103,16 @@ def upstream_order(registry: Mapping[str, Stage], target: str) -> list[str]:
 
 
 def stage_config(cfg: DictConfig, spec: StageSpec) -> dict:
-    """The semantic config of a stage: its declared groups without non-semantic keys."""
-    return {g: semantic(cfg[g]) for g in spec.config}
+    """The semantic config of a stage: its declared groups without non-semantic or ignored keys."""
+    out = {g: semantic(cfg[g]) for g in spec.config}
+    for dotted in spec.ignore:
+        *parents, leaf = dotted.split(".")
+        node = out
+        for k in parents:
+            node = node.get(k, {}) if isinstance(node, dict) else {}
+        if isinstance(node, dict):
+            node.pop(leaf, None)
+    return out
 
 
 def compute_key(spec: StageSpec, cfg: DictConfig, upstream: Mapping[str, str]) -> str:
@@ -212,6 +224,9 @@ def run_target(cfg: DictConfig, stage: str | None = None, registry: Mapping[str,
     store = Store(resolve_path(cfg.paths.artifacts))
     arts: dict[str, Artifact] = {}
     order = upstream_order(registry, target)
+    for n in order:
+        if registry[n].preflight is not None:
+            registry[n].preflight(cfg)
     for n in order:
         st = registry[n]
         key = compute_key(st.spec, cfg, {u: arts[u].key for u in st.spec.inputs})

@@ -18,7 +18,9 @@ from pipeline.world.house import generate_house
 from pipeline.world.render import camera_intrinsics
 from pipeline.world.topdown import write_png
 
-SPEC = StageSpec(name="explore", version=2, inputs=(), config=("scene", "explore"))
+# goal settings and the query folder do not change the exploration
+SPEC = StageSpec(name="explore", version=2, inputs=(), config=("scene", "explore"),
+                 ignore=("scene.goals", "scene.queries_dir"))
 
 
 def run(ctx: StageContext) -> dict:

@@ -12,12 +12,17 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from pipeline.camera import Intrinsics
-from pipeline.perception import build_encoder, build_segmenter, coerce_config
+from pipeline.perception import build_encoder, build_segmenter, check_weights, coerce_config
 from pipeline.perception.preview import nearest_names, render_preview, write_png
 from pipeline.perception.run import check_inputs, perceive
 from pipeline.runner import StageContext, StageSpec
 
 SPEC = StageSpec(name="perceive", version=1, inputs=("explore",), config=("perception",))
+
+
+def preflight(cfg) -> None:
+    """Before any stage runs: real backends must have their weights on disk."""
+    check_weights(OmegaConf.to_container(cfg.perception, resolve=True))
 
 
 def _arr(group, name):

@@ -5,11 +5,11 @@ dim: 6
 views:
   frame_stride: 2          # GPU: 1
   max_views: 160           # GPU: 0 (all)
-  resolution_scale: 0.5    # GPU: 1.0
+  resolution_scale: 1.0    # demo frames are 160x120 already (GPU: full-resolution recordings)
   min_mask_pixels: 6
   min_weight: 0.005
 features:
-  iters: 2000              # GPU: 10000
+  iters: 1500              # GPU: 10000
   lr: 0.03
   init_scale: 0.1
   min_silhouette: 0.5

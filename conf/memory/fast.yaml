@@ -6,9 +6,9 @@ views:
   frame_stride: 1
   max_views: 24
 features:
-  iters: 600
+  iters: 300
 codebook:
-  k1: 8
+  k1: 16
   k2: 3
   kmeans_iters: 15
   st_iters: 20

@@ -28,6 +28,7 @@ w_depth: 1.0
 ssim_window: 11
 ssim_sigma: 1.5
 depth_loss_alpha_min: 0.5
+mask_invalid_depth: true   # colour loss + PSNR over valid-depth pixels only
 
 densify_alpha: 0.5
 densify_depth_factor: 50.0

@@ -1,4 +1,9 @@
 # GOAT-Core scene 00877-4ok3usBNeis (HM3D val): recording under ${paths.goat_core}, real queries under scene.queries_dir.
+# Real data uses the real backends (SAM + open_clip); weights from perception.sam.checkpoint / open_clip.
+defaults:
+  - override /perception@_global_.perception: real
+  - _self_
+
 name: 4ok
 kind: goat_core
 full_id: 00877-4ok3usBNeis

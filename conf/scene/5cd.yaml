@@ -1,4 +1,9 @@
 # GOAT-Core scene 00853-5cdEh9F2hJL (HM3D val): recording under ${paths.goat_core}, real queries under scene.queries_dir.
+# Real data uses the real backends (SAM + open_clip); weights from perception.sam.checkpoint / open_clip.
+defaults:
+  - override /perception@_global_.perception: real
+  - _self_
+
 name: 5cd
 kind: goat_core
 full_id: 00853-5cdEh9F2hJL

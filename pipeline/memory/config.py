@@ -15,7 +15,7 @@ class ViewsConfig:
 
     frame_stride: int = 2            # every k-th perceived frame (GPU: 1)
     max_views: int = 160             # cap after striding, evenly spaced (GPU: 0 = no cap)
-    resolution_scale: float = 0.5    # relative to the explore frames (GPU: 1.0)
+    resolution_scale: float = 1.0    # relative to the explore frames (demo: 160x120 already)
     min_mask_pixels: int = 6         # masks smaller than this at the render resolution are ignored
     min_weight: float = 0.005        # cached compositing weights below this are dropped (memory bound)
 
@@ -24,7 +24,7 @@ class ViewsConfig:
 class FeatureConfig:
     """Instance-feature learning (OpenGaussian-style), geometry frozen."""
 
-    iters: int = 2000                # optimisation steps, one view each (GPU: 10 000)
+    iters: int = 1500                # optimisation steps, one view each (GPU: 10 000)
     lr: float = 0.03                 # Adam on the raw per-Gaussian features
     init_scale: float = 0.1          # raw features start as init_scale x N(0, 1) (small: fast angular moves)
     min_silhouette: float = 0.5      # pixels with rendered alpha below this are ignored

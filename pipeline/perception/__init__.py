@@ -26,6 +26,7 @@ SEGMENTERS = ("sim", "classical", "sam")
 ENCODERS = ("sim_vlm", "open_clip")
 
 __all__ = [
+    "check_weights",
     "PerceptionConfig", "coerce_config", "build_encoder", "build_segmenter", "pixel_features", "mask_stats",
     "masks_table", "table_features", "relabel", "resolve_device", "SEGMENTERS", "ENCODERS",
 ]
@@ -43,6 +44,22 @@ def resolve_device(device: str) -> str:
     if d != "cpu" and not d.startswith("cuda"):
         raise UserError(f"perception.device={d} is not one of auto | cpu | cuda")
     return d
+
+
+def check_weights(perception_cfg=None) -> None:
+    """Fail fast (UserError naming the file or tag) when a configured real backend has no local weights.
+
+    Cheap: checks files only, loads nothing. The runner calls it before any stage runs.
+    """
+    cfg = coerce_config(perception_cfg)
+    if cfg.segmenter == "sam":
+        from pipeline.perception.segment_sam import sam_checkpoint_path
+
+        sam_checkpoint_path(cfg.sam.model_type, cfg.sam.checkpoint)
+    if cfg.encoder == "open_clip":
+        from pipeline.perception.clip import locate_weights
+
+        locate_weights(cfg.open_clip)
 
 
 def build_segmenter(perception_cfg=None, intrinsics=None):

@@ -117,6 +117,28 @@ def masked_crop(rgb: np.ndarray, mask: np.ndarray, bbox: np.ndarray, size: int, 
     return cv2.resize(sq, (size, size), interpolation=interp)
 
 
+def locate_weights(cfg: OpenClipConfig) -> tuple[str, dict, str]:
+    """(weights file, pretrained cfg, tag) of the configured model; UserError naming what is missing."""
+    if cfg.checkpoint:
+        weights, tag = str(Path(cfg.checkpoint).expanduser()), Path(cfg.checkpoint).name
+        if not os.path.isfile(weights):
+            raise UserError(f"open_clip checkpoint {weights} does not exist (perception.open_clip.checkpoint); "
+                            "point it at a local weights file of the model perception.open_clip.model")
+        pcfg = {}
+        if cfg.pretrained:
+            try:
+                from open_clip import pretrained as ocp
+                pcfg = ocp.get_pretrained_cfg(cfg.model, cfg.pretrained) or {}
+            except Exception:
+                pcfg = {}
+        return weights, pcfg, tag
+    if not cfg.pretrained:
+        raise UserError("encoder=open_clip needs perception.open_clip.pretrained (a tag) or "
+                        "perception.open_clip.checkpoint (a local file)")
+    weights, pcfg = find_pretrained(cfg.model, cfg.pretrained, cfg.cache_dir)
+    return weights, pcfg, cfg.pretrained
+
+
 class OpenClipEncoder:
     """CLIP mask / image / text features. ``random_weights=True`` is for tests only."""
 
@@ -130,24 +152,8 @@ class OpenClipEncoder:
             weights, pcfg, tag = None, {}, "random"
             if cfg.model not in open_clip.list_models():
                 raise UserError(f"open_clip has no model {cfg.model!r}")
-        elif cfg.checkpoint:
-            weights, tag = str(Path(cfg.checkpoint).expanduser()), Path(cfg.checkpoint).name
-            if not os.path.isfile(weights):
-                raise UserError(f"open_clip checkpoint {weights} does not exist (perception.open_clip.checkpoint); "
-                                "point it at a local weights file of the model perception.open_clip.model")
-            pcfg = {}
-            if cfg.pretrained:
-                try:
-                    from open_clip import pretrained as ocp
-                    pcfg = ocp.get_pretrained_cfg(cfg.model, cfg.pretrained) or {}
-                except Exception:
-                    pcfg = {}
         else:
-            if not cfg.pretrained:
-                raise UserError("encoder=open_clip needs perception.open_clip.pretrained (a tag) or "
-                                "perception.open_clip.checkpoint (a local file)")
-            weights, pcfg = find_pretrained(cfg.model, cfg.pretrained, cfg.cache_dir)
-            tag = cfg.pretrained
+            weights, pcfg, tag = locate_weights(cfg)
         self.model, self.tokenizer = _load_model(cfg.model, weights, pcfg, device, fp16)
         self.dtype = torch.float16 if fp16 else torch.float32
         v = self.model.visual

@@ -68,10 +68,8 @@ def resolve_masks(masks: list[np.ndarray], scores: np.ndarray, min_mask_px: int,
     return relabel(lab, min_area=min_mask_px, max_masks=max_masks, scores={i: float(scores[i]) for i in kept})
 
 
-def build_sam_model(model_type: str, checkpoint: str, device: str):
-    """segment-anything model from a local checkpoint; UserError naming the file and its URL when missing."""
-    from segment_anything import sam_model_registry
-
+def sam_checkpoint_path(model_type: str, checkpoint: str) -> str:
+    """The local checkpoint file for ``model_type``; UserError naming the file and its URL when missing."""
     if model_type not in CHECKPOINT_URLS:
         raise UserError(f"perception.sam.model_type={model_type!r}; choose one of {', '.join(CHECKPOINT_URLS)}")
     how = f"download {CHECKPOINT_URLS[model_type]} and set perception.sam.checkpoint=/path/to/{os.path.basename(CHECKPOINT_URLS[model_type])}"
@@ -80,6 +78,15 @@ def build_sam_model(model_type: str, checkpoint: str, device: str):
     path = os.path.expanduser(checkpoint)
     if not os.path.isfile(path):
         raise UserError(f"SAM checkpoint {path} does not exist (perception.sam.checkpoint); {how}")
+    return path
+
+
+def build_sam_model(model_type: str, checkpoint: str, device: str):
+    """segment-anything model from a local checkpoint; UserError naming the file and its URL when missing."""
+    from segment_anything import sam_model_registry
+
+    path = sam_checkpoint_path(model_type, checkpoint)
+    how = f"download {CHECKPOINT_URLS[model_type]} and set perception.sam.checkpoint=/path/to/{os.path.basename(CHECKPOINT_URLS[model_type])}"
     sam = sam_model_registry[model_type](checkpoint=None)
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)

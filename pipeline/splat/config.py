@@ -46,6 +46,9 @@ class ReconConfig:
     # depth L1 only where observed depth is valid and the rendered silhouette exceeds this
     # (rendered depth is alpha-weighted, i.e. not normalised by the silhouette)
     depth_loss_alpha_min: float = 0.5
+    # colour loss and PSNR only over pixels with valid observed depth (nothing can be mapped
+    # elsewhere; SplaTAM's evaluation masks PSNR by valid depth too); false = the full image
+    mask_invalid_depth: bool = True
 
     # --- densification ---------------------------------------------------------------
     densify_alpha: float = 0.5          # add where rendered silhouette < this

@@ -79,9 +79,22 @@ def ssim(x: torch.Tensor, y: torch.Tensor, window: int = 11, sigma: float = 1.5,
     return ssim_map(x, y, window, sigma, data_range).mean()
 
 
-def psnr(pred: torch.Tensor, target: torch.Tensor, data_range: float = 1.0, max_db: float = 100.0) -> torch.Tensor:
-    """Peak signal-to-noise ratio in dB, ``10 log10(L^2 / MSE)``, capped at ``max_db`` for identical images."""
-    mse = ((pred - target) ** 2).mean()
+def psnr(
+    pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None, data_range: float = 1.0, max_db: float = 100.0
+) -> torch.Tensor:
+    """Peak signal-to-noise ratio in dB, ``10 log10(L^2 / MSE)``, capped at ``max_db`` for identical images.
+
+    With ``mask`` ([H, W] bool) the MSE is over the masked pixels only (NaN if there are none).
+    """
+    err = (pred - target) ** 2
+    if mask is None:
+        mse = err.mean()
+    else:
+        if err.dim() == mask.dim() + 1:
+            err = err.mean(dim=-1)
+        if not bool(mask.any()):
+            return torch.tensor(float("nan"), dtype=err.dtype, device=err.device)
+        mse = err[mask].mean()
     floor = data_range**2 * 10.0 ** (-max_db / 10.0)
     return 10.0 * torch.log10(data_range**2 / mse.clamp_min(floor))
 

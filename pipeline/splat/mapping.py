@@ -14,7 +14,8 @@ Per mapped frame (every ``frame_stride``-th frame of the recording, rendered at
    of one grid cell at the render resolution).
 2. **Optimise** ``L = w_color (w_l1 L1(C) + (1 - w_l1)(1 - SSIM(C))) + w_depth L1(D)``
    (depth L1 over pixels with valid depth and rendered silhouette above
-   ``depth_loss_alpha_min``; rendered depth is alpha-weighted, un-normalised)
+   ``depth_loss_alpha_min``; rendered depth is alpha-weighted, un-normalised; colour terms
+   and PSNR over valid-depth pixels when ``mask_invalid_depth``)
    with Adam and SplaTAM's per-parameter learning rates; a fresh optimiser per
    frame (as SplaTAM). ``iters_current`` (p1) iterations on the current frame,
    then ``iters_keyframes`` (p2) iterations, each on one past mapped frame
@@ -54,7 +55,7 @@ from pipeline.camera import Intrinsics, backproject, check_rigid
 from pipeline.errors import StageFailed, UserError
 from pipeline.splat.config import ReconConfig
 from pipeline.splat.gaussians import Gaussians, LearningRates
-from pipeline.splat.losses import l1, psnr, ssim
+from pipeline.splat.losses import l1, psnr, ssim, ssim_map
 
 RenderFn = Callable[..., object]
 
@@ -355,10 +356,25 @@ class Mapper:
     def loss(self, out, rgb: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         """Mapping loss of one render against the observed colour [H,W,3] and depth [H,W]."""
         cfg = self.cfg
-        l_color = cfg.w_l1 * l1(out.color, rgb) + (1.0 - cfg.w_l1) * (1.0 - ssim(out.color, rgb, cfg.ssim_window, cfg.ssim_sigma))
-        mask = (depth > 0) & (out.alpha.detach() > cfg.depth_loss_alpha_min)
+        valid = depth > 0
+        color, obs = out.color, rgb
+        if cfg.mask_invalid_depth:
+            m = valid[..., None].to(color.dtype)
+            color, obs = color * m, obs * m          # invalid pixels: 0 in both (no gradient)
+            l_l1 = l1(color, obs, valid)
+            s = ssim_map(color, obs, cfg.ssim_window, cfg.ssim_sigma)
+            l_ssim = 1.0 - (s[valid].mean() if bool(valid.any()) else s.mean())
+        else:
+            l_l1 = l1(color, obs)
+            l_ssim = 1.0 - ssim(color, obs, cfg.ssim_window, cfg.ssim_sigma)
+        l_color = cfg.w_l1 * l_l1 + (1.0 - cfg.w_l1) * l_ssim
+        mask = valid & (out.alpha.detach() > cfg.depth_loss_alpha_min)
         l_depth = l1(out.depth, depth, mask)
         return cfg.w_color * l_color + cfg.w_depth * l_depth
+
+    def psnr_of(self, color: torch.Tensor, rgb: torch.Tensor, depth: torch.Tensor) -> float:
+        """PSNR (dB) of a render, over valid-depth pixels when ``mask_invalid_depth`` (NaN if none)."""
+        return float(psnr(color, rgb, depth > 0 if self.cfg.mask_invalid_depth else None))
 
     def _step(self, opt: torch.optim.Optimizer, i: int, it: int) -> float:
         rgb, depth, _ = self._frame(i)
@@ -379,10 +395,11 @@ class Mapper:
                 f"reconstruct: Gaussian parameters became NaN/inf while mapping frame {frame_id} (iteration {it}); "
                 "lower the recon learning rates or check that frame's depth and pose"
             )
-        with torch.no_grad():
-            p = float(psnr(out.color.detach(), rgb))
         if i in self.psnr_table:
-            self.psnr_table[i] = p
+            with torch.no_grad():
+                p = self.psnr_of(out.color.detach(), rgb, depth)
+            if np.isfinite(p):
+                self.psnr_table[i] = p
         return float(loss.detach())
 
     def sample_keyframes(self, n: int) -> list[int]:
@@ -398,11 +415,15 @@ class Mapper:
         """Re-render every mapped frame and store its PSNR."""
         for j in self.mapped:
             color, _, _ = self._render_eval(j)
-            self.psnr_table[j] = float(psnr(color, self._frame(j)[0]))
+            rgb, depth, _ = self._frame(j)
+            self.psnr_table[j] = self.psnr_of(color, rgb, depth)
 
     @torch.no_grad()
     def frame_metrics(self, i: int, cache: bool = True, images: bool = False):
-        """(PSNR dB, depth L1 m over valid observed pixels; NaN if none) of frame position ``i``.
+        """(PSNR dB, depth L1 m over valid observed pixels) of frame position ``i``.
+
+        PSNR is over valid-depth pixels when ``mask_invalid_depth`` (NaN for a frame without
+        valid depth), else over the whole image; depth L1 is NaN without valid depth.
 
         With ``images=True`` also the rendered (colour [H,W,3], depth [H,W]).
         """
@@ -410,9 +431,10 @@ class Mapper:
         color, r_depth, _ = self._render_eval(i, cache)
         valid = depth > 0
         d_l1 = float((r_depth - depth).abs()[valid].mean()) if valid.any() else float("nan")
+        p = self.psnr_of(color, rgb, depth)
         if images:
-            return float(psnr(color, rgb)), d_l1, (color, r_depth)
-        return float(psnr(color, rgb)), d_l1
+            return p, d_l1, (color, r_depth)
+        return p, d_l1
 
     def map_frame(self, i: int) -> FrameResult | None:
         """Densify, optimise and prune for frame position ``i``; ``None`` if it has no valid depth."""
@@ -532,7 +554,8 @@ def reconstruct(
     ev = metrics[metrics.kind == "eval"]
     summary = dict(
         keyframes=bool(cfg.keyframes),
-        mean_psnr=float(ev.psnr.mean()),
+        mean_psnr=float(np.nanmean(ev.psnr)) if ev.psnr.notna().any() else float("nan"),
+        eval_frames_without_depth=int(ev.depth_l1.isna().sum()),
         mean_depth_l1=float(np.nanmean(ev.depth_l1)) if ev.depth_l1.notna().any() else float("nan"),
         n_gaussians=len(mapper.gaussians),
         n_frames=len(frames),

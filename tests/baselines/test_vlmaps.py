@@ -181,3 +181,26 @@ def test_query_properties_on_random_grids(seed, k):
     assert np.all((xyz[:, 0] >= 0) & (xyz[:, 0] <= (gx - 1) * 0.05) & (xyz[:, 2] >= 0) & (xyz[:, 2] <= (gz - 1) * 0.05))
     sm = smooth_heat(idx.heat_map(e), idx.observed, cfg.smooth_sigma_cells)
     assert scores[0] == pytest.approx(np.nanmax(sm), abs=1e-6)
+
+
+def test_build_grid_pair_aggregation_equals_per_pixel_reference():
+    """build_grid sums weights per (cell, mask) first; it must equal the per-pixel running average."""
+    from pipeline.baselines.vlmaps.build import frame_points
+
+    rng = np.random.default_rng(3)
+    intr = Intrinsics(32, 24, 20.0, 20.0, 15.5, 11.5)
+    c2w = look_at([0.0, 1.2, 0.0], [0.4, 0.0, 0.9])
+    depth = rng.uniform(0.5, 3.0, (24, 32)).astype(np.float32)
+    depth[rng.random((24, 32)) < 0.1] = 0.0
+    labels = rng.integers(-1, 4, (24, 32)).astype(np.int16)
+    feats = rng.normal(size=(4, 6)).astype(np.float32)
+    feats[2] = np.nan                                          # a label without a feature row
+    cfg = BaselineConfig(pixel_stride=1, height_min_m=-10, height_max_m=10)
+    origin, shape = (-3.0, -3.0), (120, 120)
+    g = build_grid([FrameObs(depth, np.zeros((24, 32, 3), np.uint8), labels, feats, c2w)], intr, cfg, origin, shape, 0.0, 6)
+    pts = frame_points(depth, np.zeros((24, 32, 3), np.uint8), labels, intr, c2w, cfg, origin, shape, 0.0)
+    ok = (pts.label >= 0) & np.isfinite(feats[np.clip(pts.label, 0, 3)]).all(1)
+    ref_f, ref_w = reference_running_average(pts.cell[ok], feats[pts.label[ok]], pts.alpha[ok], shape[0] * shape[1])
+    assert ok.sum() > 100
+    np.testing.assert_allclose(g.weight.reshape(-1), ref_w, rtol=1e-5)
+    np.testing.assert_allclose(g.feature.reshape(-1, 6), ref_f, atol=1e-5)

@@ -167,3 +167,12 @@ def test_truncated_artifact_is_a_clear_error(tmp_path):
     (arts["a"].path / "manifest.json").write_text("{trunc")
     with pytest.raises(UserError, match="unreadable"):
         Store(tmp_path).get("toy", "a", arts["a"].key)
+
+
+def test_ignored_keys_do_not_enter_the_key(tmp_path):
+    from pipeline.runner import Stage, StageSpec, compute_key
+
+    spec = StageSpec("a", 1, (), ("a",), ignore=("a.sleep",))
+    base = compute_key(spec, make_cfg(str(tmp_path)), {})
+    assert compute_key(spec, make_cfg(str(tmp_path), **{"a.sleep": 5.0}), {}) == base
+    assert compute_key(spec, make_cfg(str(tmp_path), **{"a.n": 11}), {}) != base

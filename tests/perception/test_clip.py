@@ -16,8 +16,11 @@ from tests.perception import synth
 
 @pytest.fixture(scope="module")
 def enc():
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)          # small batches: one thread is as fast and immune to busy cores
     torch.manual_seed(0)
-    return OpenClipEncoder(OpenClipConfig(model="ViT-S-32", batch_size=2), random_weights=True)
+    yield OpenClipEncoder(OpenClipConfig(model="ViT-S-32", batch_size=2), random_weights=True)
+    torch.set_num_threads(threads)
 
 
 def test_masked_crop_blacks_out_and_pads_square():

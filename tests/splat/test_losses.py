@@ -108,4 +108,12 @@ def test_psnr_hand_cases():
     assert float(psnr(x, x + 0.01)) == pytest.approx(40.0, abs=1e-3)
     assert float(psnr(x, x)) == pytest.approx(100.0)                     # capped
     assert psnr_from_mse(0.001) == pytest.approx(30.0)
+    # masked: MSE over the masked pixels only
+    y = x.clone()
+    y[0, 0] = 1.0                                        # one wrong pixel, error 1 in all channels
+    mask = torch.zeros(4, 4, dtype=torch.bool)
+    mask[0, :2] = True                                   # 2 pixels, one of them wrong: MSE 0.5
+    assert float(psnr(y, x, mask)) == pytest.approx(10 * math.log10(2.0), abs=1e-5)
+    assert float(psnr(y, x)) == pytest.approx(10 * math.log10(16.0), abs=1e-5)
+    assert math.isnan(float(psnr(y, x, torch.zeros(4, 4, dtype=torch.bool))))
     assert psnr_from_mse(0.0) == pytest.approx(100.0)

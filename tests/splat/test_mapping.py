@@ -147,18 +147,35 @@ def test_densify_pixel_stride_cycles_the_grid_and_scales_radius():
 # ------------------------------------------------------------------ optimisation
 def test_psnr_rises_with_optimisation():
     torch.manual_seed(0)
-    rgb, depth, c2w, intr = wall_scene(n=1, W=40, H=30)
+    rgb, depth, c2w, intr = wall_scene(n=1, W=32, H=24)
     cfg = cfg_fast()
     frames = prepare_frames(rgb, depth, c2w, intr, cfg)
     m = Mapper(cfg, frames)
     m.densify(0)
     before, d_before = m.frame_metrics(0)
     opt = m.gaussians.optimizer(m.lr)
-    for it in range(40):
+    for it in range(25):
         m._step(opt, 0, it)
     after, d_after = m.frame_metrics(0)
     assert after > before + 1.0, (before, after)
     assert np.isfinite(d_after) and d_after < 0.1
+
+
+def test_colour_loss_and_psnr_ignore_pixels_without_depth():
+    rgb, depth, c2w, intr = wall_scene(n=1)
+    depth[0, :, :10] = 0
+    H, W = intr.height, intr.width
+    frames = prepare_frames(rgb, depth, c2w, intr, cfg_fast())
+    obs = torch.as_tensor(frames.rgb[0]).float() / 255
+    d = torch.as_tensor(frames.depth[0])
+    garbage = obs.clone()
+    garbage[:, :10] = torch.rand(H, 10, 3)                 # wrong colour only where depth is invalid
+    m = Mapper(cfg_fast(), frames, render_fn=FakeRender(garbage, d, torch.ones(H, W)))
+    out = RenderOutput(garbage, d, torch.ones(H, W))
+    assert float(m.loss(out, obs, d)) == pytest.approx(0.0, abs=1e-6)
+    assert m.psnr_of(garbage, obs, d) == pytest.approx(100.0)
+    full = Mapper(cfg_fast(mask_invalid_depth=False), frames)
+    assert float(full.loss(out, obs, d)) > 0.01 and full.psnr_of(garbage, obs, d) < 30
 
 
 def test_optimizer_uses_splatam_learning_rates():

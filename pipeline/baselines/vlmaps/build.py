@@ -158,10 +158,16 @@ class GridAccumulator:
     def add(self, cell: np.ndarray, y: np.ndarray, rgb: np.ndarray, feat: np.ndarray | None, alpha: np.ndarray) -> None:
         """Fuse samples: flat ``cell`` [P], world height ``y`` [P], ``rgb`` [P, 3] u8,
         ``feat`` [P, D] (rows of NaN or ``None`` = sample without feature), ``alpha`` [P]."""
+        self.add_geometry(cell, y, rgb)
+        if feat is not None:
+            has = np.isfinite(feat).all(axis=1)
+            self.add_features(np.asarray(cell)[has], feat[has], np.asarray(alpha)[has])
+
+    def add_geometry(self, cell: np.ndarray, y: np.ndarray, rgb: np.ndarray) -> None:
+        """Top-down colour and height (the highest point per cell) and obstacles, from samples [P]."""
         if len(cell) == 0:
             return
         cell = np.asarray(cell, dtype=np.int64)
-        # Top-down colour and height: the highest point per cell.
         order = np.lexsort((y, cell))                 # by cell, then height ascending
         last = np.r_[cell[order][1:] != cell[order][:-1], True]
         top = order[last]
@@ -169,15 +175,15 @@ class GridAccumulator:
         self.top_y[cell[top][higher]] = y[top][higher]
         self.rgb[cell[top][higher]] = rgb[top][higher]
         self.obstacle[cell[y - self.floor_y >= self.obstacle_min_height_m]] = True
-        if feat is None:
+
+    def add_features(self, cell: np.ndarray, feat: np.ndarray, weight: np.ndarray) -> None:
+        """Add ``weight`` [P] x ``feat`` [P, D] to the running sums of cells ``cell`` [P] (rows may repeat)."""
+        if len(cell) == 0:
             return
-        has = np.isfinite(feat).all(axis=1)
-        if not has.any():
-            return
-        idx = torch.from_numpy(cell[has])
-        a = torch.from_numpy(alpha[has].astype(np.float32))
-        self.sum_feat.index_add_(0, idx, torch.from_numpy(np.ascontiguousarray(feat[has], dtype=np.float32)) * a[:, None])
-        self.sum_w.index_add_(0, idx, a.double())
+        idx = torch.from_numpy(np.asarray(cell, dtype=np.int64))
+        w = torch.from_numpy(np.asarray(weight, dtype=np.float32))
+        self.sum_feat.index_add_(0, idx, torch.from_numpy(np.ascontiguousarray(feat, dtype=np.float32)) * w[:, None])
+        self.sum_w.index_add_(0, idx, w.double())
 
     def finish(self) -> VLMapGrid:
         gz, gx = self.shape
@@ -231,13 +237,19 @@ def build_grid(frames: Iterable[FrameObs], intr: Intrinsics, cfg, origin_xz, sha
     acc = GridAccumulator(shape, dim, origin_xz, cfg.cell_m, floor_y, cfg.obstacle_min_height_m)
     for fr in tqdm(frames, total=n_frames, desc="vlmaps: fuse", disable=not progress):
         pts = frame_points(fr.depth, fr.rgb, fr.labels, intr, fr.c2w, cfg, origin_xz, shape, floor_y)
-        feat = None
-        if len(pts.cell):
-            m = len(fr.features)
-            ok = (pts.label >= 0) & (pts.label < m)
-            feat = np.full((len(pts.cell), dim), np.nan, dtype=np.float32)
-            feat[ok] = fr.features[pts.label[ok]]
-        acc.add(pts.cell, pts.y, pts.rgb, feat, pts.alpha)
+        acc.add_geometry(pts.cell, pts.y, pts.rgb)
+        # Features: a pixel's feature is its mask's, so sum the weights per (cell, mask) pair first and
+        # add each pair's feature once (same sums as per pixel, far fewer D-dim rows).
+        m = len(fr.features)
+        ok = (pts.label >= 0) & (pts.label < m)
+        if ok.any():
+            key = pts.cell[ok] * m + pts.label[ok]
+            uk, inv = np.unique(key, return_inverse=True)
+            w = np.bincount(inv, weights=pts.alpha[ok])
+            cell_u, lab_u = uk // m, uk % m
+            feat_u = fr.features[lab_u]
+            has = np.isfinite(feat_u).all(axis=1)
+            acc.add_features(cell_u[has], feat_u[has], w[has])
     return acc.finish()
 
 
