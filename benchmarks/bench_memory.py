@@ -64,7 +64,7 @@ def measure(overrides: list[str], n_queries: int = 200, seed: int = 0) -> dict:
             "latency_ms_p95": round(float(np.percentile(ts, 95)), 4),
             "n_queries": len(ts),
             "storage_mb_memory": round(mem_mb, 3),
-            "storage_mb_memory_with_ply": round(_mb(mem, tuple(mem.manifest.get("files", {}))), 3),
+            "storage_mb_memory_with_ply": round(float(mem.manifest.get("size_bytes", 0)) / 2**20, 3),
             "storage_mb_gaussians_zarr": round(_mb(rec, ("gaussians.zarr",)), 3),
             "build_s": round(float(mem.manifest.get("wall_seconds", mem.manifest.get("seconds", float("nan"))) or float("nan")), 2),
             "phases_s": mem.attrs.get("timings", {}),

@@ -135,7 +135,7 @@ def main(quick: bool = False) -> str:
     lines = [
         "## recon: SplaTAM-style mapping (issue #5)",
         "",
-        f"Scene `{scene}`{' (quick: first 48 frames, recon=fast)' if quick else ''}, {n_total} frames, torch "
+        f"Scene `{scene}`{' (quick: first 16 frames, recon=fast)' if quick else ''}, {n_total} frames, torch "
         f"{threads} threads, backend `{c['backend']}`; mapped every {c['frame_stride']}th frame at "
         f"{default['width']}x{default['height']}, p1 = {c['iters_current']}, p2 = {c['iters_keyframes']}, densify stride "
         f"{c['densify_pixel_stride']}. PSNR / depth L1 are means over **every** frame of the recording.",

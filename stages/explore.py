@@ -23,6 +23,12 @@ SPEC = StageSpec(name="explore", version=2, inputs=(), config=("scene", "explore
                  ignore=("scene.goals", "scene.queries_dir"))
 
 
+def preflight(cfg) -> None:
+    """Before any stage runs: a GOAT-Core scene's recording must be on disk."""
+    if cfg.scene.kind == "goat_core" and cfg.scene.full_id:
+        recording_dir(resolve_path(cfg.paths.goat_core), cfg.scene.full_id, cfg.scene.sequence)
+
+
 def run(ctx: StageContext) -> dict:
     scene, ex = ctx.cfg.scene, ctx.cfg.explore
     if scene.kind == "procedural":

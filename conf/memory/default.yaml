@@ -4,7 +4,7 @@ quantizer: codebook
 dim: 6
 views:
   frame_stride: 2          # GPU: 1
-  max_views: 160           # GPU: 0 (all)
+  max_views: 120           # GPU: 0 (all)
   resolution_scale: 1.0    # demo frames are 160x120 already (GPU: full-resolution recordings)
   min_mask_pixels: 6
   min_weight: 0.005

@@ -3,13 +3,13 @@
 # recon=gpu; where this profile differs, the paper value is given in the comment.
 backend: auto            # auto = gsplat on CUDA, else the tiled torch rasteriser
 device: auto
-frame_stride: 8          # map every 8th frame (paper: every frame); eval still renders all
+frame_stride: 4          # map every 4th frame (paper: every frame); eval still renders all
 resolution_scale: 1.0    # relative to the explore frames (demo: 160x120 already)
 depth_downsample: min
 seed: 0
 
-iters_current: 10        # p1 (paper: 30)
-iters_keyframes: 20      # p2 (paper: 60)
+iters_current: 5         # p1 (paper: 30)
+iters_keyframes: 10      # p2 (paper: 60)
 keyframes: true
 no_keyframes_iters: current   # keyframes=false: p2 iterations go to the current frame
 keyframe_power: 4.0

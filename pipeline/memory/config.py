@@ -14,7 +14,7 @@ class ViewsConfig:
     """Which recorded views the memory trains and associates on, and at what resolution."""
 
     frame_stride: int = 2            # every k-th perceived frame (GPU: 1)
-    max_views: int = 160             # cap after striding, evenly spaced (GPU: 0 = no cap)
+    max_views: int = 120             # cap after striding, evenly spaced (GPU: 0 = no cap)
     resolution_scale: float = 1.0    # relative to the explore frames (demo: 160x120 already)
     min_mask_pixels: int = 6         # masks smaller than this at the render resolution are ignored
     min_weight: float = 0.005        # cached compositing weights below this are dropped (memory bound)
@@ -86,7 +86,7 @@ class AutoencoderConfig:
     ae_lr: float = 0.003
     render_iters: int = 300          # latent-splatting steps, one view each
     render_lr: float = 0.01
-    query_grid: int = 32             # latents binned on a grid of this many cells per axis, one decode per
+    query_grid: int = 16             # latents binned on a grid of this many cells per axis, one decode per
     #                                  occupied cell at query time (0 = decode every Gaussian)
     top_fraction: float = 0.02       # highest-scoring fraction of the Gaussians clustered into candidates
     cluster_cell_m: float = 0.5      # ground-plane cell of the candidate clustering

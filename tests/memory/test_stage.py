@@ -1,14 +1,12 @@
 """The memory stage module on hand-made upstream artifacts (the two-blob scene), through the store."""
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pytest
 from omegaconf import OmegaConf
 
 from pipeline.camera import invert_rigid
 from pipeline.errors import UserError
-from pipeline.memory.config import MemoryConfig
 from pipeline.memory.query import MemoryIndex
 from pipeline.runner import StageContext
 from pipeline.store import Store
@@ -84,3 +82,25 @@ def test_memory_stage_rejects_bad_config(tmp_path, two_blobs, make_config):
     ups = _upstream(store, inputs)
     with pytest.raises(UserError, match="memory.quantizer"):
         _run(store, ups, _cfg(make_config, quantizer="pq"))
+
+
+def test_bad_gaussians_are_user_errors():
+    from pipeline.memory.data import GaussianScene
+    m = np.zeros((3, 3), np.float32)
+    with pytest.raises(UserError, match="NaN"):
+        GaussianScene.from_arrays(np.full((3, 3), np.nan, np.float32), m, np.zeros(3), np.zeros(3))
+    with pytest.raises(UserError, match="expected means"):
+        GaussianScene.from_arrays(m, m, np.zeros(4), np.zeros(3))
+    with pytest.raises(UserError, match="no Gaussians"):
+        GaussianScene.from_arrays(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+
+
+def test_label_resampling_keeps_pixel_centres():
+    from pipeline.camera import Intrinsics
+    from pipeline.memory.data import resample_labels
+    src = Intrinsics.from_hfov(4, 2, 60.0)
+    lab = np.array([[0, 1, 2, 3], [4, 5, 6, 7]])
+    dst = src.scaled(0.5)                                   # 2 x 1: centres at source x = 0.5, 2.5 -> round
+    out = resample_labels(lab, src, dst)
+    assert out.tolist() == [[0, 2]]                         # numpy rounds half to even: 0.5 -> 0, 2.5 -> 2
+    assert resample_labels(lab, src, src) is lab

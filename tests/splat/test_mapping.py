@@ -15,7 +15,6 @@ from pipeline.errors import StageFailed, UserError
 from pipeline.splat import RenderOutput
 from pipeline.splat.config import ReconConfig
 from pipeline.splat.gaussians import Gaussians
-from pipeline.splat.losses import psnr
 from pipeline.splat.mapping import (Mapper, downsample_depth, keyframe_probabilities, mapped_positions,
                                     prepare_frames, reconstruct, scene_radius)
 
