@@ -8,8 +8,8 @@ resolution_scale: 1.0    # relative to the explore frames (demo: 160x120 already
 depth_downsample: min
 seed: 0
 
-iters_current: 5         # p1 (paper: 30)
-iters_keyframes: 10      # p2 (paper: 60)
+iters_current: 4         # p1 (paper: 30)
+iters_keyframes: 8       # p2 (paper: 60)
 keyframes: true
 no_keyframes_iters: current   # keyframes=false: p2 iterations go to the current frame
 keyframe_power: 4.0
