@@ -12,15 +12,6 @@ from skimage.metrics import structural_similarity
 from pipeline.splat.losses import gaussian_window, l1, psnr, psnr_from_mse, ssim, ssim_map
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Tiny tensors: intra-op threads only add overhead (and stall badly on a loaded machine)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 def _img(seed, h=24, w=32, c=3):
     g = torch.Generator().manual_seed(seed)
     return torch.rand((h, w, c), generator=g, dtype=torch.float64)

@@ -19,15 +19,6 @@ from pipeline.splat.mapping import (Mapper, downsample_depth, keyframe_probabili
                                     prepare_frames, reconstruct, scene_radius)
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Tiny tensors: intra-op threads only add overhead (and stall badly on a loaded machine)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 # ------------------------------------------------------------------ synthetic scene
 def texture(x, y):
     """Smooth colour field plus a 0.5 m checker on the wall plane, values in 0..1 [..., 3]."""

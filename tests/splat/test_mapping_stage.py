@@ -11,15 +11,6 @@ from pipeline.errors import StageFailed, UserError
 from pipeline.runner import Stage, StageSpec, compose, run_target
 from pipeline.splat.ply import read_ply
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Tiny tensors: intra-op threads only add overhead (and stall badly on a loaded machine)."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
 INTR = Intrinsics.from_hfov(32, 24, 45.0)
 N_FRAMES = 6
 
