@@ -40,7 +40,7 @@ for s, a in art.items():
 # %%
 frames = art["explore"].zarr("frames")
 masks = art["perceive"].zarr("masks")
-row = len(masks["frames"]) // 2
+row = masks["frames"].shape[0] // 2
 fi = int(masks["frames"][row])
 rgb, depth, labels = frames["rgb"][fi], frames["depth"][fi].astype(np.float32), masks["labels"][row]
 fig, ax = plt.subplots(1, 3, figsize=(12, 3.2))
