@@ -63,6 +63,8 @@ def main(argv: list[str]) -> int:
     old.update(sections)
     sec_file.write_text(json.dumps(old, indent=1))
     body = "\n\n".join(old[n] for n in ORDER + sorted(set(old) - set(ORDER)) if n in old)
+    for abl in sorted(RESULTS.glob("ablation_*.md")):  # written by `make ablate`
+        body += f"\n\n## Ablation (`make ablate`, {abl.stem[9:]})\n\n" + abl.read_text()
     (HERE / "RESULTS.md").write_text(
         f"# Benchmark results\n\nProduced by `make bench` (`python -m benchmarks.run`).\n\n"
         f"Last run on: {machine()}{' (quick mode)' if quick else ''}.\n\n{body}\n")
