@@ -58,9 +58,9 @@ def render_dense(means, rgb, radius, opacity, camera: Camera, features=None, ret
         alphas.append(al)
     img = torch.cat(outs, 0) if outs else attrs.new_zeros(0, attrs.shape[1])
     alpha = torch.cat(alphas, 0)
-    pixel_weights = None
+    per_pixel = None
     if return_weights:
-        pixel_weights = PixelWeights(torch.cat([p[0] for p in pw]), torch.cat([p[1] for p in pw]),
+        per_pixel = PixelWeights(torch.cat([p[0] for p in pw]), torch.cat([p[1] for p in pw]),
                                torch.cat([p[2] for p in pw]), H, W)
     return RenderOutput(
         color=img[:, :3].reshape(H, W, 3),
@@ -68,5 +68,5 @@ def render_dense(means, rgb, radius, opacity, camera: Camera, features=None, ret
         alpha=alpha.reshape(H, W),
         features=img[:, 4:].reshape(H, W, -1) if features is not None else None,
         visible=visible,
-        weights=pixel_weights,
+        weights=per_pixel,
     )
