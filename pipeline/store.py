@@ -228,7 +228,12 @@ class Store:
         """Remove tmp directories no live writer holds, and optionally complete artifacts that
         ``latest.json`` does not reference. Returns the removed paths."""
         removed: list[Path] = []
-        scenes = [scene] if scene else [p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith("_")] if self.root.is_dir() else []
+        if scene:
+            scenes = [scene]
+        elif self.root.is_dir():
+            scenes = [p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith("_")]
+        else:
+            scenes = []
         for sc in scenes:
             latest = self.read_latest(sc)
             base = self.root / sc
