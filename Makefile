@@ -35,7 +35,7 @@ clean: install
 
 # Example sweep: three codebook sizes, two local parallel jobs, upstream stages shared through the cache.
 sweep: install
-	$(BIN)/python -m pipeline -m scene=$(SCENE) memory.codebook.k1=16,32,64 hydra/launcher=local_parallel $(ARGS)
+	$(BIN)/python -m pipeline -m scene=$(SCENE) memory.codebook.k1=32,64,96 hydra/launcher=local_parallel $(ARGS)
 
 ablate: install
 	$(BIN)/python -m pipeline.eval.ablate scene=$(SCENE) $(ARGS)

@@ -21,7 +21,7 @@ import psutil
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
-ORDER = ["world", "perception", "raster", "recon", "memory", "eval", "pipeline"]
+ORDER = ["world", "perception", "raster", "recon", "memory", "eval", "heldout", "pipeline"]
 
 
 def machine() -> str:

@@ -4,7 +4,7 @@
 * ``python -m pipeline status scene=demo`` lists each stage's key, cached or not, size, time.
 * ``python -m pipeline clean [clean.unreferenced=true]`` removes incomplete tmp directories
   (and, optionally, artifacts the latest run does not reference).
-* ``python -m pipeline -m memory.codebook.k1=16,32,64`` sweeps (Hydra multirun).
+* ``python -m pipeline -m memory.codebook.k1=32,64,96`` sweeps (Hydra multirun).
 """
 
 from __future__ import annotations

@@ -11,13 +11,14 @@ from pipeline.memory.build import build_memory, validate_config, write_memory
 from pipeline.memory.data import load_inputs
 from pipeline.runner import StageContext, StageSpec
 
-SPEC = StageSpec(name="memory", version=1, inputs=("reconstruct", "perceive", "explore"), config=("memory",))
+SPEC = StageSpec(name="memory", version=2, inputs=("reconstruct", "perceive", "explore"), config=("memory",))
 
 
 def run(ctx: StageContext) -> dict:
     cfg = ctx.cfg.memory
     validate_config(cfg)
-    inputs = load_inputs(ctx.inputs["reconstruct"], ctx.inputs["perceive"], ctx.inputs["explore"], cfg.views)
+    inputs = load_inputs(ctx.inputs["reconstruct"], ctx.inputs["perceive"], ctx.inputs["explore"], cfg.views,
+                         cfg.association)
     build = build_memory(inputs, cfg, progress=ctx.progress)
     write_memory(ctx.out, build, inputs.gaussians.means.numpy())
     ctx.out.attrs["keyframes"] = bool(ctx.inputs["reconstruct"].attrs.get("keyframes", True))

@@ -19,8 +19,8 @@ features:
   separation_rank_decay: 0.5
   max_pixels_per_mask: 256
 codebook:
-  k1: 32
-  k2: 5
+  k1: 96                   # paper: 32 (160 entries); 960 entries, see docs/memory.md "Codebook size"
+  k2: 10                   # paper: 5
   pos_weight: 1.0
   kmeans_iters: 30
   st_iters: 80             # GPU: 5000
@@ -29,7 +29,8 @@ codebook:
   min_opacity: 0.0
   min_seen_weight: 0.05
 association:
-  frame_stride: 1
+  frame_stride: 1          # association views: every perceived frame (not only the training views)
+  max_views: 0             # 0 = no cap
   entry_silhouette: 0.3
   threshold: 0.2
   distance: l1_mean

@@ -5,7 +5,10 @@ Variants (each appended to the user's overrides; upstream stages shared through 
 * ``full``: the configured system;
 * ``no-keyframes``: keyframe retrieval off (``recon.keyframes=false``);
 * ``autoencoder``: codebook replaced by the autoencoder quantizer (``memory.quantizer=autoencoder``,
-  a field override so that it composes with any memory profile such as ``memory=fast``).
+  a field override so that it composes with any memory profile such as ``memory=fast``);
+* ``paper-codebook``: the paper's codebook size (k1 = 32, k2 = 5: 160 entries) with the
+  association reading only the training views, i.e. the memory as the paper's numbers give it
+  on this CPU profile (see docs/memory.md, "Codebook size and association views").
 
 For each: mean PSNR of the reconstruction and top-5 success per modality of the LagMemo
 method the ``score`` stage reports (``lagmemo``, ``lagmemo-no-keyframes``, ``lagmemo-autoencoder``).
@@ -25,6 +28,8 @@ VARIANTS = {
     "full": [],
     "no-keyframes": ["recon.keyframes=false"],
     "autoencoder": ["memory.quantizer=autoencoder"],
+    "paper-codebook": ["memory.codebook.k1=32", "memory.codebook.k2=5", "memory.association.frame_stride=2",
+                       "memory.association.max_views=120", "memory.label=paper-codebook"],
 }
 RESULTS_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
 

@@ -96,11 +96,14 @@ def query_methods(indexes: dict, enc: EncodedGoals, top_k: int = 5, progress: bo
 
 
 def lagmemo_method_name(memory_attrs: dict, reconstruct_keyframes: bool | None = None) -> str:
-    """``lagmemo`` plus ``-no-keyframes`` (keyframe retrieval off) and/or ``-autoencoder`` (autoencoder quantizer)."""
+    """``lagmemo`` plus ``-no-keyframes`` (keyframe retrieval off), ``-autoencoder`` (autoencoder quantizer)
+    and ``-<label>`` (``memory.label``, set by ablation variants)."""
     name = "lagmemo"
     kf = memory_attrs.get("keyframes", reconstruct_keyframes)
     if kf is not None and not bool(kf):
         name += "-no-keyframes"
     if str(memory_attrs.get("quantizer", "codebook")) == "autoencoder":
         name += "-autoencoder"
+    if memory_attrs.get("label"):
+        name += f"-{memory_attrs['label']}"
     return name

@@ -2,8 +2,9 @@
 
 Per view, one rasteriser pass (no gradient) renders ``E`` one-hot entry channels
 together with the ``d`` instance-feature channels (with a
-:class:`~pipeline.memory.render.WeightCache`, the entry channels are a scatter of
-the cached compositing weights over the entry index, the same numbers). Channel ``e`` of a pixel is
+:class:`~pipeline.memory.render.WeightCache`, the same numbers come from summing the
+compositing weights per (pixel, entry) key, :meth:`~pipeline.memory.render.WeightCache.label_pairs`,
+so no [P, E] image is built and 960 entries cost what 160 do). Channel ``e`` of a pixel is
 the alpha-compositing weight of entry ``e``'s Gaussians there, so the
 silhouettes of all entries come out at once, occlusion included (an entry
 hidden behind another has no silhouette there, as in the mask).
@@ -45,17 +46,26 @@ class Association:
 
 def pair_scores(sil: torch.Tensor, labels: torch.Tensor, n_masks: int, inst: torch.Tensor, mask_inst: torch.Tensor,
                 distance: str = "l1") -> tuple[torch.Tensor, torch.Tensor]:
-    """(scores [E, M], IoU [E, M]) of one view.
+    """(scores [E, M], IoU [E, M]) of one view from dense silhouettes.
 
     sil [P, E] bool entry silhouettes, labels [P] local mask index (-1 none), inst [E, d] entry
     instance features, mask_inst [M, d] mask mean instance features.
     """
-    valid = labels >= 0
-    onehot = torch.zeros(labels.shape[0], n_masks, dtype=torch.float32)
-    onehot[valid.nonzero().flatten(), labels[valid]] = 1.0
-    s = sil.to(torch.float32)
-    inter = s.T @ onehot                                                   # [E, M]
-    union = s.sum(0)[:, None] + onehot.sum(0)[None, :] - inter
+    pix, ent = sil.nonzero(as_tuple=True)
+    return pair_scores_sparse(pix, ent, sil.shape[1], labels, n_masks, inst, mask_inst, distance)
+
+
+def pair_scores_sparse(pix: torch.Tensor, ent: torch.Tensor, n_entries: int, labels: torch.Tensor, n_masks: int,
+                       inst: torch.Tensor, mask_inst: torch.Tensor, distance: str = "l1"
+                       ) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`pair_scores` with the silhouettes given as (pixel [S], entry [S]) pairs (no [P, E] matrix)."""
+    lab = labels[pix]
+    ok = lab >= 0
+    inter = torch.bincount(ent[ok] * n_masks + lab[ok], minlength=n_entries * n_masks)
+    inter = inter.view(n_entries, n_masks).to(torch.float32)                # [E, M] pixels in both
+    e_area = torch.bincount(ent, minlength=n_entries).to(torch.float32)     # [E]
+    m_area = torch.bincount(labels[labels >= 0], minlength=n_masks).to(torch.float32)  # [M]
+    union = e_area[:, None] + m_area[None, :] - inter
     iou = inter / union.clamp_min(1.0)
     l1 = (inst[:, None, :] - mask_inst[None, :, :]).abs().sum(-1)          # [E, M]
     if distance == "l1_mean":
@@ -86,21 +96,22 @@ def associate(render_fn: RenderFn, entry: torch.Tensor, n_entries: int, inst: to
     occupancy = torch.zeros(e_count, dtype=torch.long)
     n_matches = torch.zeros(e_count, dtype=torch.long)
     mask_matched = torch.zeros(mask_features.shape[0], dtype=torch.bool)
-    for view in tqdm(views[:: max(cfg.frame_stride, 1)], desc="memory: association", disable=not progress, leave=False):
+    for view in tqdm(views, desc="memory: association", disable=not progress, leave=False):
         with torch.no_grad():
             if sparse:
                 f_img, alpha = render_fn(view, feat)                              # [H, W, d], [H, W]
-                e_img = render_fn.label_channels(view, entry, e_count)            # [H, W, E]
-                img = torch.cat([e_img, f_img], -1)
+                pix, ent = render_fn.label_pairs(view, entry, e_count, cfg.entry_silhouette)  # [S], [S]
+                f_img = f_img.reshape(-1, d)
             else:
                 img, alpha = render_fn(view, onehot)                              # [H, W, E + d], [H, W]
-        img = img.reshape(-1, e_count + d)
-        sil = img[:, :e_count] > cfg.entry_silhouette                         # [P, E]
+                img = img.reshape(-1, e_count + d)
+                pix, ent = (img[:, :e_count] > cfg.entry_silhouette).nonzero(as_tuple=True)
+                f_img = img[:, e_count:]
         labels = view.labels.reshape(-1)
         good = (labels >= 0) & (alpha.reshape(-1) >= min_silhouette)
-        fn = normalised_by_alpha(img[:, e_count:], alpha.reshape(-1))
+        fn = normalised_by_alpha(f_img, alpha.reshape(-1))
         mask_inst, counts = mask_means(fn[good], labels[good], view.n_masks)   # [M, d]
-        scores, _ = pair_scores(sil, labels, view.n_masks, inst, mask_inst, cfg.distance)
+        scores, _ = pair_scores_sparse(pix, ent, e_count, labels, view.n_masks, inst, mask_inst, cfg.distance)
         scores[:, counts == 0] = 0
         accept = scores > cfg.threshold                                       # [E, M]
         if cfg.one_mask_per_entry:

@@ -65,6 +65,9 @@ def validate_config(cfg) -> None:
         raise UserError(f"memory.association.distance must be l1 or l1_mean, got {cfg.association.distance!r}")
     if cfg.query.location not in ("mean", "mode"):
         raise UserError(f"memory.query.location must be mean or mode, got {cfg.query.location!r}")
+    if cfg.association.frame_stride < 1 or cfg.association.max_views < 0:
+        raise UserError("memory.association.frame_stride must be >= 1 and max_views >= 0 (0 = all), got "
+                        f"{cfg.association.frame_stride} and {cfg.association.max_views}")
     if not 0 < cfg.views.resolution_scale <= 4:
         raise UserError(f"memory.views.resolution_scale must be in (0, 4], got {cfg.views.resolution_scale}")
 
@@ -106,6 +109,7 @@ def build_memory(inputs: MemoryInputs, cfg, progress: bool = False, cache: Weigh
     timings["total_s"] = time.perf_counter() - t0
     out.attrs.update({
         "quantizer": cfg.quantizer,
+        "label": str(cfg.label),
         "keyframes": bool(inputs.keyframes),
         "dim": int(out.features["feature"].shape[1]),
         "language_dim": int(inputs.mask_features.shape[1]),
@@ -139,7 +143,8 @@ def _build_codebook(inputs: MemoryInputs, cache, cfg, gen, progress, timings) ->
     t = time.perf_counter()
     feat = F.normalize(cb.raw, dim=1)
     entry = cb.entry
-    assoc = associate(cache, entry, cb.n_entries, cb.centres, feat, views, inputs.mask_features, cfg.association,
+    assoc_views = inputs.association_views
+    assoc = associate(cache, entry, cb.n_entries, cb.centres, feat, assoc_views, inputs.mask_features, cfg.association,
                       cfg.features.min_silhouette, progress)
     timings["association_s"] = time.perf_counter() - t
     loc = entry_locations(entry, gs.means, gs.opacity, cb.n_entries, cfg.query.min_opacity, cfg.query.location,
@@ -153,6 +158,8 @@ def _build_codebook(inputs: MemoryInputs, cache, cfg, gen, progress, timings) ->
     counts = {
         "gaussians": gs.n, "views": len(views), "masks": int(inputs.mask_features.shape[0]),
         "masks_in_views": int(sum(v.n_masks for v in views)),
+        "association_views": len(assoc_views),
+        "masks_in_association_views": int(sum(v.n_masks for v in assoc_views)),
         "masks_matched": int(assoc.mask_matched.sum()),
         "entries": int(cb.n_entries), "entries_nonempty": int(len(ids)), "entries_kept": int(keep.sum()),
         "gaussians_in_kept_entries": int(n_g[keep].sum()),

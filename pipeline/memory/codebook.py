@@ -10,7 +10,7 @@
 3. Fine level: inside each coarse cluster, k-means with ``k2`` clusters over the feature alone,
    then the same straight-through refinement on the fine centres.
 
-Entry id = coarse * k2 + fine (``k1 * k2`` entries, 160 by default). Empty clusters are
+Entry id = coarse * k2 + fine (``k1 * k2`` entries, 960 by default; the paper's 32 x 5 = 160). Empty clusters are
 re-seeded by :func:`pipeline.memory.kmeans.kmeans` and in every re-assignment.
 """
 

@@ -39,8 +39,8 @@ class FeatureConfig:
 class CodebookConfig:
     """Two-level codebook: coarse over [feature, position], fine over feature; straight-through training."""
 
-    k1: int = 32                     # coarse clusters
-    k2: int = 5                      # fine clusters per coarse cluster
+    k1: int = 96                     # coarse clusters (paper: 32; see docs/memory.md, codebook size)
+    k2: int = 10                     # fine clusters per coarse cluster (paper: 5)
     pos_weight: float = 1.0          # position (metres) x pos_weight joins the feature in the coarse k-means
     kmeans_iters: int = 30           # Lloyd iterations per k-means
     st_iters: int = 80               # straight-through steps per level (GPU: 5 000)
@@ -54,7 +54,10 @@ class CodebookConfig:
 class AssociationConfig:
     """2D-3D association of codebook entries with the masks' vision-language features."""
 
-    frame_stride: int = 1            # on top of views.frame_stride
+    # Views read by the association, chosen among *all* perceived frames (not only the training
+    # views): one forward pass per view, so objects seen in few frames still get their masks.
+    frame_stride: int = 1            # every k-th perceived frame
+    max_views: int = 0               # cap after striding, evenly spaced (0 = no cap)
     entry_silhouette: float = 0.3    # pixel belongs to an entry where its rendered weight exceeds this
     threshold: float = 0.2           # accept (entry, mask) when IoU x (1 - L1) is above this
     distance: str = "l1_mean"        # l1_mean (mean |a - b| over the d dims) | l1 (sum over d)
@@ -104,5 +107,6 @@ class MemoryConfig:
     query: QueryConfig = field(default_factory=QueryConfig)
     autoencoder: AutoencoderConfig = field(default_factory=AutoencoderConfig)
     render_backend: str = "auto"  # rasteriser backend (pipeline.splat): auto | torch | dense | gsplat
+    label: str = ""               # method-name suffix in the scores (``lagmemo-<label>``), for ablation variants
     seed: int = 0
     device: str = "auto"

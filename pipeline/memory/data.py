@@ -115,13 +115,26 @@ def select_frames(frames: np.ndarray, stride: int, max_views: int) -> np.ndarray
 @dataclass
 class MemoryInputs:
     gaussians: GaussianScene
-    views: list[View]
+    views: list[View]             # training views (feature learning, codebook)
     mask_features: torch.Tensor   # [R, D] float32, L2-normalised vision-language features
     keyframes: bool
+    #: views the 2D-3D association reads (default: the training views). Association is one
+    #: forward pass per view, so it can afford every perceived frame where training cannot.
+    assoc_views: list[View] | None = None
+
+    @property
+    def association_views(self) -> list[View]:
+        return self.views if self.assoc_views is None else self.assoc_views
 
 
-def load_inputs(reconstruct, perceive, explore, views_cfg) -> MemoryInputs:
-    """Read the upstream artifacts into :class:`MemoryInputs` (views at the memory resolution)."""
+def load_inputs(reconstruct, perceive, explore, views_cfg, assoc_cfg=None) -> MemoryInputs:
+    """Read the upstream artifacts into :class:`MemoryInputs` (views at the memory resolution).
+
+    Training views: every ``views_cfg.frame_stride``-th perceived frame, at most ``max_views``.
+    Association views (``assoc_cfg`` given): every ``assoc_cfg.frame_stride``-th perceived frame,
+    at most ``assoc_cfg.max_views`` (0 = all); where a frame is in both, the two lists hold the same
+    :class:`View` object, so a :class:`~pipeline.memory.render.WeightCache` of the training views serves it.
+    """
     g = reconstruct.zarr("gaussians")
     gs = GaussianScene.from_arrays(g["means"][:], g["rgb"][:], g["log_radius"][:], g["logit_opacity"][:])
 
@@ -147,22 +160,32 @@ def load_inputs(reconstruct, perceive, explore, views_cfg) -> MemoryInputs:
     c2w_all = {int(f): np.asarray(c, dtype=np.float64).reshape(4, 4) for f, c in zip(traj["frame"], traj["c2w"])}
 
     by_frame = {int(f): grp for f, grp in table.groupby("frame")}
-    pos = select_frames(mframes, views_cfg.frame_stride, views_cfg.max_views)
-    views = []
-    for p in pos:
-        f = int(mframes[p])
-        if f not in c2w_all:
-            raise UserError(f"perceive frame {f} has no pose in the explore trajectory; perceive and explore artifacts disagree")
-        c2w = c2w_all[f]
-        check_rigid(c2w, where=f"explore frame {f}")
-        grp = by_frame.get(f)
-        if grp is None:
-            continue                                               # a frame without masks teaches nothing
-        lab = resample_labels(np.asarray(labels_arr[int(p)]), intr_full, intr)
-        v = make_view(f, c2w, intr, lab, grp["mask_id"].to_numpy(), grp.index.to_numpy(), views_cfg.min_mask_pixels)
-        if v.n_masks:
-            views.append(v)
+    built: dict[int, View | None] = {}
+
+    def view_at(p: int) -> View | None:
+        if p not in built:
+            f = int(mframes[p])
+            if f not in c2w_all:
+                raise UserError(f"perceive frame {f} has no pose in the explore trajectory; perceive and explore artifacts disagree")
+            c2w = c2w_all[f]
+            check_rigid(c2w, where=f"explore frame {f}")
+            grp = by_frame.get(f)
+            v = None                                               # a frame without masks teaches nothing
+            if grp is not None:
+                lab = resample_labels(np.asarray(labels_arr[int(p)]), intr_full, intr)
+                v = make_view(f, c2w, intr, lab, grp["mask_id"].to_numpy(), grp.index.to_numpy(),
+                              views_cfg.min_mask_pixels)
+                v = v if v.n_masks else None
+            built[p] = v
+        return built[p]
+
+    def views_of(stride: int, max_views: int) -> list[View]:
+        return [v for p in select_frames(mframes, stride, max_views) if (v := view_at(int(p))) is not None]
+
+    views = views_of(views_cfg.frame_stride, views_cfg.max_views)
     if not views:
         raise UserError("memory: none of the selected views has a usable mask; lower memory.views.min_mask_pixels "
                         "or memory.views.frame_stride")
-    return MemoryInputs(gs, views, torch.from_numpy(feats), bool(reconstruct.attrs.get("keyframes", True)))
+    assoc_views = views_of(assoc_cfg.frame_stride, assoc_cfg.max_views) if assoc_cfg is not None else None
+    return MemoryInputs(gs, views, torch.from_numpy(feats), bool(reconstruct.attrs.get("keyframes", True)),
+                        assoc_views or None)

@@ -60,35 +60,51 @@ class ViewWeights:
         return sum(t.element_size() * t.numel() for t in (self.pixel, self.gaussian, self.weight, self.alpha))
 
 
+def view_weights(gs: GaussianScene, view: View, backend: str = "auto", min_weight: float = 0.0) -> ViewWeights:
+    """Sparse compositing weights of one view (weights <= ``min_weight`` dropped, alpha kept whole)."""
+    from pipeline.splat import render
+
+    with torch.no_grad():
+        out = render(gs.means, gs.rgb, gs.radius, gs.opacity, _camera(view), backend=backend, return_weights=True)
+    pw = out.weights
+    keep = pw.weight > min_weight
+    return ViewWeights(pw.pixel[keep].to(torch.int32), pw.gaussian[keep].to(torch.int32), pw.weight[keep].float(),
+                       out.alpha.detach().float())
+
+
 class WeightCache:
-    """Sparse compositing weights of every view, rendered once through :func:`pipeline.splat.render`."""
+    """Sparse compositing weights of every view, rendered once through :func:`pipeline.splat.render`.
+
+    A view that is not cached (e.g. an association-only view) is rendered on demand and kept
+    only until another uncached view is asked for, so streaming over many views costs one
+    view's weights in memory and one rasterisation per view.
+    """
 
     def __init__(self, gs: GaussianScene, views: list[View], backend: str = "auto", min_weight: float = 0.0,
                  progress: bool = False):
-        from pipeline.splat import render
-
         self.n = gs.n
+        self._gs, self._backend, self._min_weight = gs, backend, min_weight
         self._index: dict[int, int] = {}
+        self._streamed: tuple[View, ViewWeights] | None = None
         self.weights: list[ViewWeights] = []
-        #: [N] total compositing weight of every Gaussian over all views (0 = never seen)
+        #: [N] total compositing weight of every Gaussian over the cached views (0 = never seen)
         self.seen_weight = torch.zeros(gs.n)
-        with torch.no_grad():
-            for i, view in enumerate(tqdm(views, desc="memory: view weights", disable=not progress, leave=False)):
-                out = render(gs.means, gs.rgb, gs.radius, gs.opacity, _camera(view), backend=backend,
-                             return_weights=True)
-                pw = out.weights
-                keep = pw.weight > min_weight
-                self.weights.append(ViewWeights(pw.pixel[keep].to(torch.int32), pw.gaussian[keep].to(torch.int32),
-                                                pw.weight[keep].float(), out.alpha.detach().float()))
-                self._index[id(view)] = i
-                self.seen_weight.index_add_(0, self.weights[-1].gaussian.long(), self.weights[-1].weight)
+        for i, view in enumerate(tqdm(views, desc="memory: view weights", disable=not progress, leave=False)):
+            self.weights.append(view_weights(gs, view, backend, min_weight))
+            self._index[id(view)] = i
+            self.seen_weight.index_add_(0, self.weights[-1].gaussian.long(), self.weights[-1].weight)
 
     @property
     def nbytes(self) -> int:
         return sum(w.nbytes for w in self.weights)
 
     def get(self, view: View) -> ViewWeights:
-        return self.weights[self._index[id(view)]]
+        i = self._index.get(id(view))
+        if i is not None:
+            return self.weights[i]
+        if self._streamed is None or self._streamed[0] is not view:
+            self._streamed = (view, view_weights(self._gs, view, self._backend, self._min_weight))
+        return self._streamed[1]
 
     def __call__(self, view: View, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """features [N, C] -> (rendered features [H, W, C], alpha [H, W]); differentiable in features."""
@@ -107,6 +123,24 @@ class WeightCache:
         out = torch.zeros(h * wd * num_labels).index_add_(0, w.pixel.long()[keep] * num_labels + lab[keep],
                                                           w.weight[keep])
         return out.view(h, wd, num_labels)
+
+
+    def label_pairs(self, view: View, labels: torch.Tensor, num_labels: int, threshold: float
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(pixel [S], label [S]) int64 pairs where label channel > ``threshold``, without the [H, W, K] image.
+
+        Same numbers as ``label_channels(view, labels, num_labels).reshape(-1, K) > threshold``
+        (its nonzero pairs), but the weights are summed per (pixel, label) key, so the cost
+        follows the number of weight records, not pixels x labels.
+        """
+        w = self.get(view)
+        lab = labels.long()[w.gaussian.long()]
+        keep = lab >= 0
+        key = w.pixel.long()[keep] * num_labels + lab[keep]
+        uniq, inv = torch.unique(key, return_inverse=True)
+        sums = torch.zeros(len(uniq)).index_add_(0, inv, w.weight[keep])
+        hit = uniq[sums > threshold]
+        return hit // num_labels, hit % num_labels
 
 
 def normalised_by_alpha(feat: torch.Tensor, alpha: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:

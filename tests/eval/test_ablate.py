@@ -33,6 +33,8 @@ def test_ablation_rows_and_markdown():
         assert stage == "score"
         if "recon.keyframes=false" in cfg:
             name, base, psnr = "lagmemo-no-keyframes", 0.5, 25.0
+        elif "memory.label=paper-codebook" in cfg:
+            name, base, psnr = "lagmemo-paper-codebook", 0.5, 30.0
         elif "memory.quantizer=autoencoder" in cfg:
             name, base, psnr = "lagmemo-autoencoder", 0.25, 30.0
         else:
@@ -45,6 +47,7 @@ def test_ablation_rows_and_markdown():
     assert by[("full", "lagmemo")]["average"] == 0.75 and by[("full", "vlmaps")]["mean_psnr"] is None
     assert by[("no-keyframes", "lagmemo-no-keyframes")]["mean_psnr"] == 25.0
     assert by[("autoencoder", "lagmemo-autoencoder")]["object"] == 0.25
+    assert by[("paper-codebook", "lagmemo-paper-codebook")]["average"] == 0.5
     md = ablation_markdown(rows, "tiny", ["scene=tiny"])
     assert "| no-keyframes | lagmemo-no-keyframes | 25.00 | 50.0 | 50.0 | 50.0 | 50.0 | 4 |" in md
     assert "| full | vlmaps | - | 25.0 |" in md

@@ -115,6 +115,8 @@ def test_lagmemo_method_names():
     assert lagmemo_method_name({"quantizer": "codebook", "keyframes": False}) == "lagmemo-no-keyframes"
     assert lagmemo_method_name({"quantizer": "autoencoder", "keyframes": True}) == "lagmemo-autoencoder"
     assert lagmemo_method_name({"quantizer": "autoencoder", "keyframes": False}) == "lagmemo-no-keyframes-autoencoder"
+    assert lagmemo_method_name({"quantizer": "codebook", "keyframes": True, "label": "paper-codebook"}) == "lagmemo-paper-codebook"
+    assert lagmemo_method_name({"quantizer": "codebook", "label": ""}) == "lagmemo"
 
 
 def test_figures_are_written(tmp_path):

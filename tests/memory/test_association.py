@@ -37,3 +37,38 @@ def test_each_entry_gets_its_blobs_feature(two_blobs, two_blob_memory):
 def test_dropped_entries_were_seen_fewer_than_min_occupancy(two_blob_memory):
     tb = two_blob_memory.codebook.to_pandas()
     assert ((tb["occupancy"] >= 2) == tb["keep"]).all()
+
+
+def test_occupancy_counts_the_association_views_not_the_training_views(two_blobs, make_config):
+    from dataclasses import replace
+
+    from pipeline.memory.build import build_memory
+
+    inputs, _, _ = two_blobs
+    cfg = make_config(**{"association.min_occupancy": 5})
+    # train on 3 of the 6 views; associate on all 6 -> each blob is matched in >= 5 views
+    both = replace(inputs, views=inputs.views[::2], assoc_views=inputs.views)
+    tb = build_memory(both, cfg).codebook.to_pandas()
+    assert tb["keep"].sum() >= 2 and tb["occupancy"].max() >= 5
+    only_training = replace(inputs, views=inputs.views[::2], assoc_views=None)
+    tb = build_memory(only_training, cfg).codebook.to_pandas()
+    assert tb["occupancy"].max() <= 3 and not tb["keep"].any()
+
+
+def test_sparse_pair_scores_equal_dense():
+    from pipeline.memory.association import pair_scores_sparse
+
+    g = torch.Generator().manual_seed(1)
+    sil = torch.rand(50, 7, generator=g) > 0.7
+    labels = torch.randint(-1, 4, (50,), generator=g)
+    inst, mask_inst = torch.rand(7, 3, generator=g), torch.rand(4, 3, generator=g)
+    pix, ent = sil.nonzero(as_tuple=True)
+    dense_scores, dense_iou = pair_scores(sil, labels, 4, inst, mask_inst, "l1_mean")
+    # reference: IoU by explicit sets
+    for e in range(7):
+        for m in range(4):
+            a, b = sil[:, e], labels == m
+            ref = (a & b).sum() / max(int((a | b).sum()), 1)
+            assert torch.isclose(dense_iou[e, m], ref.float())
+    s, i = pair_scores_sparse(pix, ent, 7, labels, 4, inst, mask_inst, "l1_mean")
+    assert torch.equal(s, dense_scores) and torch.equal(i, dense_iou)

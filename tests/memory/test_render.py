@@ -34,3 +34,33 @@ def test_label_channels_equal_one_hot_render(two_blobs):
     cache = WeightCache(gs, [view], "dense", min_weight=0.0)
     img, _ = FeatureRenderer(gs, "dense")(view, onehot)
     assert torch.allclose(cache.label_channels(view, labels, 2), img, atol=1e-5)
+
+
+def test_uncached_view_is_rendered_on_demand_and_not_kept(two_blobs):
+    inputs, blob, _ = two_blobs
+    gs, (v0, v1) = inputs.gaussians, inputs.views[:2]
+    cache = WeightCache(gs, [v0], "dense", min_weight=0.0)
+    alone = WeightCache(gs, [v1], "dense", min_weight=0.0)
+    feats = torch.randn(gs.n, 3, generator=torch.Generator().manual_seed(0))
+    a_img, a_alpha = cache(v1, feats)
+    b_img, b_alpha = alone(v1, feats)
+    assert torch.allclose(a_img, b_img) and torch.equal(a_alpha, b_alpha)
+    labels = torch.from_numpy(blob)
+    assert torch.equal(cache.label_channels(v1, labels, 2), alone.label_channels(v1, labels, 2))
+    assert len(cache.weights) == 1 and cache.nbytes == WeightCache(gs, [v0], "dense").nbytes
+    # the cached view is untouched by the streamed one
+    assert torch.allclose(cache(v0, feats)[0], FeatureRenderer(gs, "dense")(v0, feats)[0], atol=1e-5)
+
+
+def test_label_pairs_are_the_thresholded_label_channels(two_blobs):
+    inputs, blob, _ = two_blobs
+    gs, view = inputs.gaussians, inputs.views[1]
+    labels = torch.from_numpy(blob * 3 + (torch.arange(gs.n) % 3).numpy())   # 6 labels, mixed within a blob
+    labels[::5] = -1
+    cache = WeightCache(gs, [view], "dense", min_weight=0.0)
+    for thr in (0.05, 0.3, 0.6):
+        dense = cache.label_channels(view, labels, 6).reshape(-1, 6) > thr
+        pix, lab = cache.label_pairs(view, labels, 6, thr)
+        got = torch.zeros_like(dense)
+        got[pix, lab] = True
+        assert torch.equal(got, dense) and dense.any()

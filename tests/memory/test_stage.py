@@ -104,3 +104,16 @@ def test_label_resampling_keeps_pixel_centres():
     out = resample_labels(lab, src, dst)
     assert out.tolist() == [[0, 2]]                         # numpy rounds half to even: 0.5 -> 0, 2.5 -> 2
     assert resample_labels(lab, src, src) is lab
+
+
+def test_association_views_are_chosen_among_all_perceived_frames(tmp_path, two_blobs, make_config):
+    inputs, _, _ = two_blobs
+    store = Store(tmp_path)
+    ups = _upstream(store, inputs)
+    art = _run(store, ups, _cfg(make_config, **{"views.frame_stride": 2, "association.frame_stride": 1}))
+    counts = art.attrs["counts"]
+    assert counts["views"] == 3 and counts["association_views"] == 6
+    art = _run(store, ups, _cfg(make_config, **{"views.frame_stride": 2, "association.max_views": 2}), key="m2")
+    assert art.attrs["counts"]["association_views"] == 2
+    with pytest.raises(UserError, match="memory.association.frame_stride"):
+        _run(store, ups, _cfg(make_config, **{"association.frame_stride": 0}), key="m3")

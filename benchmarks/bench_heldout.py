@@ -1,0 +1,48 @@
+"""Held-out house: LagMemo vs VLMaps on a procedural house the memory settings were not chosen on.
+
+The memory's codebook size and association views were chosen on the demo house's scores
+(docs/memory.md, "Codebook size and association views"), so the demo comparison is not held out.
+This benchmark runs the same pipeline on another house (``scene.seed=1``, a separate artifact
+directory ``demo_seed1``) with the default memory and with the paper's codebook setting
+(ablation variant ``paper-codebook``), and reports top-5 success per modality for LagMemo and
+VLMaps. Quick mode: the tiny house with every ``fast`` profile.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+HELDOUT = ["scene=demo", "scene.seed=1", "scene.name=demo_seed1"]
+
+
+def markdown(rows: list[dict], overrides: list[str]) -> str:
+    from pipeline.eval.ablate import _fmt
+
+    out = ["## Held-out house", "",
+           f"Overrides `{' '.join(overrides)}`: a procedural house never used to choose settings. "
+           "Top-5 success (%) within 1.5 m on the ground plane.", "",
+           "| Variant | Method | Object | Text | Image | Average | n |", "|---|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        out.append(f"| {r['variant']} | {r['method']} | {_fmt(r['object'])} | {_fmt(r['text'])} | {_fmt(r['image'])} | "
+                   f"{_fmt(r['average'])} | {r['n']} |")
+    return "\n".join(out) + "\n"
+
+
+def main(quick: bool = False) -> str:
+    from pipeline import runner
+    from pipeline.eval.ablate import VARIANTS, ablation_rows
+
+    if quick:
+        from benchmarks.bench_eval import fast_overrides
+        overrides = fast_overrides("tiny") + ["scene.seed=1", "scene.name=tiny_seed1"]
+    else:
+        overrides = HELDOUT
+    runner.configure_threads(runner.compose(overrides))
+    rows = ablation_rows(overrides + ["runtime.progress=false"],
+                         variants={"full": VARIANTS["full"], "paper-codebook": VARIANTS["paper-codebook"]})
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "heldout.json").write_text(json.dumps({"overrides": overrides, "quick": quick, "rows": rows}, indent=2))
+    return markdown(rows, overrides)
