@@ -124,7 +124,6 @@ class WeightCache:
                                                           w.weight[keep])
         return out.view(h, wd, num_labels)
 
-
     def label_pairs(self, view: View, labels: torch.Tensor, num_labels: int, threshold: float
                     ) -> tuple[torch.Tensor, torch.Tensor]:
         """(pixel [S], label [S]) int64 pairs where label channel > ``threshold``, without the [H, W, K] image.
