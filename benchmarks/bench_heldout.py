@@ -19,15 +19,15 @@ HELDOUT = ["scene=demo", "scene.seed=1", "scene.name=demo_seed1"]
 
 
 def markdown(rows: list[dict], overrides: list[str]) -> str:
-    from pipeline.eval.ablate import _fmt
+    from pipeline.eval.ablate import fmt_cell
 
     out = ["## Held-out house", "",
            f"Overrides `{' '.join(overrides)}`: a procedural house never used to choose settings. "
            "Top-5 success (%) within 1.5 m on the ground plane.", "",
            "| Variant | Method | Object | Text | Image | Average | n |", "|---|---|---:|---:|---:|---:|---:|"]
     for r in rows:
-        out.append(f"| {r['variant']} | {r['method']} | {_fmt(r['object'])} | {_fmt(r['text'])} | {_fmt(r['image'])} | "
-                   f"{_fmt(r['average'])} | {r['n']} |")
+        out.append(f"| {r['variant']} | {r['method']} | {fmt_cell(r['object'])} | {fmt_cell(r['text'])} | {fmt_cell(r['image'])} | "
+                   f"{fmt_cell(r['average'])} | {r['n']} |")
     return "\n".join(out) + "\n"
 
 

@@ -34,7 +34,7 @@ VARIANTS = {
 RESULTS_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
 
 
-def _fmt(x, pct=True) -> str:
+def fmt_cell(x, pct=True) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "-"
     return f"{100 * x:.1f}" if pct else f"{x:.2f}"
@@ -77,8 +77,8 @@ def ablation_markdown(rows: list[dict], scene: str, overrides: list[str]) -> str
            "| Variant | Method | Mean PSNR (dB) | Object | Text | Image | Average | n |",
            "|---|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
-        out.append(f"| {r['variant']} | {r['method']} | {_fmt(r['mean_psnr'], pct=False)} | {_fmt(r['object'])} | "
-                   f"{_fmt(r['text'])} | {_fmt(r['image'])} | {_fmt(r['average'])} | {r['n']} |")
+        out.append(f"| {r['variant']} | {r['method']} | {fmt_cell(r['mean_psnr'], pct=False)} | {fmt_cell(r['object'])} | "
+                   f"{fmt_cell(r['text'])} | {fmt_cell(r['image'])} | {fmt_cell(r['average'])} | {r['n']} |")
     return "\n".join(out) + "\n"
 
 

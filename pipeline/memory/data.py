@@ -188,4 +188,4 @@ def load_inputs(reconstruct, perceive, explore, views_cfg, assoc_cfg=None) -> Me
                         "or memory.views.frame_stride")
     assoc_views = views_of(assoc_cfg.frame_stride, assoc_cfg.max_views) if assoc_cfg is not None else None
     return MemoryInputs(gs, views, torch.from_numpy(feats), bool(reconstruct.attrs.get("keyframes", True)),
-                        assoc_views or None)
+                        assoc_views)
