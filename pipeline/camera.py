@@ -7,9 +7,12 @@ Frames
 * OpenCV camera (RDF): x right, y down, z forward (looks along +z).
 
 Inside the pipeline a pose is an OpenCV RDF *camera-to-world* 4x4 matrix
-(float64 on disk, float32 in compute). GOAT-Core stores Habitat RUB poses as a
-quaternion (qx, qy, qz, qw) and a position; :func:`habitat_to_c2w` and
-:func:`c2w_to_habitat` convert between the two. No other module flips axes.
+(float64 on disk, float32 in compute). A Habitat RUB pose is a rotation
+quaternion and a position; :func:`habitat_to_c2w` and :func:`c2w_to_habitat`
+convert between the two (``R_rdf = R_rub @ diag(1, -1, -1)``, position
+unchanged). Internally quaternions are (qx, qy, qz, qw); files that write the
+scalar first (GOAT-Core's ``local_pos.txt``: Habitat ``globalpose``,
+"w, x, y, z") are reordered with :func:`quat_reorder`. No other module flips axes.
 """
 
 from __future__ import annotations
@@ -102,6 +105,23 @@ def rot_to_quat(r: np.ndarray) -> np.ndarray:
             out[i] = v
     out *= np.where(out[:, 3:4] < 0, -1.0, 1.0)
     return out.reshape(r.shape[:-2] + (4,))
+
+
+QUAT_ORDERS = ("wxyz", "xyzw")
+
+
+def quat_reorder(q: np.ndarray, src: str, dst: str = "xyzw") -> np.ndarray:
+    """Quaternions [..., 4] written in component order ``src`` -> order ``dst`` (each ``wxyz`` or ``xyzw``)."""
+    for o in (src, dst):
+        if o not in QUAT_ORDERS:
+            raise UserError(f"quaternion order {o!r} is not known; use one of {', '.join(QUAT_ORDERS)}")
+    q = np.asarray(q, dtype=np.float64)
+    return q[..., [src.index(c) for c in dst]]
+
+
+def camera_up_world(c2w: np.ndarray) -> np.ndarray:
+    """World direction [..., 3] of the camera's up axis (RDF: -y column; RUB +y) of RDF camera-to-world [..., 4, 4]."""
+    return -np.asarray(c2w, dtype=np.float64)[..., :3, 1]
 
 
 def habitat_to_c2w(quat_xyzw: np.ndarray, position: np.ndarray) -> np.ndarray:

@@ -2,9 +2,10 @@
 
 Procedural scenes (``scene.kind=procedural``): generate the house from ``scene.seed``, run
 frontier exploration and render every step. GOAT-Core scenes (``scene.kind=goat_core``): read
-the recording under ``paths.goat_core``. Writes ``frames.zarr``, ``trajectory.parquet``,
-``instances.parquet`` (procedural), ``map.zarr``, ``topdown.png`` and attrs (intrinsics,
-depth_range, source, floor_y); see docs/architecture.md and docs/world.md.
+the recording under ``paths.goat_core`` (:func:`pipeline.world.goat_core.resolve_recording`).
+Writes ``frames.zarr``, ``trajectory.parquet``, ``instances.parquet`` (procedural), ``map.zarr``,
+``topdown.png`` and attrs (intrinsics, depth_range, source, floor_y; GOAT-Core also pose_order,
+pose_lines_ignored); see docs/architecture.md and docs/world.md.
 """
 
 from __future__ import annotations
@@ -13,20 +14,21 @@ from pipeline.config import resolve_path
 from pipeline.errors import UserError
 from pipeline.runner import StageContext, StageSpec
 from pipeline.world.explore import explore_house, explore_outputs, recording_outputs
-from pipeline.world.goat_core import read_recording, recording_dir
+from pipeline.world.goat_core import read_recording, resolve_recording
 from pipeline.world.house import generate_house
 from pipeline.world.render import camera_intrinsics
 from pipeline.world.topdown import write_png
 
 # goal settings and the query folder do not change the exploration
-SPEC = StageSpec(name="explore", version=2, inputs=(), config=("scene", "explore"),
+# version 3: GOAT-Core poses read w first / auto-detected, frames paired with pose lines by order
+SPEC = StageSpec(name="explore", version=3, inputs=(), config=("scene", "explore"),
                  ignore=("scene.goals", "scene.queries_dir"))
 
 
 def preflight(cfg) -> None:
-    """Before any stage runs: a GOAT-Core scene's recording must be on disk."""
+    """Before any stage runs: a GOAT-Core scene's recording must be on disk (no model weights needed here)."""
     if cfg.scene.kind == "goat_core" and cfg.scene.full_id:
-        recording_dir(resolve_path(cfg.paths.goat_core), cfg.scene.full_id, cfg.scene.sequence)
+        resolve_recording(resolve_path(cfg.paths.goat_core), cfg.scene)
 
 
 def run(ctx: StageContext) -> dict:
@@ -36,13 +38,13 @@ def run(ctx: StageContext) -> dict:
         res = explore_house(house, scene, ex, progress=ctx.progress)
         out = explore_outputs(house, res, scene)
     elif scene.kind == "goat_core":
-        if not scene.full_id:
-            raise UserError(f"scene {scene.name}: scene.full_id is empty; set it to the HM3D id, e.g. 00853-5cdEh9F2hJL")
-        folder = recording_dir(resolve_path(ctx.cfg.paths.goat_core), scene.full_id, scene.sequence)
+        layout = resolve_recording(resolve_path(ctx.cfg.paths.goat_core), scene)
         cam = scene.camera
-        rec = read_recording(folder, camera_intrinsics(cam, scaled=False), cam.resolution_scale, scene.frame_stride,
-                             scene.max_frames, (cam.depth_min, cam.depth_max), progress=ctx.progress)
+        rec = read_recording(layout, camera_intrinsics(cam, scaled=False), cam.resolution_scale,
+                             (cam.depth_min, cam.depth_max), scene.pose_order, scene.upright_tol_deg,
+                             progress=ctx.progress)
         out = recording_outputs(rec, scene, ex)
+        out["attrs"].update(pose_order=rec.pose_order, pose_lines_ignored=rec.poses_ignored)
     else:
         raise UserError(f"scene.kind={scene.kind!r} is not known; use 'procedural' or 'goat_core'")
 

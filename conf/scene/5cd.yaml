@@ -11,6 +11,11 @@ sequence: "0"
 queries_dir: ${paths.shared}/goat-core/queries
 frame_stride: 1
 max_frames: 0
+# local_pos.txt quaternion order: auto picks the order under which every camera is upright (the real
+# files: w first, Habitat globalpose); wxyz / xyzw force it. Not tuned on houses: a format fact of
+# ../shared/goat-core/README.md; 45 deg tolerance admits +-30 deg look actions (docs/world.md).
+pose_order: auto
+upright_tol_deg: 45.0
 camera:
   width: 640
   height: 480

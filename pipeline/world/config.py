@@ -79,6 +79,13 @@ class SceneConfig:
     queries_dir: str = "${paths.shared}/goat-core/queries"
     frame_stride: int = 1           # GOAT-Core recordings: keep every n-th frame
     max_frames: int = 0             # GOAT-Core recordings: keep at most this many (0 = all)
+    # local_pos.txt quaternion order: auto | wxyz (Habitat globalpose, the real files) | xyzw.
+    # auto: the order under which every camera is upright (see docs/world.md, GOAT-Core I/O).
+    pose_order: str = "auto"
+    # "upright": camera up axis within this angle of world +y. Not a tuned value: the two orders give
+    # exactly opposite up vectors' y for every line, so any value below 90 separates them; 45 admits
+    # the paper's +-30 deg look actions (GOAT-Core README: these recordings have no roll or pitch).
+    upright_tol_deg: float = 45.0
 
 
 @dataclass

@@ -4,10 +4,12 @@ Usage (Hydra-style overrides select the scene; runs / reuses the two stages)::
 
     .venv/bin/python -m pipeline.world.export_goat out=/tmp/goat scene=tiny [other overrides]
 
-writes ``<out>/<scene id>/<seq>/{rgb,depth,local_pos.txt}`` and
-``<out>/queries/<scene hash>/<episode>/<NN><category>/...`` where the scene id is
-``scene.full_id`` or ``00000-<name>s<seed>`` for procedural scenes, and prints the overrides
-that read the export back as a GOAT-Core scene.
+writes the reference layout of ``../shared/goat-core/README.md``:
+``<out>/dataset/<short>/{rgb,depth,local_pos.txt}`` (poses "idx qw qx qy qz px py pz", w first) and
+``<out>/queries/<scene hash>/<episode>/<NN><category>/...``, where the scene id is ``scene.full_id``
+or ``00000-<name>s<seed>`` for procedural scenes and ``<short>`` its lower-case short id
+(:func:`pipeline.world.goat_core.short_id`), and prints the overrides that read the export back
+as a GOAT-Core scene.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.camera import Intrinsics
-from pipeline.world.goat_core import scene_hash, write_queries, write_recording
+from pipeline.world.goat_core import scene_hash, short_id, write_queries, write_recording
 from pipeline.world.tables import c2w_from_trajectory
 
 
@@ -26,13 +28,13 @@ def export_scene_id(scene) -> str:
     return str(scene.full_id) if scene.full_id else f"00000-{scene.name}s{int(scene.seed)}"
 
 
-def export_artifacts(explore, goals, out: str | Path, scene_id: str, sequence: str = "0") -> dict:
+def export_artifacts(explore, goals, out: str | Path, scene_id: str) -> dict:
     """Write the GOAT-Core layout from an explore and a goals :class:`pipeline.store.Artifact`."""
     out = Path(out)
     fr = explore.zarr("frames")
     rgb, depth = np.asarray(fr["rgb"]), np.asarray(fr["depth"]).astype(np.float32)
     c2w = c2w_from_trajectory(explore.arrow("trajectory"))
-    rec = write_recording(out / scene_id / sequence, rgb, depth, c2w)
+    rec = write_recording(out / "dataset" / short_id(scene_id).lower(), rgb, depth, c2w)
     rows = goals.arrow("goals").to_pylist()
     gi = goals.zarr("goal_images")
     images = np.asarray(gi["rgb"]) if "rgb" in gi and gi["rgb"].shape[0] else None

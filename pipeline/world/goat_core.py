@@ -1,19 +1,28 @@
 """GOAT-Core data I/O: exploration recordings and goal-query folders (reader and writer).
 
-Layouts (``../shared/goat-core/README.md``)::
+Recording layout, as the LagMemo recorder writes it and its reference mapping reader reads it
+(``../shared/goat-core/README.md``; ``pieceHk/lagmemo_mapping``,
+``3DReconstruction/datasets/gradslam_datasets/lagmemo.py``)::
 
-    <root>/<scene>/<seq>/rgb/img<k>.png      RGB
-    <root>/<scene>/<seq>/depth/img<k>.npy    float depth, metres
-    <root>/<scene>/<seq>/local_pos.txt       "idx qx qy qz qw px py pz" per frame (Habitat RUB camera pose)
+    <root>/dataset/<short>/rgb/img<k>.png     RGB (the folder may be called images/ instead)
+    <root>/dataset/<short>/depth/img<k>.npy   float z-depth in metres, [H, W] or [H, W, 1]
+    <root>/dataset/<short>/local_pos.txt      "idx qw qx qy qz px py pz" per frame: Habitat
+                                              globalpose, RUB camera-to-world, w first
+
+``<root>`` is ``paths.goat_core``; ``<short>`` is ``4ok``, ``5cd``, ``nfv``, ``tee`` (tried lower-case
+and as in :data:`SCENE_IDS`; other scenes: the id's hash). Also accepted (older layouts):
+``<root>/[dataset/]<full id or hash>/<scene.sequence>/`` and ``<root>/<short>/``. Frames pair with
+pose lines by order: the i-th image in natural sort order (``img2`` before ``img10``) with the i-th
+non-empty pose line; the idx column is not used, extra trailing pose lines are ignored (warning).
+:func:`resolve_recording` returns the exact files the reader reads. Poses are converted with
+:mod:`pipeline.camera` only.
+
+Query layout::
 
     <queries>/<scene hash>/<episode>/<NN><category>/pos.txt        "[x, y, z]" per ground-truth instance
                                                   /language.txt   object (<= 3 words) or text goal
                                                   /label.txt      image goal (category name)
                                                   /[01]*0.png     the goal image (absent in the public copy)
-
-``<root>`` is ``paths.goat_core``; ``<scene>`` is tried as the full id (``00853-5cdEh9F2hJL``)
-and as the hash (``5cdEh9F2hJL``), directly under the root or under ``<root>/dataset``.
-Poses are converted with :mod:`pipeline.camera` only.
 """
 
 from __future__ import annotations
@@ -27,7 +36,7 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from pipeline.camera import Intrinsics, c2w_to_habitat, habitat_to_c2w
+from pipeline.camera import QUAT_ORDERS, Intrinsics, c2w_to_habitat, camera_up_world, habitat_to_c2w, quat_reorder
 from pipeline.errors import UserError
 
 log = logging.getLogger(__name__)
@@ -36,6 +45,10 @@ DOWNLOAD_HINT = ("download the GOAT-Core exploration recordings (see ../shared/g
                  "paths.goat_core (or GOAT_CORE_DIR) to the folder that holds them")
 SCENE_IDS = {"5cd": "00853-5cdEh9F2hJL", "4ok": "00877-4ok3usBNeis", "Nfv": "00880-Nfvxx8J5NCo",
              "Tee": "00800-TEEsavR23oF"}
+POSE_FILE = "local_pos.txt"
+COLOUR_DIRS = ("rgb", "images")   # the reference reader falls back to images/ when rgb/ is missing
+DEPTH_DIR = "depth"
+POSE_FORMAT = "idx qw qx qy qz px py pz"
 IMAGE_RE = re.compile(r"^[01].*0\.png$")
 NUM_RE = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
 OBJECT_MAX_WORDS = 3
@@ -46,41 +59,182 @@ def scene_hash(full_id: str) -> str:
     return full_id.split("-", 1)[1] if "-" in full_id else full_id
 
 
+def short_id(full_id: str) -> str:
+    """Short id of the ``dataset/<short>`` layout: ``5cd`` for ``00853-5cdEh9F2hJL`` (:data:`SCENE_IDS`),
+    otherwise the id's hash."""
+    for short, full in SCENE_IDS.items():
+        if full_id in (full, scene_hash(full)):
+            return short
+    return scene_hash(full_id)
+
+
+def natural_key(name: str) -> list:
+    """Sort key that orders digit runs by value: ``img2`` before ``img10``."""
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name)]
+
+
 # ------------------------------------------------------------------------------------------
 # recordings
 # ------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RecordingLayout:
+    """The files of one recording; ``rgb[i]`` and ``depth[i]`` pair with pose line ``i``."""
+
+    folder: Path
+    pose_file: Path
+    rgb: tuple[Path, ...]    # every colour frame, natural sort order
+    depth: tuple[Path, ...]  # the depth file of each colour frame (same stem)
+    keep: tuple[int, ...]    # frame positions that are read (scene.frame_stride / scene.max_frames)
+
+    def files(self) -> list[Path]:
+        """Every file the reader reads: the pose file, then the kept colour frames, then their depth frames."""
+        return [self.pose_file, *(self.rgb[i] for i in self.keep), *(self.depth[i] for i in self.keep)]
+
 
 @dataclass
 class Recording:
     rgb: np.ndarray        # [F, H, W, 3] uint8
     depth: np.ndarray      # [F, H, W] float32 metres, 0 = invalid
-    c2w: np.ndarray        # [F, 4, 4] float64 OpenCV RDF camera-to-world
-    frame_ids: np.ndarray  # [F] int64 recording indices
+    c2w: np.ndarray        # [F, 4, 4] float64 OpenCV RDF camera-to-world, Habitat world
+    frame_ids: np.ndarray  # [F] int64 frame positions in the recording (= 0-based pose line)
     intrinsics: Intrinsics
     path: Path
+    pose_order: str = "wxyz"    # quaternion order the pose file was read with
+    poses_ignored: int = 0      # trailing pose lines beyond the frame count
 
 
-def recording_dir(root: str | Path, full_id: str, sequence: str) -> Path:
-    """The folder of one recording; UserError naming the expected path when none exists."""
+@dataclass
+class PoseFile:
+    """``local_pos.txt``, one entry per non-empty line."""
+
+    path: Path
+    idx: np.ndarray      # [P] int64 idx column (not used for pairing)
+    line_no: np.ndarray  # [P] int64 1-based line numbers
+    c2w: np.ndarray      # [P, 4, 4] float64 OpenCV RDF camera-to-world
+    order: str           # quaternion order used: wxyz | xyzw
+
+
+def recording_candidates(root: str | Path, full_id: str, sequence: str = "0") -> list[Path]:
+    """Recording folders tried for a scene, in order (the reference ``dataset/<short>`` layout first)."""
     root = Path(root)
-    names = [full_id, scene_hash(full_id)]
-    cands = [root / base / n / str(sequence) for base in ("", "dataset") for n in names]
+    short = short_id(full_id)
+    shorts = list(dict.fromkeys([short.lower(), short]))
+    cands = [root / "dataset" / s for s in shorts] + [root / s for s in shorts]
+    cands += [root / base / n / str(sequence) for base in ("", "dataset") for n in (full_id, scene_hash(full_id))]
+    return list(dict.fromkeys(cands))
+
+
+def recording_dir(root: str | Path, full_id: str, sequence: str = "0") -> Path:
+    """The folder of one recording; UserError naming every layout tried when none exists."""
+    cands = recording_candidates(root, full_id, sequence)
     for c in cands:
-        if (c / "local_pos.txt").is_file():
+        if (c / POSE_FILE).is_file():
             return c
-    raise UserError(f"GOAT-Core recording not found: expected {cands[0]}/local_pos.txt (also tried "
+    raise UserError(f"GOAT-Core recording not found: expected {cands[0] / POSE_FILE} (also tried "
                     f"{', '.join(str(c) for c in cands[1:])}); {DOWNLOAD_HINT}")
 
 
-def read_poses(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """``local_pos.txt`` -> (frame indices [F] int64, c2w [F, 4, 4])."""
-    idx, vals = [], []
-    for ln, line in enumerate(Path(path).read_text().splitlines(), 1):
+def recording_layout(folder: str | Path, stride: int = 1, max_frames: int = 0) -> RecordingLayout:
+    """List and pair the files of the recording in ``folder`` (no file is read); keep every
+    ``stride``-th frame, at most ``max_frames`` (0 = all). UserError for a missing colour folder,
+    no frames, or a colour frame without its depth file (or the reverse)."""
+    folder = Path(folder)
+    pose_file = folder / POSE_FILE
+    if not pose_file.is_file():
+        raise UserError(f"GOAT-Core recording not found: expected {pose_file}; {DOWNLOAD_HINT}")
+    cdir = next((folder / d for d in COLOUR_DIRS if (folder / d).is_dir()), None)
+    if cdir is None:
+        raise UserError(f"{folder}: no colour folder {' or '.join(d + '/' for d in COLOUR_DIRS)} "
+                        f"(one img<k>.png per frame)")
+    rgb = sorted(cdir.glob("img*.png"), key=lambda p: natural_key(p.name))
+    if not rgb:
+        raise UserError(f"{cdir}: no colour frames img<k>.png")
+    ddir = folder / DEPTH_DIR
+    depth = {p.stem: p for p in ddir.glob("img*.npy")}
+    missing = [p for p in rgb if p.stem not in depth]
+    if missing:
+        raise UserError(f"{missing[0]}: colour frame without its depth file {ddir / (missing[0].stem + '.npy')} "
+                        f"({len(missing)} of {len(rgb)} colour frames have none)")
+    extra = sorted(set(depth) - {p.stem for p in rgb}, key=natural_key)
+    if extra:
+        raise UserError(f"{depth[extra[0]]}: depth frame without its colour file {cdir / (extra[0] + '.png')} "
+                        f"({len(extra)} such depth files)")
+    keep = list(range(0, len(rgb), max(int(stride), 1)))
+    if max_frames and max_frames > 0:
+        keep = keep[:max_frames]
+    return RecordingLayout(folder, pose_file, tuple(rgb), tuple(depth[p.stem] for p in rgb), tuple(keep))
+
+
+def resolve_recording(root: str | Path, scene) -> RecordingLayout:
+    """The recording of a ``kind=goat_core`` scene config under ``root`` (``paths.goat_core``):
+    folder found among :func:`recording_candidates`, frames selected by ``scene.frame_stride`` /
+    ``scene.max_frames``. ``.files()`` lists exactly what :func:`read_recording` reads."""
+    if not scene.full_id:
+        raise UserError(f"scene {scene.name}: scene.full_id is empty; set it to the HM3D id, e.g. 00853-5cdEh9F2hJL")
+    return recording_layout(recording_dir(root, scene.full_id, scene.sequence), scene.frame_stride, scene.max_frames)
+
+
+def _up_angle_deg(q_raw: np.ndarray, order: str) -> np.ndarray:
+    """Angle [P] (degrees) between the camera up axis and world +y for quaternions written in ``order``."""
+    up_y = camera_up_world(habitat_to_c2w(quat_reorder(q_raw, order), np.zeros(q_raw.shape[:-1] + (3,))))[..., 1]
+    return np.rad2deg(np.arccos(np.clip(up_y, -1.0, 1.0)))
+
+
+def pose_order_of(q_raw: np.ndarray, line_no: np.ndarray, path: Path, order: str = "auto",
+                  upright_tol_deg: float = 45.0) -> str:
+    """The quaternion order of ``q_raw`` [P, 4] (as written): ``order`` itself, or for ``auto`` the one
+    order under which every camera is upright (up axis within ``upright_tol_deg`` of world +y).
+
+    For a unit quaternion the two orders give exactly opposite up-axis y components
+    (``1 - 2(q1^2 + q3^2)`` vs ``1 - 2(q0^2 + q2^2)``), so one line never looks upright both ways; "both
+    orders upright" means some lines are upright only read w first and others only read w last.
+    """
+    if order not in ("auto", *QUAT_ORDERS):
+        raise UserError(f"scene.pose_order={order!r} is not known; use auto, wxyz (Habitat globalpose) or xyzw")
+    if not 0.0 < upright_tol_deg < 90.0:
+        raise UserError(f"scene.upright_tol_deg={upright_tol_deg} must be in (0, 90) degrees")
+    ang = {o: _up_angle_deg(q_raw, o) for o in QUAT_ORDERS}
+    ok = {o: ang[o] <= upright_tol_deg for o in QUAT_ORDERS}
+    if order != "auto":
+        if not ok[order].all():
+            bad = int(np.argmax(~ok[order]))
+            log.warning("%s: read as %s, %d of %d cameras are not upright (line %d: up axis %.0f deg from world +y); "
+                        "check scene.pose_order", path, order, int((~ok[order]).sum()), len(q_raw),
+                        int(line_no[bad]), ang[order][bad])
+        return order
+    for o in QUAT_ORDERS:
+        if ok[o].all():
+            return o
+    w, x = ok["wxyz"], ok["xyzw"]
+    if w.any() and x.any():
+        raise UserError(f"{path}: the pose lines disagree on the quaternion order: {int(w.sum())} of {len(w)} give "
+                        f"upright cameras only read w first (e.g. line {int(line_no[np.argmax(w)])}), {int(x.sum())} "
+                        f"only read w last (e.g. line {int(line_no[np.argmax(x)])}); write every line as "
+                        f"'{POSE_FORMAT}' or set scene.pose_order=wxyz|xyzw")
+    best = "wxyz" if w.sum() >= x.sum() else "xyzw"
+    bad = int(np.argmax(~ok[best]))
+    raise UserError(f"{path}: neither quaternion order gives upright cameras (read w first {int(w.sum())} of {len(w)} "
+                    f"lines are upright, read w last {int(x.sum())}; line {int(line_no[bad])}: up axis "
+                    f"{ang['wxyz'][bad]:.0f} / {ang['xyzw'][bad]:.0f} deg from world +y, tolerance "
+                    f"scene.upright_tol_deg={upright_tol_deg:g}); expected Habitat poses '{POSE_FORMAT}' without "
+                    f"roll or pitch, or set scene.pose_order=wxyz|xyzw")
+
+
+def read_poses(path: str | Path, order: str = "auto", upright_tol_deg: float = 45.0) -> PoseFile:
+    """``local_pos.txt`` -> :class:`PoseFile` (Habitat RUB pose -> RDF camera-to-world by :mod:`pipeline.camera`).
+
+    ``order``: quaternion component order of the file, ``wxyz`` (the real files), ``xyzw`` or ``auto``
+    (see :func:`pose_order_of`).
+    """
+    path = Path(path)
+    idx, vals, line_no = [], [], []
+    for ln, line in enumerate(path.read_text().splitlines(), 1):
         if not line.strip():
             continue
         parts = line.replace(",", " ").split()
         if len(parts) != 8:
-            raise UserError(f"{path}:{ln}: expected 'idx qx qy qz qw px py pz', got {line.strip()!r}")
+            raise UserError(f"{path}:{ln}: expected '{POSE_FORMAT}', got {line.strip()!r}")
         try:
             nums = [float(v) for v in parts]
         except ValueError:
@@ -89,84 +243,88 @@ def read_poses(path: Path) -> tuple[np.ndarray, np.ndarray]:
             raise UserError(f"{path}:{ln}: pose has NaN/inf entries; fix or drop that frame")
         idx.append(int(nums[0]))
         vals.append(nums[1:])
+        line_no.append(ln)
     if not vals:
-        raise UserError(f"{path}: no poses; the file must list one 'idx qx qy qz qw px py pz' line per frame")
-    v = np.asarray(vals)
-    if np.any(np.abs(np.linalg.norm(v[:, :4], axis=1) - 1) > 1e-2):
-        bad = int(np.argmax(np.abs(np.linalg.norm(v[:, :4], axis=1) - 1) > 1e-2))
-        raise UserError(f"{path}: pose of frame {idx[bad]} has a non-unit quaternion; expected qx qy qz qw")
-    return np.asarray(idx, np.int64), habitat_to_c2w(v[:, :4], v[:, 4:])
+        raise UserError(f"{path}: no poses; the file must list one '{POSE_FORMAT}' line per frame")
+    v, line_no = np.asarray(vals), np.asarray(line_no, np.int64)   # [P, 7], [P]
+    off = np.abs(np.linalg.norm(v[:, :4], axis=1) - 1) > 1e-2
+    if off.any():
+        raise UserError(f"{path}:{int(line_no[np.argmax(off)])}: non-unit quaternion; expected '{POSE_FORMAT}'")
+    used = pose_order_of(v[:, :4], line_no, path, order, upright_tol_deg)
+    return PoseFile(path, np.asarray(idx, np.int64), line_no, habitat_to_c2w(quat_reorder(v[:, :4], used), v[:, 4:]),
+                    used)
 
 
-def _frame_index(p: Path) -> int:
-    m = re.search(r"(\d+)", p.stem)
-    return int(m.group(1)) if m else -1
+def read_recording(source: RecordingLayout | str | Path, intr_full: Intrinsics, scale: float = 1.0,
+                   depth_range: tuple[float, float] = (0.0, np.inf), pose_order: str = "auto",
+                   upright_tol_deg: float = 45.0, progress: bool = True) -> Recording:
+    """Read a recording: a :class:`RecordingLayout` (its kept frames) or a recording folder (every frame).
 
-
-def read_recording(folder: str | Path, intr_full: Intrinsics, scale: float = 1.0, stride: int = 1,
-                   max_frames: int = 0, depth_range: tuple[float, float] = (0.0, np.inf),
-                   progress: bool = True) -> Recording:
-    """Read one recording folder. Images must match ``intr_full``'s size; frames are resized by
-    ``scale`` (RGB area-averaged, depth nearest). Depth outside ``depth_range`` becomes 0."""
-    folder = Path(folder)
-    pose_file = folder / "local_pos.txt"
-    if not pose_file.is_file():
-        raise UserError(f"GOAT-Core recording not found: expected {pose_file}; {DOWNLOAD_HINT}")
-    ids, c2w = read_poses(pose_file)
-    rgb_files = {_frame_index(p): p for p in (folder / "rgb").glob("img*.png")}
-    depth_files = {_frame_index(p): p for p in (folder / "depth").glob("img*.npy")}
-    if len(rgb_files) != len(ids) or len(depth_files) != len(ids):
-        raise UserError(f"{pose_file}: {len(ids)} poses but {len(rgb_files)} RGB frames in {folder / 'rgb'} and "
-                        f"{len(depth_files)} depth frames in {folder / 'depth'}; every frame needs one pose line, "
-                        f"one rgb/img<k>.png and one depth/img<k>.npy")
-    missing = [int(i) for i in ids if i not in rgb_files or i not in depth_files]
-    if missing:
-        raise UserError(f"{pose_file}: frame {missing[0]} has a pose but no rgb/img{missing[0]}.png or "
-                        f"depth/img{missing[0]}.npy in {folder}")
-    keep = np.arange(0, len(ids), max(int(stride), 1))
-    if max_frames and max_frames > 0:
-        keep = keep[:max_frames]
+    Frame i pairs with pose line i (see the module docstring). Images must match ``intr_full``'s
+    size; frames are resized by ``scale`` (RGB area-averaged, depth nearest); depth outside
+    ``depth_range`` (metres) becomes 0.
+    """
+    layout = source if isinstance(source, RecordingLayout) else recording_layout(source)
+    poses = read_poses(layout.pose_file, pose_order, upright_tol_deg)
+    n_frames, n_poses = len(layout.rgb), len(poses.c2w)
+    if n_poses < n_frames:
+        raise UserError(f"{layout.pose_file}: {n_poses} poses but {n_frames} RGB frames in {layout.rgb[0].parent}; "
+                        f"every frame needs one pose line (the i-th image in natural sort order pairs with the "
+                        f"i-th line)")
+    if n_poses > n_frames:
+        log.warning("%s: %d pose lines beyond the %d frames are ignored (frames pair with the first lines, "
+                    "as in the reference reader)", layout.pose_file, n_poses - n_frames, n_frames)
+    log.info("%s: %d frames, quaternion order %s (scene.pose_order=%s)", layout.pose_file, n_frames, poses.order,
+             pose_order)
+    keep = np.asarray(layout.keep, np.int64)
     intr = intr_full.scaled(scale) if scale != 1.0 else intr_full
+    size = (intr_full.height, intr_full.width)
     rgbs, depths = [], []
     for i in tqdm(keep, desc="read GOAT-Core", disable=not progress, leave=False):
-        k = int(ids[i])
-        img = cv2.imread(str(rgb_files[k]), cv2.IMREAD_COLOR)
+        rgb_file, depth_file = layout.rgb[i], layout.depth[i]
+        img = cv2.imread(str(rgb_file), cv2.IMREAD_COLOR)
         if img is None:
-            raise UserError(f"{rgb_files[k]}: not a readable PNG image")
+            raise UserError(f"{rgb_file}: not a readable PNG image")
         img = img[..., ::-1]
         try:
-            d = np.load(depth_files[k]).astype(np.float32)
-        except (ValueError, OSError) as e:
-            raise UserError(f"{depth_files[k]}: not a readable .npy depth array ({e})") from None
-        d = d.squeeze()
-        if img.shape[:2] != (intr_full.height, intr_full.width) or d.shape != (intr_full.height, intr_full.width):
-            raise UserError(f"{rgb_files[k]}: image {img.shape[1]}x{img.shape[0]}, depth {d.shape[::-1]}, but the "
-                            f"camera config says {intr_full.width}x{intr_full.height}; set scene.camera.width/height")
+            d = np.load(depth_file).astype(np.float32)
+        except (ValueError, TypeError, OSError, EOFError) as e:
+            raise UserError(f"{depth_file}: not a readable .npy depth array ({e})") from None
+        if d.ndim == 3 and d.shape[-1] == 1:
+            d = d[..., 0]                                             # [H, W, 1] -> [H, W]
+        if img.shape[:2] != size or d.shape != size:
+            raise UserError(f"{rgb_file}: image {img.shape[1]}x{img.shape[0]}, depth {depth_file.name} shape "
+                            f"{d.shape}, but the camera config says {intr_full.width}x{intr_full.height}; set "
+                            f"scene.camera.width/height")
         if not np.isfinite(d).all():
-            raise UserError(f"{depth_files[k]}: depth has NaN/inf values; store invalid depth as 0")
+            raise UserError(f"{depth_file}: depth has NaN/inf values; store invalid depth as 0")
         if scale != 1.0:
             img = cv2.resize(img, (intr.width, intr.height), interpolation=cv2.INTER_AREA)
             d = cv2.resize(d, (intr.width, intr.height), interpolation=cv2.INTER_NEAREST)
         d = np.where((d >= depth_range[0]) & (d <= depth_range[1]), d, 0.0).astype(np.float32)
         rgbs.append(np.ascontiguousarray(img))
         depths.append(d)
-    return Recording(np.stack(rgbs), np.stack(depths), c2w[keep], ids[keep], intr, folder)
+    return Recording(np.stack(rgbs), np.stack(depths), poses.c2w[keep], keep, intr, layout.folder, poses.order,
+                     n_poses - n_frames)
 
 
 def write_recording(folder: str | Path, rgb: np.ndarray, depth: np.ndarray, c2w: np.ndarray) -> Path:
-    """Write frames [F, H, W, 3] uint8, depth [F, H, W] (metres) and RDF c2w [F, 4, 4] as a GOAT-Core recording."""
+    """Write frames [F, H, W, 3] uint8, depth [F, H, W] (metres) and RDF c2w [F, 4, 4] as a GOAT-Core
+    recording folder as the recorder writes it: ``rgb/img<k>.png``, ``depth/img<k>.npy`` and
+    ``local_pos.txt`` with '``idx qw qx qy qz px py pz``' (Habitat RUB pose, w first), k from 0."""
     folder = Path(folder)
     (folder / "rgb").mkdir(parents=True, exist_ok=True)
-    (folder / "depth").mkdir(parents=True, exist_ok=True)
+    (folder / DEPTH_DIR).mkdir(parents=True, exist_ok=True)
     if not (len(rgb) == len(depth) == len(c2w)):
         raise ValueError(f"{len(rgb)} rgb, {len(depth)} depth, {len(c2w)} poses")
     q, p = c2w_to_habitat(np.asarray(c2w, np.float64))
+    q = quat_reorder(q, "xyzw", "wxyz")
     lines = []
     for k in range(len(rgb)):
         cv2.imwrite(str(folder / "rgb" / f"img{k}.png"), np.ascontiguousarray(np.asarray(rgb[k])[..., ::-1]))
-        np.save(folder / "depth" / f"img{k}.npy", np.asarray(depth[k], np.float32))
+        np.save(folder / DEPTH_DIR / f"img{k}.npy", np.asarray(depth[k], np.float32))
         lines.append(" ".join([str(k)] + [repr(float(v)) for v in q[k]] + [repr(float(v)) for v in p[k]]))
-    (folder / "local_pos.txt").write_text("\n".join(lines) + "\n")
+    (folder / POSE_FILE).write_text("\n".join(lines) + "\n")
     return folder
 
 

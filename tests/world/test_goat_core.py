@@ -10,7 +10,7 @@ from pipeline.camera import Intrinsics, habitat_to_c2w
 from pipeline.config import resolve_path
 from pipeline.errors import UserError
 from pipeline.world.goat_core import (SCENE_IDS, queries_to_goals, read_poses, read_queries, read_recording,
-                                      recording_dir, write_queries, write_recording)
+                                      recording_dir, recording_layout, write_queries, write_recording)
 from pipeline.world.goals import generate_goals
 from pipeline.world.house import generate_house
 from pipeline.world.config import ExploreConfig, SceneConfig
@@ -55,10 +55,11 @@ def test_missing_goal_images_are_unscorable_with_a_warning(caplog):
 
 
 def test_pose_file_conversion(tmp_path):
-    # identity quaternion: Habitat camera looks along -z; RDF c2w has z axis = -z world
-    (tmp_path / "local_pos.txt").write_text("0 0 0 0 1 1.0 0.88 2.0\n1 0 0.7071067811865476 0 0.7071067811865476 0 1 0\n")
-    ids, c2w = read_poses(tmp_path / "local_pos.txt")
-    assert ids.tolist() == [0, 1]
+    # "idx qw qx qy qz px py pz"; identity quaternion: Habitat camera looks along -z; RDF c2w has z axis = -z world
+    (tmp_path / "local_pos.txt").write_text("0 1 0 0 0 1.0 0.88 2.0\n1 0.7071067811865476 0 0.7071067811865476 0 0 1 0\n")
+    poses = read_poses(tmp_path / "local_pos.txt")
+    c2w = poses.c2w
+    assert poses.idx.tolist() == [0, 1] and poses.order == "wxyz"
     np.testing.assert_allclose(c2w[0, :3, 2], [0, 0, -1])
     np.testing.assert_allclose(c2w[0, :3, 1], [0, -1, 0])
     np.testing.assert_allclose(c2w[0, :3, 3], [1.0, 0.88, 2.0])
@@ -83,13 +84,15 @@ def test_recording_write_read_roundtrip(tmp_path):
     np.testing.assert_array_equal(rec.rgb, rgb)
     np.testing.assert_array_equal(rec.depth, depth)
     np.testing.assert_allclose(rec.c2w, c2w, atol=1e-12)
-    half = read_recording(folder, intr, scale=0.5, stride=2, progress=False)
+    half = read_recording(recording_layout(folder, stride=2), intr, scale=0.5, progress=False)
     assert half.rgb.shape == (2, 3, 4, 3) and half.intrinsics.width == 4 and half.frame_ids.tolist() == [0, 2]
 
 
 def test_recording_errors_name_the_file(tmp_path):
-    with pytest.raises(UserError, match=r"expected .*00000-abc.*0.*local_pos.txt.*download"):
+    with pytest.raises(UserError, match=r"expected .*dataset/abc/local_pos.txt.*download") as e:
         recording_dir(tmp_path, "00000-abc", "0")
+    for layout in ("dataset/abc", "/abc,", "00000-abc/0", "/abc/0", "dataset/00000-abc/0", "dataset/abc/0"):
+        assert layout in str(e.value)                      # every layout tried is named
     folder = tmp_path / "rec"
     _, _, _, intr = _small_recording(folder)
     lines = (folder / "local_pos.txt").read_text().splitlines()
@@ -106,7 +109,7 @@ def test_recording_errors_name_the_file(tmp_path):
     np.save(folder / "depth" / "img1.npy", d)
     with pytest.raises(UserError, match=r"img1.npy"):
         read_recording(folder, intr, progress=False)
-    (folder / "local_pos.txt").write_text("0 0 0 0 1 nan 0 0\n")
+    (folder / "local_pos.txt").write_text("0 1 0 0 0 nan 0 0\n")
     with pytest.raises(UserError, match=r"local_pos.txt:1: pose has NaN"):
         read_poses(folder / "local_pos.txt")
 

@@ -7,6 +7,7 @@ import pytest
 
 from pipeline.runner import compose, run_target
 from pipeline.world.export_goat import export_artifacts, export_scene_id
+from pipeline.world.goat_core import read_poses, short_id
 from pipeline.world.tables import c2w_from_trajectory
 
 
@@ -119,8 +120,10 @@ def test_export_command_writes_the_goat_core_layout(tiny_arts, tmp_path, capsys)
     assert rc == 0
     sid = export_scene_id(cfg.scene)
     n = arts["explore"].attrs["n_frames"]
-    assert len((tmp_path / sid / "0" / "local_pos.txt").read_text().splitlines()) == n
-    assert len(list((tmp_path / sid / "0" / "rgb").glob("img*.png"))) == n
+    rec = tmp_path / "dataset" / short_id(sid).lower()                 # the reference layout, w first
+    assert len((rec / "local_pos.txt").read_text().splitlines()) == n
+    assert len(list((rec / "rgb").glob("img*.png"))) == n
+    assert read_poses(rec / "local_pos.txt").order == "wxyz"
     subtasks = list((tmp_path / "queries" / sid.split("-", 1)[1]).glob("*/*"))
     assert len(subtasks) == 60
     assert "paths.goat_core=" in capsys.readouterr().out
