@@ -202,6 +202,15 @@ def test_the_two_orders_give_opposite_up_axes(q):
     assert abs(up[0] + up[1]) < 1e-9
 
 
+def test_unknown_pose_order_is_an_error(tmp_path):
+    yaws, pos, depths = frames(2)
+    folder = write_habitat_recording(tmp_path / "rec", yaws, pos, depths)
+    with pytest.raises(UserError, match=r"scene.pose_order='qwxyz' is not known; use auto, wxyz"):
+        read_poses(folder / "local_pos.txt", "qwxyz")
+    with pytest.raises(UserError, match=r"scene.upright_tol_deg=90"):
+        read_poses(folder / "local_pos.txt", "auto", 90.0)
+
+
 def test_layouts_and_the_files_the_reader_reads(tmp_path):
     yaws, pos, depths = frames(5)
     assert short_id(SCENE_IDS["Tee"]) == "Tee" and short_id("00000-tinys0") == "tinys0"
@@ -253,7 +262,7 @@ def test_bad_recordings_are_one_line_errors_naming_the_file(tmp_path):
         recording_layout(folder)
 
 
-def test_explore_cli_reads_the_reference_layout(tmp_path):
+def test_explore_cli_reads_the_reference_layout(tmp_path, monkeypatch):
     """The "done when" of issue 11 on a small recording: ``python -m pipeline stage=explore scene=5cd
     paths.goat_core=<Goat-core>`` on dataset/5cd (w first, images/, idx from 1, one extra line); the
     trajectory's camera-to-world back-projects every pixel within 2 cm of the Habitat truth."""
@@ -267,7 +276,10 @@ def test_explore_cli_reads_the_reference_layout(tmp_path):
             f"paths.artifacts={tmp_path / 'art'}", "runtime.progress=false", "scene.camera.width=64",
             "scene.camera.height=48", "scene.camera.fx=38.819", "scene.camera.fy=38.819", "scene.camera.cx=31.5",
             "scene.camera.cy=23.5", "scene.camera.resolution_scale=0.5"]
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    monkeypatch.delenv("SAM_CHECKPOINT", raising=False)
+    with pytest.raises(UserError, match=r"sam needs a local checkpoint"):   # perceive's preflight wants weights,
+        run_target(compose([*over[1:], "stage=perceive"]), "perceive", report=lambda m: None)
+    env = {**os.environ, "PYTHONPATH": str(REPO)}                          # explore needs none
     r = subprocess.run([sys.executable, "-m", "pipeline", *over], cwd=REPO, env=env, capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 0, r.stderr
