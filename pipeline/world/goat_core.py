@@ -113,6 +113,7 @@ class PoseFile:
     line_no: np.ndarray  # [P] int64 1-based line numbers
     c2w: np.ndarray      # [P, 4, 4] float64 OpenCV RDF camera-to-world
     order: str           # quaternion order used: wxyz | xyzw
+    ignored: int = 0     # non-empty lines after the first n_frames, not parsed
 
 
 def recording_candidates(root: str | Path, full_id: str, sequence: str = "0") -> list[Path]:
@@ -221,17 +222,19 @@ def pose_order_of(q_raw: np.ndarray, line_no: np.ndarray, path: Path, order: str
                     f"roll or pitch, or set scene.pose_order=wxyz|xyzw")
 
 
-def read_poses(path: str | Path, order: str = "auto", upright_tol_deg: float = 45.0) -> PoseFile:
+def read_poses(path: str | Path, order: str = "auto", upright_tol_deg: float = 45.0,
+               n_frames: int | None = None) -> PoseFile:
     """``local_pos.txt`` -> :class:`PoseFile` (Habitat RUB pose -> RDF camera-to-world by :mod:`pipeline.camera`).
 
     ``order``: quaternion component order of the file, ``wxyz`` (the real files), ``xyzw`` or ``auto``
-    (see :func:`pose_order_of`).
+    (see :func:`pose_order_of`). ``n_frames``: only the first that many non-empty lines are parsed;
+    the lines after them are counted in ``ignored`` (the reference reader ignores them too).
     """
     path = Path(path)
+    lines = [(ln, line) for ln, line in enumerate(path.read_text().splitlines(), 1) if line.strip()]
+    ignored = max(len(lines) - n_frames, 0) if n_frames is not None else 0
     idx, vals, line_no = [], [], []
-    for ln, line in enumerate(path.read_text().splitlines(), 1):
-        if not line.strip():
-            continue
+    for ln, line in lines[:len(lines) - ignored]:
         parts = line.replace(",", " ").split()
         if len(parts) != 8:
             raise UserError(f"{path}:{ln}: expected '{POSE_FORMAT}', got {line.strip()!r}")
@@ -252,7 +255,7 @@ def read_poses(path: str | Path, order: str = "auto", upright_tol_deg: float = 4
         raise UserError(f"{path}:{int(line_no[np.argmax(off)])}: non-unit quaternion; expected '{POSE_FORMAT}'")
     used = pose_order_of(v[:, :4], line_no, path, order, upright_tol_deg)
     return PoseFile(path, np.asarray(idx, np.int64), line_no, habitat_to_c2w(quat_reorder(v[:, :4], used), v[:, 4:]),
-                    used)
+                    used, ignored)
 
 
 def read_recording(source: RecordingLayout | str | Path, intr_full: Intrinsics, scale: float = 1.0,
@@ -265,15 +268,16 @@ def read_recording(source: RecordingLayout | str | Path, intr_full: Intrinsics, 
     ``depth_range`` (metres) becomes 0.
     """
     layout = source if isinstance(source, RecordingLayout) else recording_layout(source)
-    poses = read_poses(layout.pose_file, pose_order, upright_tol_deg)
-    n_frames, n_poses = len(layout.rgb), len(poses.c2w)
+    n_frames = len(layout.rgb)
+    poses = read_poses(layout.pose_file, pose_order, upright_tol_deg, n_frames)
+    n_poses = len(poses.c2w)
     if n_poses < n_frames:
         raise UserError(f"{layout.pose_file}: {n_poses} poses but {n_frames} RGB frames in {layout.rgb[0].parent}; "
                         f"every frame needs one pose line (the i-th image in natural sort order pairs with the "
                         f"i-th line)")
-    if n_poses > n_frames:
+    if poses.ignored:
         log.warning("%s: %d pose lines beyond the %d frames are ignored (frames pair with the first lines, "
-                    "as in the reference reader)", layout.pose_file, n_poses - n_frames, n_frames)
+                    "as in the reference reader)", layout.pose_file, poses.ignored, n_frames)
     log.info("%s: %d frames, quaternion order %s (scene.pose_order=%s)", layout.pose_file, n_frames, poses.order,
              pose_order)
     keep = np.asarray(layout.keep, np.int64)
@@ -305,7 +309,7 @@ def read_recording(source: RecordingLayout | str | Path, intr_full: Intrinsics, 
         rgbs.append(np.ascontiguousarray(img))
         depths.append(d)
     return Recording(np.stack(rgbs), np.stack(depths), poses.c2w[keep], keep, intr, layout.folder, poses.order,
-                     n_poses - n_frames)
+                     poses.ignored)
 
 
 def write_recording(folder: str | Path, rgb: np.ndarray, depth: np.ndarray, c2w: np.ndarray) -> Path:

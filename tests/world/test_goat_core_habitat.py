@@ -202,6 +202,20 @@ def test_the_two_orders_give_opposite_up_axes(q):
     assert abs(up[0] + up[1]) < 1e-9
 
 
+def test_trailing_pose_lines_are_not_parsed(tmp_path, caplog):
+    """Lines beyond the frame count are ignored like the reference does, even a truncated last line."""
+    yaws, pos, depths = frames(3)
+    folder = write_habitat_recording(tmp_path / "rec", yaws, pos, depths, extra_lines=2)
+    with open(folder / "local_pos.txt", "a") as f:
+        f.write("\n6 0.70710\n")
+    with caplog.at_level(logging.WARNING):
+        rec = read_recording(folder, INTR, progress=False)
+    assert rec.poses_ignored == 3 and "3 pose lines beyond the 3 frames" in caplog.text
+    assert_backprojects(rec, yaws, pos, depths, tol_m=1e-3)
+    with pytest.raises(UserError, match=r"local_pos.txt:7: expected 'idx qw qx qy qz px py pz'"):
+        read_poses(folder / "local_pos.txt")                      # without a frame count every line is parsed
+
+
 def test_unknown_pose_order_is_an_error(tmp_path):
     yaws, pos, depths = frames(2)
     folder = write_habitat_recording(tmp_path / "rec", yaws, pos, depths)
