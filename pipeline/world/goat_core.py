@@ -106,7 +106,7 @@ class Recording:
 
 @dataclass
 class PoseFile:
-    """``local_pos.txt``, one entry per non-empty line."""
+    """``local_pos.txt``, one entry per parsed non-empty line."""
 
     path: Path
     idx: np.ndarray      # [P] int64 idx column (not used for pairing)
