@@ -7,10 +7,10 @@ SCENE ?= demo
 ARGS ?=
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test test-slow localize status clean sweep ablate bench calibrate help
+.PHONY: install test test-slow localize status clean sweep ablate bench calibrate evaluate tune help
 
 help:
-	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | status | clean | sweep | ablate | bench"
+	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | status | clean | sweep | ablate | bench | evaluate | tune METHOD=vlmaps"
 
 install: $(VENV)/.installed
 
@@ -45,3 +45,12 @@ bench: install
 
 calibrate: install
 	$(BIN)/python -m pipeline.perception.calibrate $(ARGS)
+
+# Evaluation over the test houses (eval.evaluate in conf/eval/default.yaml; docs/evaluation.md).
+evaluate: install
+	$(BIN)/python -m pipeline.eval.evaluate $(ARGS)
+
+# Dev-house tuning study of one method (conf/tune/$(METHOD).yaml), same budget for every method.
+METHOD ?= vlmaps
+tune: install
+	$(BIN)/python -m pipeline.eval.tune method=$(METHOD) $(ARGS)

@@ -21,7 +21,7 @@ import psutil
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
-ORDER = ["world", "perception", "raster", "recon", "memory", "eval", "heldout", "pipeline"]
+ORDER = ["world", "perception", "raster", "recon", "memory", "eval", "heldout", "evaluation", "tune", "pipeline"]
 
 
 def machine() -> str:
@@ -57,10 +57,16 @@ def main(argv: list[str]) -> int:
             failed.append(n)
             sections[n] = f"## {n}\n\nFAILED (see the `make bench` log).\n"
         print(f"== bench {n}: {time.perf_counter() - t0:.0f}s", flush=True)
-    # keep sections of benchmarks not run this time
+    write_results(sections, quick)
+    return 1 if failed else 0
+
+
+def write_results(sections: dict, quick: bool = False) -> None:
+    """Merge ``sections`` (name -> markdown) into results/sections.json and rewrite RESULTS.md
+    (also called by `make evaluate` with its ``evaluation`` section)."""
     sec_file = RESULTS / "sections.json"
     old = json.loads(sec_file.read_text()) if sec_file.exists() else {}
-    old.update(sections)
+    old.update(sections)     # keep sections of benchmarks not run this time
     sec_file.write_text(json.dumps(old, indent=1))
     body = "\n\n".join(old[n] for n in ORDER + sorted(set(old) - set(ORDER)) if n in old)
     for abl in sorted(RESULTS.glob("ablation_*.md")):  # written by `make ablate`
@@ -69,7 +75,6 @@ def main(argv: list[str]) -> int:
         f"# Benchmark results\n\nProduced by `make bench` (`python -m benchmarks.run`).\n\n"
         f"Last run on: {machine()}{' (quick mode)' if quick else ''}.\n\n{body}\n")
     print(f"wrote {HERE / 'RESULTS.md'}")
-    return 1 if failed else 0
 
 
 if __name__ == "__main__":

@@ -14,13 +14,13 @@ import numpy as np
 from pipeline.config import resolve_path
 from pipeline.errors import UserError
 from pipeline.runner import StageContext, StageSpec
-from pipeline.world.goals import generate_goals
+from pipeline.world.goals import duplicate_count, generate_goals
 from pipeline.world.goat_core import queries_to_goals, read_queries
 from pipeline.world.house import generate_house
 from pipeline.world.render import camera_intrinsics
 from pipeline.world.tables import goals_table
 
-SPEC = StageSpec(name="goals", version=2, inputs=(), config=("scene",))
+SPEC = StageSpec(name="goals", version=3, inputs=(), config=("scene",))
 
 
 def run(ctx: StageContext) -> dict:
@@ -49,6 +49,8 @@ def run(ctx: StageContext) -> dict:
     ctx.out.write_table("goals", goals_table(rows))
     ctx.out.write_arrays("goal_images", arrays)
     counts = {m: sum(r["modality"] == m for r in rows) for m in ("object", "text", "image")}
-    attrs.update(n_goals=len(rows), counts=counts, n_unscorable=sum(not r["scorable"] for r in rows))
+    attrs.update(n_goals=len(rows), counts=counts, n_unscorable=sum(not r["scorable"] for r in rows),
+                 n_duplicates=duplicate_count(rows))
     ctx.out.attrs.update(attrs)
-    return {"n_goals": len(rows), **{f"n_{m}": c for m, c in counts.items()}, "n_unscorable": attrs["n_unscorable"]}
+    return {"n_goals": len(rows), **{f"n_{m}": c for m, c in counts.items()}, "n_unscorable": attrs["n_unscorable"],
+            "n_duplicates": attrs["n_duplicates"]}

@@ -6,6 +6,7 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline.baselines.vlmaps import VLMapIndex
+from pipeline.baselines.vlmaps.query import query_config_from_attrs
 from pipeline.errors import UserError
 from pipeline.eval.localize import encode_goals, lagmemo_method_name, query_methods
 from pipeline.runner import StageContext, StageSpec
@@ -24,17 +25,19 @@ def run(ctx: StageContext) -> dict:
 
     cfg = ctx.cfg.localize
     memory, vlmaps, goals_art, explore = (ctx.inputs[n] for n in ("memory", "vlmaps", "goals", "explore"))
+    encoder = build_encoder(ctx.cfg.perception, instances=_instances(explore))
     indexes = {}
     for m in cfg.methods:
         if m == "lagmemo":
             indexes[lagmemo_method_name(memory.attrs)] = MemoryIndex.from_artifact(memory)
         elif m == "vlmaps":
-            indexes["vlmaps"] = VLMapIndex.from_artifact(vlmaps)
+            qcfg = query_config_from_attrs(vlmaps.attrs)
+            vocab = encoder.encode_text(list(qcfg.vocabulary)) if qcfg.mode != "threshold" and qcfg.vocabulary else None
+            indexes["vlmaps"] = VLMapIndex.from_artifact(vlmaps, qcfg, vocab)
         else:
             raise UserError(f"localize.methods: unknown method {m!r}; choose from lagmemo, vlmaps")
     goals = goals_art.table("goals")
     gimg = goals_art.zarr("goal_images") if (goals_art.path / "goal_images.zarr").exists() else None
-    encoder = build_encoder(ctx.cfg.perception, instances=_instances(explore))
     enc = encode_goals(goals, gimg, encoder, str(cfg.object_template), progress=ctx.progress)
     pred, queries = query_methods(indexes, enc, int(cfg.top_k), progress=ctx.progress)
     ctx.out.write_table("predictions", pred)

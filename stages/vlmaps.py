@@ -32,8 +32,10 @@ def run(ctx: StageContext) -> dict:
                          chunks={"feature": (min(gz, 32), gx, dim), "rgb": (gz, gx, 3)})
     observed = int((grid.weight > 0).sum())
     # query latency probe: a few fixed random unit embeddings (the real per-goal latency is in localize)
-    index = VLMapIndex(grid.feature, grid.weight, grid.height, origin_xz, float(cfg.cell_m), cfg.query)
-    probes = np.random.default_rng(0).normal(size=(5, dim)).astype(np.float32)
+    rng = np.random.default_rng(0)
+    vocab = rng.normal(size=(len(cfg.query.vocabulary), dim)) if cfg.query.mode != "threshold" else None  # probe only
+    index = VLMapIndex(grid.feature, grid.weight, grid.height, origin_xz, float(cfg.cell_m), cfg.query, vocab)
+    probes = rng.normal(size=(5, dim)).astype(np.float32)
     t1 = time.perf_counter()
     for e in probes:
         index.query(e, 5)

@@ -13,6 +13,13 @@ distance_weighting: true
 distance_sigma_sq_m2: 0.6
 pad_m: 0.5
 query:
+  mode: threshold          # threshold (ours) | labels (VLMaps original) | contrast; see docs/evaluation.md
+  vocabulary: [wall, floor, chair, door, table, picture, cabinet, cushion, window, sofa, bed, curtain,
+    chest of drawers, plant, sink, stairs, ceiling, toilet, stool, towel, mirror, tv monitor, shower, column,
+    bathtub, counter, fireplace, lighting, beam, railing, shelving, blinds, gym equipment, seating, board panel,
+    furniture, appliances, clothes, objects, misc]   # VLMaps' mp3dcat list without "void"
+  same_label_cos: 0.95
+  peak_spacing_m: 1.0
   smooth_sigma_cells: 0.8
   threshold_margin: 0.05
   threshold_floor: 0.0

@@ -21,6 +21,12 @@ features:
 codebook:
   k1: 96                   # paper: 32 (160 entries); 960 entries, see docs/memory.md "Codebook size"
   k2: 10                   # paper: 5
+  sizing: fixed            # fixed (k1 x k2 above) | auto (from the scene; docs/evaluation.md "Codebook sizing rule")
+  area_per_coarse_m2: 2.0  # auto: ~96 coarse cells on the demo house (dev seed 0), not tuned on scores
+  area_cell_m: 0.5
+  fine_per_mask: 1.0
+  k1_range: [16, 256]
+  k2_range: [3, 16]
   pos_weight: 1.0
   kmeans_iters: 30
   st_iters: 80             # GPU: 5000

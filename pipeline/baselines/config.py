@@ -7,12 +7,31 @@ sigma 0.8 cells); values marked "ours" fill gaps the public code leaves open
 """
 
 from dataclasses import dataclass, field
+from typing import List
+
+# VLMaps' default indoor label set (the 40 Matterport3D categories, its `mp3dcat` list, "void" dropped).
+MP3D_VOCABULARY = [
+    "wall", "floor", "chair", "door", "table", "picture", "cabinet", "cushion", "window", "sofa", "bed", "curtain",
+    "chest of drawers", "plant", "sink", "stairs", "ceiling", "toilet", "stool", "towel", "mirror", "tv monitor",
+    "shower", "column", "bathtub", "counter", "fireplace", "lighting", "beam", "railing", "shelving", "blinds",
+    "gym equipment", "seating", "board panel", "furniture", "appliances", "clothes", "objects", "misc",
+]
 
 
 @dataclass
 class VLMapsQueryConfig:
-    """Heat-map query (see :mod:`pipeline.baselines.vlmaps.query`)."""
+    """Heat-map query (see :mod:`pipeline.baselines.vlmaps.query`).
 
+    ``mode``: ``threshold`` (ours: cosine heat map, margin below the peak, components);
+    ``labels`` (VLMaps' original: the goal scored against a label set = the goal + ``vocabulary``,
+    every cell labelled by its argmax, connected regions of goal cells); ``contrast`` (each cell's goal
+    cosine minus its best cosine over the vocabulary, smoothed, then peaks ``peak_spacing_m`` apart).
+    """
+
+    mode: str = "threshold"
+    vocabulary: List[str] = field(default_factory=lambda: list(MP3D_VOCABULARY))
+    same_label_cos: float = 0.95      # a vocabulary word this close to the goal embedding *is* the goal: dropped
+    peak_spacing_m: float = 1.0       # contrast: minimum ground-plane distance between returned peaks
     smooth_sigma_cells: float = 0.8   # Gaussian smoothing of the cosine heat map (VLMaps: 0.8)
     threshold_margin: float = 0.05    # ours: keep cells within this cosine of the map's peak
     threshold_floor: float = 0.0      # ours: never keep cells with smoothed cosine below this

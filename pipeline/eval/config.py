@@ -1,6 +1,7 @@
 """Config schema of goal localisation and scoring."""
 
 from dataclasses import dataclass, field
+from typing import List
 
 
 @dataclass
@@ -29,6 +30,26 @@ class PlotConfig:
 
 
 @dataclass
+class EvaluationConfig:
+    """`make evaluate` (``python -m pipeline.eval.evaluate``): many houses, chance baselines, paired statistics.
+
+    Not read by any stage (a change re-keys ``score`` only, which is cheap)."""
+
+    scene: str = "eval_house"          # scene config of every house (size and layout drawn from the seed)
+    split: str = "test"                # houses: the first n_houses seeds of this split (pipeline/world/splits.py)
+    n_houses: int = 13                 # issue #15: >= 13 test houses (a 5-point gap at 80 % power)
+    seeds: List[int] = field(default_factory=list)  # explicit house seeds instead (must lie in `split`)
+    sweep: List[str] = field(default_factory=list)  # extra multirun overrides, e.g. ["memory.seed=0,1"]
+    launcher: str = "local_parallel"   # hydra/launcher of the multirun (slurm on a cluster)
+    methods: List[str] = field(default_factory=lambda: ["lagmemo", "vlmaps"])  # paired difference A - B
+    n_boot: int = 10000                # bootstrap resamples of the houses
+    ci: float = 0.95
+    boot_seed: int = 0
+    chance_points: int = 5             # points of both chance baselines (= top_k)
+    layout_iters: int = 50             # Lloyd iterations of the fixed layout (k-means of the navigable cells)
+
+
+@dataclass
 class EvalConfig:
     """Scoring: success if any of the top-k predictions is within the radius on the ground plane (x, z)."""
 
@@ -36,3 +57,4 @@ class EvalConfig:
     top_k: int = 5
     failure: FailureConfig = field(default_factory=FailureConfig)
     plot: PlotConfig = field(default_factory=PlotConfig)
+    evaluate: EvaluationConfig = field(default_factory=EvaluationConfig)

@@ -59,6 +59,14 @@ def validate_config(cfg) -> None:
         raise UserError(f"memory.dim, memory.codebook.k1 and k2 must be >= 1 (got {cfg.dim}, {cfg.codebook.k1}, {cfg.codebook.k2})")
     if cfg.codebook.k1 * cfg.codebook.k2 > 32767:
         raise UserError("memory.codebook.k1 * k2 must fit int16 (<= 32767)")
+    cb = cfg.codebook
+    if cb.sizing not in ("fixed", "auto"):
+        raise UserError(f"memory.codebook.sizing must be fixed or auto, got {cb.sizing!r}")
+    if cb.sizing == "auto" and (len(cb.k1_range) != 2 or len(cb.k2_range) != 2 or not 1 <= cb.k1_range[0] <= cb.k1_range[1]
+                                or not 1 <= cb.k2_range[0] <= cb.k2_range[1] or cb.k1_range[1] * cb.k2_range[1] > 32767
+                                or cb.area_per_coarse_m2 <= 0 or cb.area_cell_m <= 0):
+        raise UserError("memory.codebook (sizing=auto): k1_range / k2_range must be [lo, hi] with 1 <= lo <= hi and "
+                        "hi1 * hi2 <= 32767; area_per_coarse_m2 and area_cell_m must be > 0")
     if cfg.association.weighting not in ("mean", "score"):
         raise UserError(f"memory.association.weighting must be mean or score, got {cfg.association.weighting!r}")
     if cfg.association.distance not in ("l1", "l1_mean"):
@@ -161,6 +169,7 @@ def _build_codebook(inputs: MemoryInputs, cache, cfg, gen, progress, timings) ->
         "association_views": len(assoc_views),
         "masks_in_association_views": int(sum(v.n_masks for v in assoc_views)),
         "masks_matched": int(assoc.mask_matched.sum()),
+        "k1": int(cb.k1), "k2": int(cb.k2),
         "entries": int(cb.n_entries), "entries_nonempty": int(len(ids)), "entries_kept": int(keep.sum()),
         "gaussians_in_kept_entries": int(n_g[keep].sum()),
     }

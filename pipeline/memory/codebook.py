@@ -18,11 +18,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from pipeline.errors import StageFailed
+from pipeline.errors import StageFailed, UserError
 from pipeline.memory.data import View
 from pipeline.memory.features import mask_means, subsample_per_group, view_pixels
 from pipeline.memory.kmeans import kmeans, nearest, reseed_empty
@@ -105,6 +106,36 @@ def _refine(render_fn: RenderFn, raw: torch.Tensor, centres: torch.Tensor, reass
     return raw.detach(), centres.detach()
 
 
+def covered_area_m2(means: torch.Tensor, cell_m: float) -> float:
+    """Ground-plane (x, z) area in m^2 of the ``cell_m`` cells holding at least one of ``means`` [N, 3]."""
+    if len(means) == 0:
+        return 0.0
+    cells = torch.floor(means[:, [0, 2]] / float(cell_m)).long()                   # [N, 2]
+    return float(torch.unique(cells, dim=0).shape[0]) * float(cell_m) ** 2
+
+
+def auto_size(means: torch.Tensor, views: list[View], cfg) -> tuple[int, int]:
+    """Score-free codebook size (k1, k2) from the scene: k1 = covered area / ``area_per_coarse_m2``,
+    k2 = mean masks per view x ``fine_per_mask``, rounded and clipped to ``k1_range`` / ``k2_range``.
+
+    ``means`` [N, 3]: the Gaussians that enter the codebook (world metres); ``views``: training views.
+    """
+    area = covered_area_m2(means, cfg.area_cell_m)
+    masks = float(np.mean([v.n_masks for v in views])) if views else 0.0
+    k1 = int(np.clip(round(area / float(cfg.area_per_coarse_m2)), *cfg.k1_range))
+    k2 = int(np.clip(round(masks * float(cfg.fine_per_mask)), *cfg.k2_range))
+    return k1, k2
+
+
+def codebook_size(means: torch.Tensor, views: list[View], cfg) -> tuple[int, int]:
+    """(k1, k2): ``cfg.k1, cfg.k2`` (``sizing=fixed``) or :func:`auto_size` (``sizing=auto``)."""
+    if cfg.sizing == "fixed":
+        return int(cfg.k1), int(cfg.k2)
+    if cfg.sizing == "auto":
+        return auto_size(means, views, cfg)
+    raise UserError(f"memory.codebook.sizing must be fixed or auto, got {cfg.sizing!r}")
+
+
 def build_codebook(render_fn: RenderFn, raw: torch.Tensor, means: torch.Tensor, opacity: torch.Tensor,
                    views: list[View], cfg, cfg_feat, generator: torch.Generator,
                    progress: bool = False, seen_weight: torch.Tensor | None = None) -> Codebook:
@@ -113,9 +144,9 @@ def build_codebook(render_fn: RenderFn, raw: torch.Tensor, means: torch.Tensor, 
     Gaussians with opacity < ``cfg.min_opacity`` or, when ``seen_weight`` [N] (total compositing
     weight over the training views) is given, with seen_weight < ``cfg.min_seen_weight`` get no
     entry (-1): their features were never trained, so they would only fill entries with noise.
+    The size is :func:`codebook_size` (``cfg.sizing``) over the included Gaussians.
     """
     n, d = raw.shape
-    k1, k2, w = cfg.k1, cfg.k2, cfg.pos_weight
     include = opacity >= cfg.min_opacity                                            # [N]
     if seen_weight is not None:
         include &= seen_weight >= cfg.min_seen_weight
@@ -123,6 +154,7 @@ def build_codebook(render_fn: RenderFn, raw: torch.Tensor, means: torch.Tensor, 
     if len(inc_idx) == 0:
         raise StageFailed(f"memory: no Gaussian has opacity >= memory.codebook.min_opacity={cfg.min_opacity} "
                           f"and seen weight >= memory.codebook.min_seen_weight={cfg.min_seen_weight}")
+    (k1, k2), w = codebook_size(means[inc_idx], views, cfg), cfg.pos_weight
     pos_w = means * w                                                               # [N, 3]
 
     # ---- coarse level ---------------------------------------------------------------------------

@@ -41,6 +41,15 @@ class CodebookConfig:
 
     k1: int = 96                     # coarse clusters (paper: 32; see docs/memory.md, codebook size)
     k2: int = 10                     # fine clusters per coarse cluster (paper: 5)
+    # fixed: k1 x k2 as above. auto: sized from the scene itself, no score involved
+    # (pipeline.memory.codebook.auto_size): k1 = ground-plane area covered by the Gaussians /
+    # area_per_coarse_m2, k2 = mean masks per training view x fine_per_mask, each clipped to its range.
+    sizing: str = "fixed"
+    area_per_coarse_m2: float = 2.0  # ~ the demo house's 96 coarse cells over ~200 m^2 (dev house 0)
+    area_cell_m: float = 0.5         # ground-plane cell for measuring the covered area
+    fine_per_mask: float = 1.0       # fine entries per mask seen in a typical view
+    k1_range: List[int] = field(default_factory=lambda: [16, 256])
+    k2_range: List[int] = field(default_factory=lambda: [3, 16])
     pos_weight: float = 1.0          # position (metres) x pos_weight joins the feature in the coarse k-means
     kmeans_iters: int = 30           # Lloyd iterations per k-means
     st_iters: int = 80               # straight-through steps per level (GPU: 5 000)

@@ -60,6 +60,12 @@ class SceneConfig:
     # --- procedural house -------------------------------------------------------------------
     n_rooms: int = 7
     area_m2: float = 200.0          # target floor area of the footprint
+    # Size drawn from the seed (evaluation houses, conf/scene/eval_house.yaml): when n_rooms_max >
+    # n_rooms, the room count is uniform in [n_rooms, n_rooms_max] and the area is that count x
+    # area_per_room_m2 x uniform(1 - area_jitter, 1 + area_jitter); n_rooms_max = 0 keeps n_rooms / area_m2.
+    n_rooms_max: int = 0
+    area_per_room_m2: float = 28.6  # demo house: 200 m^2 / 7 rooms
+    area_jitter: float = 0.15
     aspect_max: float = 1.6         # footprint long side / short side (sampled in [1, aspect_max])
     min_room_m: float = 2.4         # smallest room side
     wall_height_m: float = 2.6

@@ -13,6 +13,11 @@ proportion to ``modality_weights`` (object, text, image) and balanced over the w
 
 Only instances with a navigable cell within 1 m of their footprint are targets; structure
 (wall / floor / ceiling) and windows never are. Positions are box centres (Habitat world).
+
+De-duplication: within one house no two subtasks share the same (query text, target instance set),
+across episodes too; a draw that repeats an earlier goal is redrawn. Only when a modality's pool
+is exhausted (tiny houses: fewer categories than object subtasks) is a repeat kept, with
+``note = "duplicate"``; :func:`duplicate_count` counts them.
 """
 
 from __future__ import annotations
@@ -110,6 +115,17 @@ def find_viewpoint(house: House, renderer: Renderer, nav: np.ndarray, inst: Inst
     return None
 
 
+def goal_key(row: dict) -> tuple:
+    """(query, sorted target instance ids): two subtasks with the same key ask the same thing."""
+    return str(row["query"]), tuple(sorted(int(i) for i in row["instance_ids"]))
+
+
+def duplicate_count(rows: list[dict]) -> int:
+    """Subtasks whose :func:`goal_key` repeats an earlier subtask's."""
+    keys = [goal_key(r) for r in rows]
+    return len(keys) - len(set(keys))
+
+
 def generate_goals(house: House, scene: SceneConfig, progress: bool = True) -> tuple[list[dict], dict]:
     """Goal rows (``goals.parquet`` schema, see :mod:`pipeline.world.tables`) and goal images
     {rgb [G, H, W, 3] u8, depth [G, H, W] f16, instance [G, H, W] i32, c2w [G, 4, 4] f64}."""
@@ -127,6 +143,7 @@ def generate_goals(house: House, scene: SceneConfig, progress: bool = True) -> t
     rows: list[dict] = []
     imgs = {"rgb": [], "depth": [], "instance": [], "c2w": []}
     no_view: set[int] = set()
+    seen: set[tuple] = set()                 # goal_key of every subtask drawn so far (whole house)
     bar = tqdm(total=sum(len(p) for p in plan), desc="goals", disable=not progress, leave=False)
     for ep, mods in enumerate(plan):
         used_cats: set[str] = set()
@@ -135,7 +152,10 @@ def generate_goals(house: House, scene: SceneConfig, progress: bool = True) -> t
             row = {"goal_id": f"e{ep}_s{sub:02d}", "episode": ep, "subtask": sub, "modality": mod,
                    "image_index": -1, "scorable": True, "note": ""}
             if mod == "object":
-                free = [c for c in categories if c not in used_cats] or categories
+                def obj_key(c):
+                    return cat.query_name(c), tuple(sorted(i.instance_id for i in by_cat[c]))
+                fresh = [c for c in categories if obj_key(c) not in seen]
+                free = [c for c in fresh if c not in used_cats] or fresh or categories
                 c = free[int(rng.integers(len(free)))]
                 insts = by_cat[c]
                 row.update(query=cat.query_name(c), category=c, positions=[i.center.tolist() for i in insts],
@@ -144,17 +164,27 @@ def generate_goals(house: House, scene: SceneConfig, progress: bool = True) -> t
             else:
                 pool = [i for i in targets if i.instance_id not in used_inst and i.instance_id not in no_view]
                 if mod == "image":
-                    pool = [i for i in pool if float(np.max(i.box_max - i.box_min)) >= 0.15]
-                pool = pool or targets
+                    pool = [i for i in pool if float(np.max(i.box_max - i.box_min)) >= 0.15
+                            and (i.category, (i.instance_id,)) not in seen]
+                pool = pool or [i for i in targets if i.instance_id not in no_view] or targets
+                tried: set[int] = set()       # instances whose draw repeated an earlier goal
                 while True:
-                    inst = pool[int(rng.integers(len(pool)))]
+                    fresh = [i for i in pool if i.instance_id not in tried]
+                    allow_dup = not fresh
+                    inst = (fresh or pool)[int(rng.integers(len(fresh or pool)))]
                     if mod == "text":
                         text = describe(inst, house, g.near_m)
                         same = [o for o in by_cat[inst.category] if o.colour == inst.colour and
                                 o.material == inst.material and o.size == inst.size and o.room == inst.room]
-                        row.update(query=text, positions=[o.center.tolist() for o in same],
-                                   instance_ids=[o.instance_id for o in same])
+                        ids = [o.instance_id for o in same]
+                        if not allow_dup and (text, tuple(sorted(ids))) in seen:
+                            tried.add(inst.instance_id)
+                            continue
+                        row.update(query=text, positions=[o.center.tolist() for o in same], instance_ids=ids)
                         break
+                    if not allow_dup and (inst.category, (inst.instance_id,)) in seen:
+                        tried.add(inst.instance_id)
+                        continue
                     view = find_viewpoint(house, renderer, nav, inst, scene, rng)
                     if view is not None:
                         c2w, fr = view
@@ -166,13 +196,18 @@ def generate_goals(house: House, scene: SceneConfig, progress: bool = True) -> t
                         imgs["c2w"].append(c2w)
                         break
                     no_view.add(inst.instance_id)
-                    pool = [i for i in pool if i.instance_id not in no_view]
+                    pool = ([i for i in pool if i.instance_id not in no_view]
+                            or [i for i in targets if i.instance_id not in no_view])
                     if not pool:
                         raise UserError(f"scene seed {scene.seed}: no instance admits a goal-image viewpoint "
                                         f"{g.image_dist_min_m}-{g.image_dist_max_m} m away; widen "
                                         f"scene.goals.image_dist_* or lower image_min_pixels_frac")
                 row.update(category=inst.category, split=cat.split_of(inst.category))
                 used_inst.add(inst.instance_id)
+            key = goal_key(row)
+            if key in seen:
+                row["note"] = "duplicate"
+            seen.add(key)
             rows.append(row)
             bar.update(1)
     bar.close()

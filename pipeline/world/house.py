@@ -380,10 +380,11 @@ class _Builder:
         return dims[0], dims[1], dims[2], float(u.mean())
 
 
-def _bsp(cfg: SceneConfig, rng: np.random.Generator, W: float, D: float) -> list[tuple[float, float, float, float]]:
+def _bsp(cfg: SceneConfig, rng: np.random.Generator, W: float, D: float,
+         n_rooms: int) -> list[tuple[float, float, float, float]]:
     rects = [(0.0, 0.0, W, D)]
     m = cfg.min_room_m
-    while len(rects) < cfg.n_rooms:
+    while len(rects) < n_rooms:
         order = sorted(range(len(rects)), key=lambda i: -(rects[i][2] - rects[i][0]) * (rects[i][3] - rects[i][1]))
         done = False
         for i in order:
@@ -422,19 +423,33 @@ def _room_types(n: int, rects: list, rng: np.random.Generator) -> list[str]:
     return out
 
 
+def house_size(cfg: SceneConfig, seed: int | None = None) -> tuple[int, float]:
+    """(room count, footprint area m^2) of the house of ``cfg``: ``n_rooms`` / ``area_m2``, or, when
+    ``n_rooms_max > n_rooms``, drawn from the seed (a stream separate from the layout's)."""
+    seed = cfg.seed if seed is None else seed
+    if cfg.n_rooms_max <= cfg.n_rooms:
+        return int(cfg.n_rooms), float(cfg.area_m2)
+    rng = np.random.default_rng([int(seed), 0x5123])
+    n = int(rng.integers(cfg.n_rooms, cfg.n_rooms_max + 1))
+    area = n * float(cfg.area_per_room_m2) * float(rng.uniform(1 - cfg.area_jitter, 1 + cfg.area_jitter))
+    return n, round(area, 1)
+
+
 def generate_house(cfg: SceneConfig, seed: int | None = None) -> House:
     """Generate the house of ``cfg`` (seeded by ``cfg.seed`` unless ``seed`` is given). Deterministic."""
     seed = cfg.seed if seed is None else seed
-    if cfg.n_rooms < 1:
-        raise UserError(f"scene.n_rooms={cfg.n_rooms}: a house needs at least one room; set scene.n_rooms >= 1")
-    if cfg.area_m2 < cfg.n_rooms * cfg.min_room_m ** 2:
-        raise UserError(f"scene.area_m2={cfg.area_m2} is too small for {cfg.n_rooms} rooms of at least "
-                        f"{cfg.min_room_m} m; raise scene.area_m2 or lower scene.n_rooms / scene.min_room_m")
+    n_rooms, area_m2 = house_size(cfg, seed)
+    if n_rooms < 1:
+        raise UserError(f"scene.n_rooms={n_rooms}: a house needs at least one room; set scene.n_rooms >= 1")
+    if area_m2 < n_rooms * cfg.min_room_m ** 2:
+        raise UserError(f"scene.area_m2={area_m2} is too small for {n_rooms} rooms of at least "
+                        f"{cfg.min_room_m} m; raise scene.area_m2 (area_per_room_m2) or lower scene.n_rooms / "
+                        "scene.min_room_m")
     rng = np.random.default_rng(seed)
     aspect = float(rng.uniform(1.0, max(cfg.aspect_max, 1.0)))
-    W = round(float(np.sqrt(cfg.area_m2 * aspect)), 1)
-    D = round(float(cfg.area_m2 / W), 1)
-    rects = _bsp(cfg, rng, W, D)
+    W = round(float(np.sqrt(area_m2 * aspect)), 1)
+    D = round(float(area_m2 / W), 1)
+    rects = _bsp(cfg, rng, W, D, n_rooms)
     types = _room_types(len(rects), rects, rng)
     counts: dict[str, int] = {}
     rooms = []

@@ -59,3 +59,18 @@ def check_split(seeds: Iterable[int], split: str) -> None:
 
 def describe() -> str:
     return ", ".join(f"{k} {v.start}-{v.stop - 1}" for k, v in SPLITS.items())
+
+
+def default_seeds(split: str, n: int) -> List[int]:
+    """The first ``n`` seeds of ``split``: the houses `make evaluate` (test) or a tuning study (dev) uses."""
+    if split not in SPLITS:
+        raise ValueError(f"unknown split {split!r}; choose from {', '.join(SPLITS)}")
+    return SPLITS[split].take(n)
+
+
+if __name__ == "__main__":  # `python -m pipeline.world.splits test 13` -> "1000,1001,...,1012" (Makefile)
+    import sys
+
+    if len(sys.argv) != 3:
+        sys.exit("usage: python -m pipeline.world.splits SPLIT N")
+    print(",".join(str(s) for s in default_seeds(sys.argv[1], int(sys.argv[2]))))

@@ -101,3 +101,53 @@ def test_modality_weights_set_the_mix_and_bad_weights_are_user_errors():
     sc.goals.modality_weights = [1.0, -1.0, 0.0]
     with pytest.raises(UserError, match="modality_weights"):
         _modality_plan(sc.goals, np.random.default_rng(0))
+
+
+def test_goal_key_and_duplicate_count_by_hand():
+    from pipeline.world.goals import duplicate_count, goal_key
+
+    a = {"query": "chair", "instance_ids": [3, 1]}
+    b = {"query": "chair", "instance_ids": [1, 3]}      # same targets, other order: the same goal
+    c = {"query": "chair", "instance_ids": [1]}         # same words, other targets: a different goal
+    assert goal_key(a) == goal_key(b) == ("chair", (1, 3))
+    assert duplicate_count([a, b, c]) == 1 and duplicate_count([a, c]) == 0
+
+
+@pytest.fixture(scope="module")
+def five_room_goals():
+    sc = tiny_scene(seed=3)
+    sc.n_rooms, sc.area_m2, sc.aspect_max = 5, 143.0, 1.6      # an eval-house size (5 x 28.6 m^2), low resolution
+    house = generate_house(sc)
+    rows, _ = generate_goals(house, sc, progress=False)
+    return house, rows
+
+
+def test_no_two_subtasks_of_a_house_share_query_and_targets(five_room_goals):
+    from pipeline.world.goals import duplicate_count, goal_key
+
+    house, rows = five_room_goals
+    assert len(rows) == 60
+    assert {m: sum(r["modality"] == m for r in rows) for m in ("object", "text", "image")} == \
+        {"object": 20, "text": 20, "image": 20}
+    assert duplicate_count(rows) == 0 and len({goal_key(r) for r in rows}) == 60
+    assert not any(r["note"] == "duplicate" for r in rows)
+    # object goals do not repeat a category across episodes (GOAT-Core resets them per episode)
+    objs = [r["category"] for r in rows if r["modality"] == "object"]
+    assert len(set(objs)) == len(objs)
+
+
+def test_repeats_only_when_the_pool_is_exhausted(tiny_goals):
+    from pipeline.world.goals import duplicate_count
+
+    sc, house, rows, imgs = tiny_goals
+    dup = [r for r in rows if r["note"] == "duplicate"]
+    assert len(dup) == duplicate_count(rows)
+    objs = [r for r in rows if r["modality"] == "object"]
+    n_categories = len({r["category"] for r in rows})          # categories that can be targets (lower bound)
+    distinct = len({r["category"] for r in objs})
+    # every object goal before the first repeat asks a new category; repeats start only once all are used
+    first_dup = next((i for i, r in enumerate(objs) if r["note"] == "duplicate"), len(objs))
+    assert len({r["category"] for r in objs[:first_dup]}) == first_dup
+    assert first_dup == len(objs) or distinct >= min(n_categories, first_dup)
+    # text goals are per instance: in the tiny house there are enough instances for 20 distinct ones
+    assert not any(r["note"] == "duplicate" for r in rows if r["modality"] == "text")

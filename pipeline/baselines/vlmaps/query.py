@@ -21,6 +21,17 @@ Rule (documented because the paper's top-5 ranking for VLMaps is not public)
 6. Location: the centre of the component's bounding box on the grid
    (VLMaps' ``get_segment_islands_pos`` rule), at the mean top-surface
    height of its observed cells.
+
+``mode=labels`` (VLMaps' original query): the label set is the goal plus ``vocabulary`` (their
+text embeddings, from the same encoder, are given to the index); vocabulary words within
+``same_label_cos`` of the goal embedding are dropped (they name the goal). Each observed cell takes
+the label of its highest cosine; the goal's cells are closed (``closing_iters``), split into
+connected components (specks under ``min_component_cells`` dropped) and ranked and located as in
+steps 5-6 (peak = the component's highest goal cosine).
+
+``mode=contrast``: per cell, goal cosine minus the best vocabulary cosine, smoothed as in step 2;
+then greedy peak picking: the highest remaining cell, cells within ``peak_spacing_m`` of it
+suppressed, ``top_k`` times. Location = the peak cell at its top-surface height.
 """
 
 from __future__ import annotations
@@ -98,11 +109,62 @@ def components_from_heat(smoothed: np.ndarray, cfg: VLMapsQueryConfig, top_k: in
     return accepted[:top_k]
 
 
+QUERY_MODES = ("threshold", "labels", "contrast")
+
+
+def pick_peaks(score: np.ndarray, spacing_cells: float, top_k: int) -> list[tuple[int, int]]:
+    """Greedy peaks of ``score`` [Gz, Gx] (NaN = unobserved): the best cell, then the best cell farther
+    than ``spacing_cells`` (Euclidean, cells) from every chosen one, up to ``top_k``; (iz, ix) each."""
+    iz, ix = np.nonzero(np.isfinite(score))
+    order = np.argsort(-score[iz, ix], kind="stable")
+    iz, ix = iz[order], ix[order]
+    alive = np.ones(len(iz), bool)
+    out: list[tuple[int, int]] = []
+    while len(out) < top_k and alive.any():
+        j = int(np.argmax(alive))                       # first alive = best remaining
+        out.append((int(iz[j]), int(ix[j])))
+        alive &= (iz - iz[j]) ** 2 + (ix - ix[j]) ** 2 > spacing_cells ** 2
+    return out
+
+
+def label_components(goal_cells: np.ndarray, goal_heat: np.ndarray, cfg: VLMapsQueryConfig,
+                     top_k: int) -> list[dict]:
+    """Connected regions of the cells labelled as the goal, ``goal_cells`` [Gz, Gx] bool, ranked by their
+    peak ``goal_heat`` (ties: larger area); same dict layout as :func:`components_from_heat`."""
+    structure = ndimage.generate_binary_structure(2, int(cfg.connectivity))
+    keep = goal_cells
+    if cfg.closing_iters > 0 and keep.any():
+        keep = ndimage.binary_closing(keep, structure=structure, iterations=int(cfg.closing_iters)) | keep
+    keep &= np.isfinite(goal_heat)
+    lab, n = ndimage.label(keep, structure=structure)
+    comps = []
+    for c, sl in enumerate(ndimage.find_objects(lab), start=1):
+        if sl is None:
+            continue
+        iz, ix = np.nonzero(lab[sl] == c)
+        if len(iz) < cfg.min_component_cells:
+            continue
+        iz, ix = iz + sl[0].start, ix + sl[1].start
+        comps.append({"cells": (iz, ix), "peak": float(goal_heat[iz, ix].max()), "area": int(len(iz)),
+                      "centre_izx": ((iz.min() + iz.max()) / 2.0, (ix.min() + ix.max()) / 2.0)})
+    comps.sort(key=lambda c: (-c["peak"], -c["area"]))
+    return comps[:top_k]
+
+
+def query_config_from_attrs(attrs: dict) -> VLMapsQueryConfig:
+    """The query config stored in a ``vlmaps`` artifact's attrs (defaults for keys it lacks)."""
+    stored = attrs.get("query", {})
+    return VLMapsQueryConfig(**{k: v for k, v in stored.items() if k in VLMapsQueryConfig.__dataclass_fields__})
+
+
 class VLMapIndex:
-    """Query interface of a built VLMaps grid, same return shape as ``MemoryIndex.query``."""
+    """Query interface of a built VLMaps grid, same return shape as ``MemoryIndex.query``.
+
+    ``vocabulary`` [L, D]: embeddings of ``cfg.vocabulary`` (needed by ``mode=labels`` / ``contrast``).
+    """
 
     def __init__(self, feature: np.ndarray, weight: np.ndarray, height: np.ndarray, origin_xz, cell_m: float,
-                 cfg: VLMapsQueryConfig | None = None):
+                 cfg: VLMapsQueryConfig | None = None, vocabulary: np.ndarray | None = None):
         feature = np.asarray(feature)
         if feature.ndim != 3 or feature.shape[:2] != np.asarray(weight).shape:
             raise UserError(f"vlmaps grid: feature {feature.shape} and weight {np.asarray(weight).shape} disagree; rebuild the vlmaps stage")
@@ -115,17 +177,27 @@ class VLMapIndex:
         self.origin_xz = (float(origin_xz[0]), float(origin_xz[1]))
         self.cell_m = float(cell_m)
         self.cfg = cfg if cfg is not None else VLMapsQueryConfig()
+        if self.cfg.mode not in QUERY_MODES:
+            raise UserError(f"baseline.query.mode={self.cfg.mode!r}: choose from {', '.join(QUERY_MODES)}")
+        self._vocab = self._vocab_cos = None
+        if self.cfg.mode != "threshold":
+            if vocabulary is None or len(vocabulary) == 0:
+                raise UserError(f"baseline.query.mode={self.cfg.mode}: needs the embeddings of baseline.query.vocabulary "
+                                "(non-empty); set the vocabulary or use mode=threshold")
+            self._vocab = _normalise(np.asarray(vocabulary, dtype=np.float32).reshape(len(vocabulary), -1))  # [L, D]
+            if self._vocab.shape[1] != self.dim:
+                raise UserError(f"vlmaps query: vocabulary embeddings have {self._vocab.shape[1]} dims, grid {self.dim}")
+            self._vocab_cos = self._feat @ self._vocab.T                                       # [n, L]
 
     @classmethod
-    def from_artifact(cls, art, cfg=None) -> "VLMapIndex":
+    def from_artifact(cls, art, cfg=None, vocabulary: np.ndarray | None = None) -> "VLMapIndex":
         """Open the ``grid.zarr`` of a ``vlmaps`` artifact. ``cfg``: query config (default: the one stored in attrs)."""
         g = art.zarr("grid")
         attrs = art.attrs
         if cfg is None:
-            stored = attrs.get("query", {})
-            cfg = VLMapsQueryConfig(**{k: v for k, v in stored.items() if k in VLMapsQueryConfig.__dataclass_fields__})
+            cfg = query_config_from_attrs(attrs)
         return cls(np.asarray(g["feature"][:]), np.asarray(g["weight"][:]), np.asarray(g["height"][:]),
-                   attrs["origin_xz"], attrs["cell_m"], cfg)
+                   attrs["origin_xz"], attrs["cell_m"], cfg, vocabulary)
 
     def heat_map(self, embedding: np.ndarray) -> np.ndarray:
         """Cosine of ``embedding`` [D] against every observed cell, [Gz, Gx] (NaN where unobserved)."""
@@ -136,11 +208,28 @@ class VLMapIndex:
         heat[self._cells] = self._feat @ _normalise(e)
         return heat
 
+    def best_other(self, embedding: np.ndarray) -> np.ndarray:
+        """Per observed cell, the best cosine over the vocabulary words that do not name the goal, [Gz, Gx]
+        (NaN unobserved; -inf where every word names the goal)."""
+        e = _normalise(np.asarray(embedding, dtype=np.float32).reshape(-1))
+        other = self._vocab @ e < float(self.cfg.same_label_cos)                              # [L]
+        out = np.full(self.shape, np.nan, dtype=np.float64)
+        out[self._cells] = self._vocab_cos[:, other].max(1) if other.any() else -np.inf
+        return out
+
     def query(self, embedding: np.ndarray, top_k: int = 5) -> tuple[np.ndarray, np.ndarray]:
         """Top-k goal locations: (xyz [k', 3] f32 world metres, scores [k'] f32), k' <= top_k, best first."""
         heat = self.heat_map(embedding)
-        sm = smooth_heat(heat, self.observed, float(self.cfg.smooth_sigma_cells))
-        comps = components_from_heat(sm, self.cfg, int(top_k), self.cell_m)
+        if self.cfg.mode == "contrast":
+            sm = smooth_heat(heat - self.best_other(embedding), self.observed, float(self.cfg.smooth_sigma_cells))
+            peaks = pick_peaks(sm, float(self.cfg.peak_spacing_m) / self.cell_m, int(top_k))
+            comps = [{"cells": (np.array([iz]), np.array([ix])), "peak": float(sm[iz, ix]), "centre_izx": (iz, ix)}
+                     for iz, ix in peaks]
+        elif self.cfg.mode == "labels":
+            comps = label_components(heat > self.best_other(embedding), heat, self.cfg, int(top_k))
+        else:
+            sm = smooth_heat(heat, self.observed, float(self.cfg.smooth_sigma_cells))
+            comps = components_from_heat(sm, self.cfg, int(top_k), self.cell_m)
         xyz = np.zeros((len(comps), 3), dtype=np.float32)
         scores = np.zeros(len(comps), dtype=np.float32)
         for i, c in enumerate(comps):

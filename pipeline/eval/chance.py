@@ -1,0 +1,89 @@
+"""Chance baselines of goal localisation: what k points succeed on without any memory.
+
+Both use only the house's navigable map (explore ``map.zarr``: navigable [Gz, Gx] bool, attrs
+``origin_xz`` = world (x, z) of cell [0, 0]'s centre, ``cell_m``; rows follow world z, columns x) and
+the success rule of :mod:`pipeline.eval.metrics` (ground-plane distance to the nearest ground-truth
+position within ``radius_m``):
+
+* ``chance-random``: k navigable points drawn uniformly (with replacement). Its per-goal success is
+  the exact probability ``1 - (1 - p)^k``, p = share of navigable cells within the radius of the
+  goal, so no sampling noise enters the comparison.
+* ``chance-layout``: one fixed, goal-independent layout of k points per house, computed from the
+  navigable map alone (k-means of the navigable cell centres: the k points that cover the floor best
+  in the mean-squared sense). No goal is looked at, so it is legitimate on test houses.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+CHANCE_METHODS = ("chance-random", "chance-layout")
+
+
+def navigable_xz(navigable: np.ndarray, origin_xz, cell_m: float) -> np.ndarray:
+    """World (x, z) metres of every navigable cell centre, [C, 2]."""
+    iz, ix = np.nonzero(np.asarray(navigable, bool))
+    return np.stack([origin_xz[0] + ix * float(cell_m), origin_xz[1] + iz * float(cell_m)], 1).astype(np.float64)
+
+
+def random_points_success(cells_xz: np.ndarray, gt: np.ndarray, radius_m: float, k: int) -> float:
+    """P(at least one of k uniform navigable points lies within ``radius_m`` of a ground-truth position).
+
+    ``cells_xz`` [C, 2] navigable cell centres; ``gt`` [M, 3] world positions (y ignored)."""
+    if len(cells_xz) == 0:
+        return 0.0
+    g = np.asarray(gt, np.float64).reshape(-1, 3)[:, [0, 2]]                       # [M, 2]
+    d2 = ((cells_xz[:, None, :] - g[None]) ** 2).sum(-1).min(1)                   # [C]
+    p = float((d2 <= radius_m ** 2).mean())
+    return 1.0 - (1.0 - p) ** int(k)
+
+
+def coverage_layout(cells_xz: np.ndarray, k: int, iters: int = 50) -> np.ndarray:
+    """k points [k', 2] (k' = min(k, C)) covering the navigable cells: Lloyd's k-means, deterministic
+    farthest-point initialisation starting from the cell nearest the centroid."""
+    c = np.asarray(cells_xz, np.float64)
+    if len(c) == 0:
+        return np.zeros((0, 2))
+    k = min(int(k), len(c))
+    first = int(np.argmin(((c - c.mean(0)) ** 2).sum(1)))
+    centres = [c[first]]
+    d2 = ((c - c[first]) ** 2).sum(1)
+    for _ in range(1, k):
+        j = int(np.argmax(d2))
+        centres.append(c[j])
+        d2 = np.minimum(d2, ((c - c[j]) ** 2).sum(1))
+    centres = np.stack(centres)                                                      # [k, 2]
+    for _ in range(int(iters)):
+        a = ((c[:, None, :] - centres[None]) ** 2).sum(-1).argmin(1)                 # [C]
+        new = np.stack([c[a == j].mean(0) if (a == j).any() else centres[j] for j in range(k)])
+        if np.allclose(new, centres):
+            break
+        centres = new
+    return centres
+
+
+def layout_success(layout_xz: np.ndarray, gt: np.ndarray, radius_m: float) -> bool:
+    """Whether any layout point [k, 2] lies within ``radius_m`` of a ground-truth position [M, 3] (x, z)."""
+    if len(layout_xz) == 0:
+        return False
+    g = np.asarray(gt, np.float64).reshape(-1, 3)[:, [0, 2]]
+    d2 = ((np.asarray(layout_xz)[:, None, :] - g[None]) ** 2).sum(-1)
+    return bool((d2 <= radius_m ** 2).any())
+
+
+def chance_per_goal(goals, navigable: np.ndarray, origin_xz, cell_m: float, radius_m: float, k: int,
+                    layout_iters: int = 50) -> list[dict]:
+    """Rows {method, goal_id, modality, success} of both chance baselines for every scorable goal
+    (``goals``: DataFrame with goal_id, modality, positions, scorable). ``success`` is a probability
+    for ``chance-random`` and 0/1 for ``chance-layout``."""
+    cells = navigable_xz(navigable, origin_xz, cell_m)
+    layout = coverage_layout(cells, k, layout_iters)
+    g = goals[goals["scorable"].astype(bool)] if "scorable" in goals else goals
+    rows = []
+    for _, goal in g.iterrows():
+        gt = np.asarray([np.asarray(p, np.float64) for p in goal["positions"]]).reshape(-1, 3)
+        rows.append({"method": "chance-random", "goal_id": goal["goal_id"], "modality": goal["modality"],
+                     "success": random_points_success(cells, gt, radius_m, k)})
+        rows.append({"method": "chance-layout", "goal_id": goal["goal_id"], "modality": goal["modality"],
+                     "success": float(layout_success(layout, gt, radius_m))})
+    return rows

@@ -1,0 +1,274 @@
+"""`make evaluate`: every method on many test houses, two chance baselines, paired statistics.
+
+``python -m pipeline.eval.evaluate [overrides ...]`` composes the config (``eval.evaluate``, see
+:class:`pipeline.eval.config.EvaluationConfig`), runs one Hydra multirun through ``score`` over the
+house seeds (``scene=eval_house``, the first ``n_houses`` seeds of the test split by default, plus the
+``sweep`` overrides, e.g. perception or codebook seeds) with the configured launcher (local parallel
+jobs by default; upstream stages are shared through the artifact cache), then aggregates the jobs.
+``python -m pipeline.eval.evaluate sweep_dir=DIR [overrides]`` only aggregates an existing multirun;
+``quick=true`` prepends the cheap smoke-run settings of ``conf/tune/quick.yaml``; ``out=DIR`` writes
+there instead of ``benchmarks/results`` (and leaves RESULTS.md alone); ``note=TEXT`` goes into the report.
+
+Aggregation (:func:`collect`, :func:`summarise`): one row per (house, run, method, goal) from each
+job's ``score`` artifact (``per_goal.parquet``) plus both chance baselines
+(:mod:`pipeline.eval.chance`); runs of one house (extra seeds) are averaged per goal. Pooled success
+and the paired gap A - B (``methods``) come with cluster-bootstrap intervals over houses
+(:mod:`pipeline.eval.stats`); McNemar's exact test uses the first run of every house. Writes
+``evaluation.{md,json,parquet}`` and ``evaluation_houses.png`` into ``out`` (default
+``benchmarks/results``) and the markdown as the ``evaluation`` section of ``benchmarks/RESULTS.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pipeline.errors import UserError
+from pipeline.eval.chance import CHANCE_METHODS, chance_per_goal
+from pipeline.eval.metrics import MODALITIES
+from pipeline.eval.stats import bootstrap_pooled, discordant, mcnemar_exact
+from pipeline.world.splits import check_split, default_seeds
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_OUT = REPO / "benchmarks" / "results"
+LONG_COLUMNS = ["house", "run", "method", "goal_id", "modality", "success"]
+
+
+def evaluation_seeds(ecfg) -> list[int]:
+    """House seeds of the evaluation: ``seeds`` or the first ``n_houses`` of ``split``; all inside ``split``."""
+    seeds = [int(s) for s in ecfg.seeds] or default_seeds(str(ecfg.split), int(ecfg.n_houses))
+    try:
+        check_split(seeds, str(ecfg.split))
+    except ValueError as e:
+        raise UserError(f"eval.evaluate: {e}; evaluation houses must come from the {ecfg.split} split") from e
+    return seeds
+
+
+def multirun_command(ecfg, overrides: list[str], sweep_dir: Path) -> list[str]:
+    """The ``python -m pipeline -m ...`` command line of the evaluation multirun."""
+    seeds = ",".join(str(s) for s in evaluation_seeds(ecfg))
+    return [sys.executable, "-m", "pipeline", "-m", "stage=score", f"scene={ecfg.scene}", f"scene.seed={seeds}",
+            f"hydra/launcher={ecfg.launcher}", f"hydra.sweep.dir={sweep_dir}", *ecfg.sweep, *overrides]
+
+
+def _house_seed(explore) -> int:
+    if "seed" not in explore.attrs:
+        raise UserError(f"{explore.path}: explore attrs have no house seed; evaluate runs on procedural scenes only")
+    return int(explore.attrs["seed"])
+
+
+def collect(sweep_dir: Path, artifacts_root: Path, ecfg, radius_m: float) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(long per-goal table {house, run, method, goal_id, modality, success}, houses {house, run, job, scene,
+    n_rooms, floor_area_m2, overrides}) of every job in ``sweep_dir`` that reached ``score``."""
+    from pipeline.store import Store
+
+    store = Store(artifacts_root)
+    long, houses = [], []
+    results = sorted(Path(sweep_dir).glob("*/result.json"), key=lambda p: int(p.parent.name) if p.parent.name.isdigit() else p.parent.name)
+    for f in results:
+        r = json.loads(f.read_text())
+        keys, scene = r.get("keys", {}), r["scene"]
+        arts = {n: store.get(scene, n, keys.get(n, "")) for n in ("score", "goals", "explore")}
+        missing = [n for n, a in arts.items() if a is None]
+        if missing:
+            raise UserError(f"{f}: artifacts {missing} of scene {scene} are not under {artifacts_root}; "
+                            "pass the paths.artifacts the multirun used")
+        house = _house_seed(arts["explore"])
+        run = " ".join(o for o in r["overrides"] if not o.startswith("scene.seed="))
+        pg = arts["score"].table("per_goal")
+        pg = pg.assign(success=pg["success"].astype(float))[["method", "goal_id", "modality", "success"]]
+        m = arts["explore"].zarr("map")
+        chance = pd.DataFrame(chance_per_goal(arts["goals"].table("goals"), np.asarray(m["navigable"][:]),
+                                              m.attrs["origin_xz"], float(m.attrs["cell_m"]), radius_m,
+                                              int(ecfg.chance_points), int(ecfg.layout_iters)))
+        both = pd.concat([pg, chance], ignore_index=True).assign(house=house, run=run)
+        long.append(both[LONG_COLUMNS])
+        a = arts["explore"].attrs
+        houses.append({"house": house, "run": run, "job": f.parent.name, "scene": scene,
+                       "n_rooms": a.get("n_rooms"), "floor_area_m2": a.get("floor_area_m2"), "overrides": r["overrides"]})
+    if not long:
+        raise UserError(f"{sweep_dir}: no job wrote result.json; did the multirun run (and reach stage=score)?")
+    return pd.concat(long, ignore_index=True), pd.DataFrame(houses)
+
+
+def summarise(long: pd.DataFrame, ecfg) -> dict:
+    """Per-house and pooled success per method and modality, the paired gap and McNemar (see module doc)."""
+    pair = [str(m) for m in ecfg.methods]
+    kw = {"n_boot": int(ecfg.n_boot), "ci": float(ecfg.ci), "seed": int(ecfg.boot_seed)}
+    per_goal = long.groupby(["house", "method", "goal_id", "modality"], as_index=False)["success"].mean()
+    methods = [m for m in dict.fromkeys(per_goal["method"]) if m not in CHANCE_METHODS] + list(CHANCE_METHODS)
+    per_house, pooled = [], []
+    for mod in (*MODALITIES, "average"):
+        sub = per_goal if mod == "average" else per_goal[per_goal["modality"] == mod]
+        for m in methods:
+            s = sub[sub["method"] == m]
+            if s.empty:
+                continue
+            for h, hs in s.groupby("house"):
+                per_house.append({"house": int(h), "method": m, "modality": mod, "n": int(len(hs)),
+                                  "success": float(hs["success"].mean())})
+            pooled.append({"method": m, "modality": mod,
+                           **bootstrap_pooled(s["success"].to_numpy(), s["house"].to_numpy(), **kw).as_dict()})
+    out = {"methods": methods, "pair": pair, "n_houses": int(per_goal["house"].nunique()),
+           "houses": sorted(int(h) for h in per_goal["house"].unique()),
+           "runs_per_house": int(long.groupby("house")["run"].nunique().max()),
+           "per_house": per_house, "pooled": pooled, "gap": [], "mcnemar": None, "ci": float(ecfg.ci),
+           "n_boot": int(ecfg.n_boot)}
+    if not all(m in set(per_goal["method"]) for m in pair) or len(pair) != 2:
+        return out
+    wide = per_goal[per_goal["method"].isin(pair)].pivot_table(index=["house", "goal_id", "modality"],
+                                                                columns="method", values="success").dropna().reset_index()
+    for mod in (*MODALITIES, "average"):
+        w = wide if mod == "average" else wide[wide["modality"] == mod]
+        if len(w):
+            out["gap"].append({"modality": mod, **bootstrap_pooled((w[pair[0]] - w[pair[1]]).to_numpy(),
+                                                                    w["house"].to_numpy(), **kw).as_dict()})
+    first = long[long["run"] == long.groupby("house")["run"].transform("first")]
+    fw = first[first["method"].isin(pair)].pivot_table(index=["house", "goal_id"], columns="method",
+                                                       values="success").dropna()
+    b, c = discordant(fw[pair[0]].to_numpy() > 0.5, fw[pair[1]].to_numpy() > 0.5)
+    out["mcnemar"] = {"a_only": b, "b_only": c, "n_pairs": int(len(fw)), "p": mcnemar_exact(b, c)}
+    return out
+
+
+def _pct(x: float) -> str:
+    return "-" if x is None or not np.isfinite(x) else f"{100 * x:.1f}"
+
+
+def _cell(d: dict | None) -> str:
+    return "-" if d is None else f"{_pct(d['value'])} [{_pct(d['lo'])}, {_pct(d['hi'])}]"
+
+
+def markdown(summary: dict, houses: pd.DataFrame, note: str = "") -> str:
+    ci = round(100 * summary["ci"])
+    pooled = {(p["method"], p["modality"]): p for p in summary["pooled"]}
+    n_goals = {p["method"]: p["n_goals"] for p in summary["pooled"] if p["modality"] == "average"}
+    lines = ["## Evaluation over test houses (`make evaluate`)", "",
+             f"{summary['n_houses']} houses (seeds {', '.join(map(str, summary['houses']))}), "
+             f"{summary['runs_per_house']} run(s) per house. Top-5 success (%) within the success radius on the "
+             f"ground plane, pooled over all goals, with {ci} % cluster-bootstrap intervals over houses "
+             f"({summary['n_boot']} resamples). chance-random: 5 uniform navigable points (exact expectation); "
+             "chance-layout: a fixed 5-point layout per house from its navigable map alone (k-means).", ""]
+    if note:
+        lines += [note, ""]
+    lines += [f"| Method | {' | '.join(m.capitalize() for m in (*MODALITIES, 'average'))} | goals | houses |",
+              "|---|" + "---:|" * 6]
+    for m in summary["methods"]:
+        cells = [_cell(pooled.get((m, mod))) for mod in (*MODALITIES, "average")]
+        lines.append(f"| {m} | {' | '.join(cells)} | {n_goals.get(m, 0)} | {summary['n_houses']} |")
+    if summary["gap"]:
+        a, b = summary["pair"]
+        lines += ["", f"Paired per-goal difference {a} - {b} (points, {ci} % bootstrap interval over houses):", "",
+                  "| Modality | Gap | goals | houses |", "|---|---:|---:|---:|"]
+        for g in summary["gap"]:
+            lines.append(f"| {g['modality']} | {_cell(g)} | {g['n_goals']} | {g['n_houses']} |")
+        mc = summary["mcnemar"]
+        lines += ["", f"McNemar exact test (first run per house, {mc['n_pairs']} paired goals): {a} only "
+                  f"{mc['a_only']}, {b} only {mc['b_only']}, two-sided p = {mc['p']:.3g}."]
+    ph = pd.DataFrame(summary["per_house"])
+    ph = ph[ph["modality"] == "average"].pivot_table(index="house", columns="method", values="success")
+    meta = houses.drop_duplicates("house").set_index("house")
+    lines += ["", "Per house (average success %, all modalities):", "",
+              "| House | rooms | area m^2 | " + " | ".join(summary["methods"]) + " |",
+              "|---:|---:|---:|" + "---:|" * len(summary["methods"])]
+    for h in ph.index:
+        r, a = meta.loc[h, "n_rooms"], meta.loc[h, "floor_area_m2"]
+        lines.append(f"| {h} | {r if r is not None else '-'} | {'-' if a is None else f'{float(a):.0f}'} | "
+                     + " | ".join(_pct(ph.loc[h].get(m, np.nan)) for m in summary["methods"]) + " |")
+    lines += ["", "Figure: `evaluation_houses.png` next to this file (one point per house and method, pooled "
+              "interval as a bar)."]
+    return "\n".join(lines) + "\n"
+
+
+def plot_houses(summary: dict, path: Path, dpi: int = 110) -> None:
+    """One point per house and method (average success), the pooled value and its interval beside them."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    ph = [r for r in summary["per_house"] if r["modality"] == "average"]
+    pooled = {p["method"]: p for p in summary["pooled"] if p["modality"] == "average"}
+    fig, ax = plt.subplots(figsize=(1.4 + 1.3 * len(summary["methods"]), 3.6))
+    rng = np.random.default_rng(0)
+    for i, m in enumerate(summary["methods"]):
+        ys = np.array([r["success"] for r in ph if r["method"] == m]) * 100
+        ax.scatter(i - 0.12 + rng.uniform(-0.06, 0.06, len(ys)), ys, s=14, alpha=0.7)
+        p = pooled[m]
+        ax.errorbar(i + 0.15, 100 * p["value"], yerr=[[100 * (p["value"] - p["lo"])], [100 * (p["hi"] - p["value"])]],
+                    fmt="s", color="k", capsize=4)
+    ax.set_xticks(range(len(summary["methods"])), summary["methods"], rotation=20)
+    ax.set_ylabel("top-5 success (%)")
+    ax.set_ylim(0, 100)
+    ax.set_title(f"{summary['n_houses']} houses; pooled {round(100 * summary['ci'])} % interval (black)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+
+
+def write_outputs(long: pd.DataFrame, houses: pd.DataFrame, summary: dict, out: Path, meta: dict) -> str:
+    """evaluation.{parquet,json,md} and evaluation_houses.png in ``out``; returns the markdown."""
+    out.mkdir(parents=True, exist_ok=True)
+    long.to_parquet(out / "evaluation.parquet", index=False)
+    md = markdown(summary, houses, meta.get("note", ""))
+    (out / "evaluation.md").write_text(md)
+    (out / "evaluation.json").write_text(json.dumps(
+        {**meta, **summary, "house_table": houses.to_dict(orient="records")}, indent=1, default=str))
+    plot_houses(summary, out / "evaluation_houses.png")
+    return md
+
+
+def main(argv: list[str]) -> int:
+    from pipeline import runner
+    from pipeline.config import resolve_path
+
+    opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv
+            if a.split("=", 1)[0] in ("sweep_dir", "out", "note", "quick")}
+    overrides = [a for a in argv if a.split("=", 1)[0] not in opts]
+    if opts.get("quick", "false").lower() == "true":     # smoke run: conf/tune/quick.yaml (tiny houses, fast)
+        from omegaconf import OmegaConf
+
+        from pipeline.eval.tune import QUICK
+
+        overrides = list(OmegaConf.load(QUICK).overrides) + overrides
+    try:
+        cfg = runner.compose(overrides)
+        ecfg = cfg.eval.evaluate
+        root = resolve_path(cfg.paths.artifacts)
+        t0 = time.perf_counter()
+        if "sweep_dir" in opts:
+            sweep_dir = resolve_path(opts["sweep_dir"])
+        else:
+            sweep_dir = root / "_hydra" / "evaluate" / datetime.now(timezone.utc).strftime("%Y-%m-%d_%H-%M-%S")
+            job_overrides = [o for o in overrides if not o.startswith("eval.evaluate.")]
+            cmd = multirun_command(ecfg, job_overrides, sweep_dir)
+            print("evaluate:", " ".join(cmd), flush=True)
+            rc = subprocess.run(cmd, cwd=REPO).returncode
+            if rc != 0:
+                raise UserError(f"the evaluation multirun failed (exit {rc}); fix it and rerun (finished jobs are cached), "
+                                f"or aggregate what finished with sweep_dir={sweep_dir}")
+        long, houses = collect(sweep_dir, root, ecfg, float(cfg.eval.success_radius_m))
+        summary = summarise(long, ecfg)
+        meta = {"sweep_dir": str(sweep_dir), "overrides": overrides, "seconds": round(time.perf_counter() - t0, 1),
+                "note": opts.get("note", ""), "radius_m": float(cfg.eval.success_radius_m)}
+        md = write_outputs(long, houses, summary, resolve_path(opts.get("out", DEFAULT_OUT)), meta)
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if "out" not in opts:
+        from benchmarks.run import write_results
+
+        write_results({"evaluation": md})
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

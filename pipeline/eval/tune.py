@@ -1,0 +1,171 @@
+"""Dev-house tuning studies with equal budgets (`make tune METHOD=vlmaps|lagmemo`).
+
+A study is a YAML file ``conf/tune/<method>.yaml`` written down before it is run: the method, the
+scene config, the dev house seeds, the budget (number of configurations, the same for every
+method), the metric, the selection rule and the configurations (override lists; the first is
+today's default). :func:`check_study` enforces the rules (dev seeds only, ``len(configs) ==
+budget``, the first configuration empty); a test checks that every study shares houses, budget,
+metric and selection.
+
+``python -m pipeline.eval.tune method=vlmaps [quick=true] [only=name,...] [overrides ...]`` runs every
+configuration on every study house through ``score`` (in process, sequentially; shared upstream
+stages come from the cache), pools the method's success over all goals of the houses and selects
+by the rule: the highest pooled success, ties to the earlier configuration. ``quick=true`` adds the
+cheap settings of ``conf/tune/quick.yaml`` (a smoke run, not a study result). Writes
+``benchmarks/results/tune_<method>.{json,md}`` (``out=DIR`` elsewhere) and the markdown as the
+``tune_<method>`` section of ``benchmarks/RESULTS.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from omegaconf import OmegaConf
+from tqdm import tqdm
+
+from pipeline.errors import UserError
+from pipeline.world.splits import check_split
+
+REPO = Path(__file__).resolve().parents[2]
+STUDIES = REPO / "conf" / "tune"
+QUICK = STUDIES / "quick.yaml"
+DEFAULT_OUT = REPO / "benchmarks" / "results"
+STUDY_KEYS = ("method", "scene", "houses", "budget", "metric", "selection", "configs")
+
+
+def load_study(method: str) -> dict:
+    """The study ``conf/tune/<method>.yaml`` as a plain dict, checked by :func:`check_study`."""
+    path = STUDIES / f"{method}.yaml"
+    if not path.is_file():
+        known = sorted(p.stem for p in STUDIES.glob("*.yaml") if p.stem != "quick")
+        raise UserError(f"no tuning study {path}; choose method from {', '.join(known)}")
+    study = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    check_study(study, str(path))
+    return study
+
+
+def check_study(study: dict, where: str = "study") -> None:
+    """Raise :class:`UserError` unless the study follows the rules (see module doc)."""
+    missing = [k for k in STUDY_KEYS if k not in study]
+    if missing:
+        raise UserError(f"{where}: missing keys {missing}")
+    try:
+        check_split(study["houses"], "dev")
+    except ValueError as e:
+        raise UserError(f"{where}: {e}; tuning studies use dev houses only") from e
+    configs = study["configs"]
+    if len(configs) != int(study["budget"]):
+        raise UserError(f"{where}: {len(configs)} configurations but budget {study['budget']}")
+    if list(configs[0]["overrides"]):
+        raise UserError(f"{where}: the first configuration must be today's default (no overrides)")
+    names = [c["name"] for c in configs]
+    if len(set(names)) != len(names):
+        raise UserError(f"{where}: configuration names repeat: {names}")
+
+
+def method_rows(per_goal, method: str):
+    """The per-goal rows of the study's method (``lagmemo`` matches its named variants)."""
+    if method == "lagmemo":
+        return per_goal[per_goal["method"].str.startswith("lagmemo")]
+    return per_goal[per_goal["method"] == method]
+
+
+def select(results: list[dict]) -> dict:
+    """The configuration with the highest pooled success; ties go to the earlier one."""
+    best = results[0]
+    for r in results[1:]:
+        if r["pooled"] > best["pooled"]:
+            best = r
+    return best
+
+
+def run_study(study: dict, extra: list[str], only: list[str] | None = None, progress: bool = True) -> list[dict]:
+    """Score every configuration (or those named in ``only``) on every house; one result dict per configuration."""
+    from pipeline import runner
+
+    configs = [c for c in study["configs"] if not only or c["name"] in only]
+    results = []
+    bar = tqdm(total=len(configs) * len(study["houses"]), desc=f"tune {study['method']}", disable=not progress)
+    for c in configs:
+        per_house, n_succ, n_goals = {}, 0.0, 0
+        for h in study["houses"]:
+            cfg = runner.compose([f"scene={study['scene']}", f"scene.seed={h}", *extra, *c["overrides"],
+                                  "runtime.progress=false"])
+            runner.configure_threads(cfg)
+            pg = runner.run_target(cfg, "score")["score"].table("per_goal")
+            rows = method_rows(pg, study["method"])
+            if study["metric"] != "average":
+                rows = rows[rows["modality"] == study["metric"]]
+            per_house[int(h)] = {"success": float(rows["success"].mean()) if len(rows) else float("nan"),
+                                 "n": int(len(rows))}
+            n_succ += float(rows["success"].sum())
+            n_goals += len(rows)
+            bar.update(1)
+        results.append({"name": c["name"], "overrides": list(c["overrides"]), "per_house": per_house,
+                        "pooled": n_succ / n_goals if n_goals else float("nan"), "n_goals": n_goals})
+    bar.close()
+    return results
+
+
+def markdown(study: dict, results: list[dict], chosen: dict, quick: bool, complete: bool) -> str:
+    houses = list(study["houses"])
+    lines = [f"## Tuning study: {study['method']} (`make tune METHOD={study['method']}`)", "",
+             f"Dev houses {houses} (scene `{study['scene']}`), budget {study['budget']} configurations, "
+             f"metric: {study['metric']} top-5 success, selection: {study['selection']}."
+             + (" **Quick mode** (conf/tune/quick.yaml: tiny houses, fast profiles): proves the machinery only."
+                if quick else "")
+             + ("" if complete else f" **Incomplete**: {len(results)} of {study['budget']} configurations run."), "",
+             "| Configuration | Overrides | " + " | ".join(f"house {h}" for h in houses) + " | pooled | goals |",
+             "|---|---|" + "---:|" * (len(houses) + 2)]
+    for r in results:
+        mark = " (selected)" if r is chosen else ""
+        cells = [f"{100 * r['per_house'][h]['success']:.1f}" for h in houses]
+        lines.append(f"| {r['name']}{mark} | `{' '.join(r['overrides']) or '-'}` | {' | '.join(cells)} | "
+                     f"{100 * r['pooled']:.1f} | {r['n_goals']} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str]) -> int:
+    from pipeline.config import resolve_path
+
+    opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv if a.split("=", 1)[0] in ("method", "quick", "only", "out")}
+    extra = [a for a in argv if a.split("=", 1)[0] not in opts]
+    try:
+        if "method" not in opts:
+            raise UserError("tune: give method=vlmaps or method=lagmemo (a study in conf/tune/)")
+        study = load_study(opts["method"])
+        quick = opts.get("quick", "false").lower() == "true"
+        if quick:
+            extra = list(OmegaConf.load(QUICK).overrides) + extra
+        only = [s for s in opts.get("only", "").split(",") if s]
+        t0 = time.perf_counter()
+        results = run_study(study, extra, only)
+        if not results:
+            raise UserError(f"tune: only={opts['only']} names no configuration of the study")
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    chosen = select(results)
+    complete = len(results) == int(study["budget"])
+    md = markdown(study, results, chosen, quick, complete)
+    out = resolve_path(opts.get("out", DEFAULT_OUT))
+    out.mkdir(parents=True, exist_ok=True)
+    name = f"tune_{study['method']}"
+    (out / f"{name}.md").write_text(md)
+    (out / f"{name}.json").write_text(json.dumps({
+        "study": study, "quick": quick, "extra_overrides": extra, "complete": complete, "results": results,
+        "selected": chosen["name"] if complete else None, "best_so_far": chosen["name"],
+        "seconds": round(time.perf_counter() - t0, 1)}, indent=1))
+    if "out" not in opts:
+        from benchmarks.run import write_results
+
+        write_results({name: md})
+    print(md)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,106 @@
+"""The house seed split table: code = docs, no default config or tuning study touches a test house,
+evaluation houses come from the test split and vary in size."""
+
+import re
+from pathlib import Path
+
+import pytest
+
+from pipeline.errors import UserError
+from pipeline.eval.evaluate import evaluation_seeds, multirun_command
+from pipeline.eval.tune import STUDIES, check_study, load_study
+from pipeline.runner import compose
+from pipeline.world.house import generate_house, house_size
+from pipeline.world.splits import SPLITS, default_seeds, split_of
+
+ROOT = Path(__file__).resolve().parents[2]
+STUDY_FILES = sorted(p for p in STUDIES.glob("*.yaml") if p.stem != "quick")
+
+
+def _docs_table() -> dict:
+    """The split rows of docs/evaluation.md: | name | start - stop-1 | ... |."""
+    text = (ROOT / "docs" / "evaluation.md").read_text()
+    rows = re.findall(r"^\|\s*(train|dev|test)\s*\|\s*([\d ]+?)\s*-\s*([\d ]+?)\s*\|", text, re.M)
+    return {n: (int(a.replace(" ", "")), int(b.replace(" ", "")) + 1) for n, a, b in rows}
+
+
+def test_docs_table_equals_code_table():
+    assert _docs_table() == {n: (r.start, r.stop) for n, r in SPLITS.items()}
+
+
+def test_splits_are_disjoint_and_named():
+    assert split_of(0) == "dev" and split_of(999) == "dev" and split_of(1000) == "test"
+    assert split_of(1999) == "test" and split_of(100000) == "train"
+    with pytest.raises(ValueError):
+        split_of(5000)
+    assert default_seeds("test", 13) == list(range(1000, 1013))
+
+
+def test_no_default_scene_config_uses_a_test_house():
+    for p in sorted((ROOT / "conf" / "scene").glob("*.yaml")):
+        sc = compose([f"scene={p.stem}"]).scene
+        if sc.kind == "procedural":
+            assert split_of(int(sc.seed)) == "dev", f"{p.name}: seed {sc.seed}"
+
+
+def test_no_fixed_override_outside_evaluate_names_a_test_house():
+    # every scene.seed=N written into configs, the Makefile or benchmarks must be a dev (or train) seed
+    files = [*ROOT.glob("conf/**/*.yaml"), ROOT / "Makefile", *ROOT.glob("benchmarks/*.py")]
+    for f in files:
+        for s in re.findall(r"scene\.seed=(\d+)", f.read_text()):
+            assert split_of(int(s)) != "test", f"{f}: scene.seed={s}"
+
+
+@pytest.mark.parametrize("path", STUDY_FILES, ids=lambda p: p.stem)
+def test_tuning_studies_use_dev_houses_only(path):
+    study = load_study(path.stem)
+    assert all(split_of(h) == "dev" for h in study["houses"])
+
+
+def test_tuning_studies_have_equal_budgets():
+    studies = [load_study(p.stem) for p in STUDY_FILES]
+    assert {s["method"] for s in studies} == {"lagmemo", "vlmaps"}
+    for key in ("houses", "budget", "metric", "selection", "scene"):
+        assert len({str(s[key]) for s in studies}) == 1, key
+
+
+def test_a_study_with_a_test_house_or_wrong_budget_is_rejected():
+    good = load_study("vlmaps")
+    with pytest.raises(UserError, match="dev"):
+        check_study({**good, "houses": [2, 1003]})
+    with pytest.raises(UserError, match="budget"):
+        check_study({**good, "budget": 9})
+    with pytest.raises(UserError, match="default"):
+        check_study({**good, "configs": good["configs"][::-1]})
+
+
+def test_evaluation_uses_test_houses_only():
+    ecfg = compose([]).eval.evaluate
+    assert ecfg.split == "test" and ecfg.n_houses >= 13
+    seeds = evaluation_seeds(ecfg)
+    assert len(seeds) == ecfg.n_houses and all(split_of(s) == "test" for s in seeds)
+    cmd = multirun_command(ecfg, ["recon=fast"], Path("/tmp/x"))
+    assert f"scene.seed={','.join(map(str, seeds))}" in cmd and "hydra/launcher=local_parallel" in cmd
+    assert cmd[-1] == "recon=fast" and "-m" in cmd
+    with pytest.raises(UserError, match="test split"):
+        evaluation_seeds(compose(["eval.evaluate.seeds=[0,1]"]).eval.evaluate)
+
+
+def test_eval_house_size_is_drawn_from_the_seed():
+    sizes = {}
+    for s in default_seeds("test", 13):
+        sc = compose(["scene=eval_house", f"scene.seed={s}"]).scene
+        assert sc.name == f"house_{s}"
+        n, area = house_size(sc)
+        assert 5 <= n <= 9 and 0.85 * 28.6 * n - 0.1 <= area <= 1.15 * 28.6 * n + 0.1
+        assert house_size(sc) == (n, area)                   # deterministic
+        sizes[s] = n
+    assert len(set(sizes.values())) >= 3                     # the 13 houses vary in size
+    demo = compose(["scene=demo"]).scene
+    assert house_size(demo) == (7, 200.0)                    # fixed-size scenes are unchanged
+
+
+def test_eval_house_generates_its_drawn_room_count():
+    sc = compose(["scene=eval_house", "scene.seed=3"]).scene       # a dev seed
+    n, _ = house_size(sc)
+    assert len(generate_house(sc).rooms) == n
