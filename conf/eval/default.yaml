@@ -14,7 +14,7 @@ evaluate:                # `make evaluate` (pipeline/eval/evaluate.py); docs/eva
   n_houses: 13           # issue #15 power estimate: a 5-point gap at alpha 0.05, 80 % power
   seeds: []              # explicit seeds instead of the first n_houses of the split
   sweep: []              # extra multirun overrides, e.g. ["memory.seed=0,1"]
-  launcher: local_parallel
+  launcher: local_parallel   # conf/hydra/launcher: local_parallel (joblib) | cluster (SLURM, unchanged)
   methods: [lagmemo, vlmaps]
   n_boot: 10000
   ci: 0.95

@@ -40,7 +40,7 @@ class EvaluationConfig:
     n_houses: int = 13                 # issue #15: >= 13 test houses (a 5-point gap at 80 % power)
     seeds: List[int] = field(default_factory=list)  # explicit house seeds instead (must lie in `split`)
     sweep: List[str] = field(default_factory=list)  # extra multirun overrides, e.g. ["memory.seed=0,1"]
-    launcher: str = "local_parallel"   # hydra/launcher of the multirun (slurm on a cluster)
+    launcher: str = "local_parallel"   # hydra/launcher of the multirun (cluster = SLURM via submitit)
     methods: List[str] = field(default_factory=lambda: ["lagmemo", "vlmaps"])  # paired difference A - B
     n_boot: int = 10000                # bootstrap resamples of the houses
     ci: float = 0.95

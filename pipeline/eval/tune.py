@@ -82,8 +82,10 @@ def select(results: list[dict]) -> dict:
     return best
 
 
-def run_study(study: dict, extra: list[str], only: list[str] | None = None, progress: bool = True) -> list[dict]:
-    """Score every configuration (or those named in ``only``) on every house; one result dict per configuration."""
+def run_study(study: dict, extra: list[str], only: list[str] | None = None, progress: bool = True,
+              on_config=None) -> list[dict]:
+    """Score every configuration (or those named in ``only``) on every house; one result dict per configuration.
+    ``on_config(results)`` is called after each configuration (partial results survive an interruption)."""
     from pipeline import runner
 
     configs = [c for c in study["configs"] if not only or c["name"] in only]
@@ -106,6 +108,8 @@ def run_study(study: dict, extra: list[str], only: list[str] | None = None, prog
             bar.update(1)
         results.append({"name": c["name"], "overrides": list(c["overrides"]), "per_house": per_house,
                         "pooled": n_succ / n_goals if n_goals else float("nan"), "n_goals": n_goals})
+        if on_config is not None:
+            on_config(results)
     bar.close()
     return results
 
@@ -141,30 +145,37 @@ def main(argv: list[str]) -> int:
         if quick:
             extra = list(OmegaConf.load(QUICK).overrides) + extra
         only = [s for s in opts.get("only", "").split(",") if s]
+        out = resolve_path(opts.get("out", DEFAULT_OUT))
         t0 = time.perf_counter()
-        results = run_study(study, extra, only)
+        results = run_study(study, extra, only,
+                            on_config=lambda res: write(study, res, quick, extra, out, time.perf_counter() - t0))
         if not results:
             raise UserError(f"tune: only={opts['only']} names no configuration of the study")
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    md = write(study, results, quick, extra, out, time.perf_counter() - t0)
+    if "out" not in opts:
+        from benchmarks.run import write_results
+
+        write_results({f"tune_{study['method']}": md})
+    print(md)
+    return 0
+
+
+def write(study: dict, results: list[dict], quick: bool, extra: list[str], out: Path, seconds: float) -> str:
+    """``tune_<method>.{json,md}`` in ``out`` for the configurations run so far; returns the markdown."""
     chosen = select(results)
     complete = len(results) == int(study["budget"])
     md = markdown(study, results, chosen, quick, complete)
-    out = resolve_path(opts.get("out", DEFAULT_OUT))
     out.mkdir(parents=True, exist_ok=True)
     name = f"tune_{study['method']}"
     (out / f"{name}.md").write_text(md)
     (out / f"{name}.json").write_text(json.dumps({
         "study": study, "quick": quick, "extra_overrides": extra, "complete": complete, "results": results,
         "selected": chosen["name"] if complete else None, "best_so_far": chosen["name"],
-        "seconds": round(time.perf_counter() - t0, 1)}, indent=1))
-    if "out" not in opts:
-        from benchmarks.run import write_results
-
-        write_results({name: md})
-    print(md)
-    return 0
+        "seconds": round(seconds, 1)}, indent=1))
+    return md
 
 
 if __name__ == "__main__":

@@ -60,9 +60,10 @@ class SceneConfig:
     # --- procedural house -------------------------------------------------------------------
     n_rooms: int = 7
     area_m2: float = 200.0          # target floor area of the footprint
-    # Size drawn from the seed (evaluation houses, conf/scene/eval_house.yaml): when n_rooms_max >
-    # n_rooms, the room count is uniform in [n_rooms, n_rooms_max] and the area is that count x
-    # area_per_room_m2 x uniform(1 - area_jitter, 1 + area_jitter); n_rooms_max = 0 keeps n_rooms / area_m2.
+    # Size from the seed (evaluation houses, conf/scene/eval_house.yaml): when n_rooms_max > n_rooms,
+    # rooms = n_rooms + seed mod (n_rooms_max - n_rooms + 1) (consecutive seeds cycle through every
+    # size) and area = rooms x area_per_room_m2 x uniform(1 - area_jitter, 1 + area_jitter);
+    # n_rooms_max = 0 keeps n_rooms / area_m2 (pipeline.world.house.house_size).
     n_rooms_max: int = 0
     area_per_room_m2: float = 28.6  # demo house: 200 m^2 / 7 rooms
     area_jitter: float = 0.15

@@ -425,12 +425,14 @@ def _room_types(n: int, rects: list, rng: np.random.Generator) -> list[str]:
 
 def house_size(cfg: SceneConfig, seed: int | None = None) -> tuple[int, float]:
     """(room count, footprint area m^2) of the house of ``cfg``: ``n_rooms`` / ``area_m2``, or, when
-    ``n_rooms_max > n_rooms``, drawn from the seed (a stream separate from the layout's)."""
+    ``n_rooms_max > n_rooms``, from the seed: rooms = n_rooms + seed mod (n_rooms_max - n_rooms + 1), so
+    consecutive seeds cycle through every size, and area = rooms x area_per_room_m2 x U(1 -+ area_jitter)
+    (a random stream separate from the layout's)."""
     seed = cfg.seed if seed is None else seed
     if cfg.n_rooms_max <= cfg.n_rooms:
         return int(cfg.n_rooms), float(cfg.area_m2)
+    n = int(cfg.n_rooms) + int(seed) % (int(cfg.n_rooms_max) - int(cfg.n_rooms) + 1)
     rng = np.random.default_rng([int(seed), 0x5123])
-    n = int(rng.integers(cfg.n_rooms, cfg.n_rooms_max + 1))
     area = n * float(cfg.area_per_room_m2) * float(rng.uniform(1 - cfg.area_jitter, 1 + cfg.area_jitter))
     return n, round(area, 1)
 

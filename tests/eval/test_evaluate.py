@@ -96,3 +96,18 @@ def test_tuning_selection_ties_go_to_the_earlier_configuration():
              "selection": "highest"}
     md = tune_markdown(study, res, select(res), quick=True, complete=False)
     assert "| b (selected) | `x=1` | 80.0 | 80.0 | 180 |" in md and "Incomplete" in md and "Quick mode" in md
+
+
+@pytest.mark.slow
+def test_make_evaluate_quick_end_to_end(tmp_path):
+    """The whole `make evaluate` path on one tiny test house: multirun, aggregation, report files."""
+    from pipeline.eval.evaluate import main
+
+    out = tmp_path / "out"
+    rc = main(["quick=true", "eval.evaluate.n_houses=1", f"paths.artifacts={tmp_path / 'art'}", f"out={out}",
+               "eval.evaluate.n_boot=200"])
+    assert rc == 0
+    j = json.loads((out / "evaluation.json").read_text())
+    assert j["houses"] == [1000] and j["mcnemar"]["n_pairs"] == 60
+    assert {p["method"] for p in j["pooled"]} == {"lagmemo", "vlmaps", "chance-random", "chance-layout"}
+    assert (out / "evaluation_houses.png").stat().st_size > 0

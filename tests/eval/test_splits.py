@@ -95,7 +95,7 @@ def test_eval_house_size_is_drawn_from_the_seed():
         assert 5 <= n <= 9 and 0.85 * 28.6 * n - 0.1 <= area <= 1.15 * 28.6 * n + 0.1
         assert house_size(sc) == (n, area)                   # deterministic
         sizes[s] = n
-    assert len(set(sizes.values())) >= 3                     # the 13 houses vary in size
+    assert [sizes[s] for s in sorted(sizes)] == [5, 6, 7, 8, 9, 5, 6, 7, 8, 9, 5, 6, 7]   # every size
     demo = compose(["scene=demo"]).scene
     assert house_size(demo) == (7, 200.0)                    # fixed-size scenes are unchanged
 
