@@ -18,8 +18,8 @@ query:
     chest of drawers, plant, sink, stairs, ceiling, toilet, stool, towel, mirror, tv monitor, shower, column,
     bathtub, counter, fireplace, lighting, beam, railing, shelving, blinds, gym equipment, seating, board panel,
     furniture, appliances, clothes, objects, misc]   # VLMaps' mp3dcat list without "void"
-  same_label_cos: 0.95
-  peak_spacing_m: 1.0
+  same_label_cos: 0.95     # ours, untuned: a vocabulary word this close to the goal is the goal
+  peak_spacing_m: 1.0      # contrast: 1 m peak spacing (the variant issue #15 measured); conf/tune/vlmaps.yaml tries 1.5
   smooth_sigma_cells: 0.8
   threshold_margin: 0.05
   threshold_floor: 0.0
