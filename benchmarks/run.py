@@ -61,9 +61,10 @@ def main(argv: list[str]) -> int:
     return 1 if failed else 0
 
 
-def write_results(sections: dict, quick: bool = False) -> None:
+def write_results(sections: dict, quick: bool = False, keep_header: bool = False) -> None:
     """Merge ``sections`` (name -> markdown) into results/sections.json and rewrite RESULTS.md
-    (also called by `make evaluate` with its ``evaluation`` section)."""
+    (also called by `make evaluate` / `make tune` with ``keep_header``: the "Last run on" line stays
+    that of the last `make bench`; their sections state their own machine)."""
     sec_file = RESULTS / "sections.json"
     old = json.loads(sec_file.read_text()) if sec_file.exists() else {}
     old.update(sections)     # keep sections of benchmarks not run this time
@@ -71,9 +72,12 @@ def write_results(sections: dict, quick: bool = False) -> None:
     body = "\n\n".join(old[n] for n in ORDER + sorted(set(old) - set(ORDER)) if n in old)
     for abl in sorted(RESULTS.glob("ablation_*.md")):  # written by `make ablate`
         body += f"\n\n## Ablation (`make ablate`, {abl.stem[9:]})\n\n" + abl.read_text()
+    header = f"Last run on: {machine()}{' (quick mode)' if quick else ''}."
+    if keep_header and (HERE / "RESULTS.md").exists():
+        header = next((ln for ln in (HERE / "RESULTS.md").read_text().splitlines() if ln.startswith("Last run on:")),
+                      header)
     (HERE / "RESULTS.md").write_text(
-        f"# Benchmark results\n\nProduced by `make bench` (`python -m benchmarks.run`).\n\n"
-        f"Last run on: {machine()}{' (quick mode)' if quick else ''}.\n\n{body}\n")
+        f"# Benchmark results\n\nProduced by `make bench` (`python -m benchmarks.run`).\n\n{header}\n\n{body}\n")
     print(f"wrote {HERE / 'RESULTS.md'}")
 
 

@@ -158,6 +158,9 @@ def markdown(summary: dict, houses: pd.DataFrame, note: str = "") -> str:
              "chance-layout: a fixed 5-point layout per house from its navigable map alone (k-means).", ""]
     if note:
         lines += [note, ""]
+    if summary.get("machine"):
+        lines += [f"Run on {summary['machine']}; {summary['seconds']:.0f} s wall for the multirun and aggregation "
+                  "(a shared machine: timings are contended).", ""]
     lines += [f"| Method | {' | '.join(m.capitalize() for m in (*MODALITIES, 'average'))} | goals | houses |",
               "|---|" + "---:|" * 6]
     for m in summary["methods"]:
@@ -256,6 +259,9 @@ def main(argv: list[str]) -> int:
                                 f"or aggregate what finished with sweep_dir={sweep_dir}")
         long, houses = collect(sweep_dir, root, ecfg, float(cfg.eval.success_radius_m))
         summary = summarise(long, ecfg)
+        from benchmarks.run import machine
+
+        summary.update(machine=machine(), seconds=round(time.perf_counter() - t0, 1))
         meta = {"sweep_dir": str(sweep_dir), "overrides": overrides, "seconds": round(time.perf_counter() - t0, 1),
                 "note": opts.get("note", ""), "radius_m": float(cfg.eval.success_radius_m)}
         md = write_outputs(long, houses, summary, resolve_path(opts.get("out", DEFAULT_OUT)), meta)
@@ -265,7 +271,7 @@ def main(argv: list[str]) -> int:
     if "out" not in opts:
         from benchmarks.run import write_results
 
-        write_results({"evaluation": md})
+        write_results({"evaluation": md}, keep_header=True)
     print(md)
     return 0
 

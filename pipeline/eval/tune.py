@@ -114,6 +114,12 @@ def run_study(study: dict, extra: list[str], only: list[str] | None = None, prog
     return results
 
 
+def machine_line() -> str:
+    from benchmarks.run import machine
+
+    return machine()
+
+
 def markdown(study: dict, results: list[dict], chosen: dict, quick: bool, complete: bool) -> str:
     houses = list(study["houses"])
     lines = [f"## Tuning study: {study['method']} (`make tune METHOD={study['method']}`)", "",
@@ -122,6 +128,7 @@ def markdown(study: dict, results: list[dict], chosen: dict, quick: bool, comple
              + (" **Quick mode** (conf/tune/quick.yaml: tiny houses, fast profiles): proves the machinery only."
                 if quick else "")
              + ("" if complete else f" **Incomplete**: {len(results)} of {study['budget']} configurations run."), "",
+             f"Run on {machine_line()}.", "",
              "| Configuration | Overrides | " + " | ".join(f"house {h}" for h in houses) + " | pooled | goals |",
              "|---|---|" + "---:|" * (len(houses) + 2)]
     for r in results:
@@ -158,7 +165,7 @@ def main(argv: list[str]) -> int:
     if "out" not in opts:
         from benchmarks.run import write_results
 
-        write_results({f"tune_{study['method']}": md})
+        write_results({f"tune_{study['method']}": md}, keep_header=True)
     print(md)
     return 0
 
