@@ -11,7 +11,7 @@ metric and selection.
 configuration on every study house through ``score`` (in process, sequentially; shared upstream
 stages come from the cache), pools the method's success over all goals of the houses and selects
 by the rule: the highest pooled success, ties to the earlier configuration. ``quick=true`` adds the
-cheap settings of ``conf/tune/quick.yaml`` (a smoke run, not a study result). Writes
+cheap settings of ``conf/tune/quick.yaml`` (a smoke run, not a study result: it selects nothing). Writes
 ``benchmarks/results/tune_<method>.{json,md}`` (``out=DIR`` elsewhere) and the markdown as the
 ``tune_<method>`` section of ``benchmarks/RESULTS.md``.
 """
@@ -132,7 +132,7 @@ def markdown(study: dict, results: list[dict], chosen: dict, quick: bool, comple
              "| Configuration | Overrides | " + " | ".join(f"house {h}" for h in houses) + " | pooled | goals |",
              "|---|---|" + "---:|" * (len(houses) + 2)]
     for r in results:
-        mark = " (selected)" if r is chosen else ""
+        mark = "" if r is not chosen else (" (selected)" if complete and not quick else " (best so far)")
         cells = [f"{100 * r['per_house'][h]['success']:.1f}" for h in houses]
         lines.append(f"| {r['name']}{mark} | `{' '.join(r['overrides']) or '-'}` | {' | '.join(cells)} | "
                      f"{100 * r['pooled']:.1f} | {r['n_goals']} |")
@@ -180,7 +180,7 @@ def write(study: dict, results: list[dict], quick: bool, extra: list[str], out: 
     (out / f"{name}.md").write_text(md)
     (out / f"{name}.json").write_text(json.dumps({
         "study": study, "quick": quick, "extra_overrides": extra, "complete": complete, "results": results,
-        "selected": chosen["name"] if complete else None, "best_so_far": chosen["name"],
+        "selected": chosen["name"] if complete and not quick else None, "best_so_far": chosen["name"],
         "seconds": round(seconds, 1)}, indent=1))
     return md
 
