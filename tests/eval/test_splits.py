@@ -88,9 +88,10 @@ def test_evaluation_uses_test_houses_only():
 
 def test_eval_house_size_is_drawn_from_the_seed():
     sizes = {}
+    sc = compose(["scene=eval_house"]).scene
     for s in default_seeds("test", 13):
-        sc = compose(["scene=eval_house", f"scene.seed={s}"]).scene
-        assert sc.name == f"house_{s}"
+        sc.seed = s
+        assert sc.name == f"house_{s}"                       # one artifact folder per house
         n, area = house_size(sc)
         assert 5 <= n <= 9 and 0.85 * 28.6 * n - 0.1 <= area <= 1.15 * 28.6 * n + 0.1
         assert house_size(sc) == (n, area)                   # deterministic
