@@ -7,7 +7,7 @@ SCENE ?= demo
 ARGS ?=
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test test-slow localize status clean sweep ablate bench calibrate help
+.PHONY: install test test-slow localize status clean sweep ablate bench calibrate train-sensor sensor-card help
 
 help:
 	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | status | clean | sweep | ablate | bench"
@@ -45,3 +45,10 @@ bench: install
 
 calibrate: install
 	$(BIN)/python -m pipeline.perception.calibrate $(ARGS)
+
+# The offline vision-language model: retrain its image tower (train houses only) / measure its card (test houses).
+train-sensor: install
+	$(BIN)/python -m pipeline.perception.train_tinyvlm $(ARGS)
+
+sensor-card: install
+	$(BIN)/python -m pipeline.perception.sensor_card --out benchmarks/results/sensor_card.json $(ARGS)

@@ -3,8 +3,9 @@
 Measured (library calls on the explore frames; the explore artifact itself comes from the
 cache or is computed first and is not timed):
 
-* the default CPU perceive loop on the demo house: ``sim`` + ``sim_vlm`` and ``classical`` +
-  ``sim_vlm`` (target: under 2 minutes on 2 cores), sensor construction included;
+* the CPU perceive loop on the demo house: the default ``classical`` + ``tinyvlm`` and the
+  gt-fed ablation ``sim`` + ``sim_vlm`` (target: under 2 minutes on 2 cores), sensor
+  construction included;
 * the all-MiniLM-L6-v2 text encoder (texts per second, batched and one at a time);
 * open_clip ViT-B-16 mask throughput (masks per second) on CPU, and on CUDA in fp16 when a GPU
   is present. **Random weights** (no weights can be downloaded here): throughput does not depend
@@ -32,20 +33,21 @@ def _explore(scene: str):
     return run_target(cfg, "explore", report=lambda m: None)["explore"]
 
 
-def _loop(explore, segmenter: str) -> dict:
+def _loop(explore, segmenter: str, encoder: str) -> dict:
     from pipeline.camera import Intrinsics
     from pipeline.perception import PerceptionConfig, build_encoder, build_segmenter
     from pipeline.perception.run import perceive
 
     fr = explore.zarr("frames")
     t0 = time.perf_counter()
-    cfg = PerceptionConfig(segmenter=segmenter)
+    cfg = PerceptionConfig(segmenter=segmenter, encoder=encoder)
+    gt = encoder == "sim_vlm" or segmenter == "sim"
     seg = build_segmenter(cfg, intrinsics=Intrinsics.from_dict(explore.attrs["intrinsics"]))
-    enc = build_encoder(cfg, instances=explore.table("instances"))
+    enc = build_encoder(cfg, instances=explore.table("instances") if gt else None)
     t_build = time.perf_counter() - t0
-    res = perceive(fr["rgb"], fr["depth"], fr["instance"], seg, enc, progress=False)
+    res = perceive(fr["rgb"], fr["depth"], fr["instance"] if gt else None, seg, enc, progress=False)
     total = time.perf_counter() - t0
-    return {"segmenter": segmenter, "encoder": "sim_vlm", "frames": int(len(res.frames)),
+    return {"segmenter": segmenter, "encoder": encoder, "frames": int(len(res.frames)),
             "masks": int(res.counts["masks"]), "build_s": round(t_build, 2), "segment_s": res.seconds["segment"],
             "encode_s": res.seconds["encode"], "total_s": round(total, 2),
             "frames_per_s": round(len(res.frames) / total, 1)}
@@ -109,7 +111,7 @@ def main(quick: bool = False) -> str:
 
     scene = "tiny" if quick else "demo"
     explore = _explore(scene)
-    loops = [_loop(explore, "sim"), _loop(explore, "classical")]
+    loops = [_loop(explore, "classical", "tinyvlm"), _loop(explore, "sim", "sim_vlm")]
     text = _text()
     clips = [_clip(explore, 32 if quick else 128, "cpu")]
     if torch.cuda.is_available():

@@ -34,7 +34,8 @@ def run(ctx: StageContext) -> dict:
             raise UserError(f"localize.methods: unknown method {m!r}; choose from lagmemo, vlmaps")
     goals = goals_art.table("goals")
     gimg = goals_art.zarr("goal_images") if (goals_art.path / "goal_images.zarr").exists() else None
-    encoder = build_encoder(ctx.cfg.perception, instances=_instances(explore))
+    gt = ctx.cfg.perception.encoder == "sim_vlm"          # only the gt-fed ablation sensor reads instances
+    encoder = build_encoder(ctx.cfg.perception, instances=_instances(explore) if gt else None)
     enc = encode_goals(goals, gimg, encoder, str(cfg.object_template), progress=ctx.progress)
     pred, queries = query_methods(indexes, enc, int(cfg.top_k), progress=ctx.progress)
     ctx.out.write_table("predictions", pred)

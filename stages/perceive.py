@@ -17,7 +17,7 @@ from pipeline.perception.preview import nearest_names, render_preview, write_png
 from pipeline.perception.run import check_inputs, perceive
 from pipeline.runner import StageContext, StageSpec
 
-SPEC = StageSpec(name="perceive", version=1, inputs=("explore",), config=("perception",))
+SPEC = StageSpec(name="perceive", version=2, inputs=("explore",), config=("perception",))
 
 
 def preflight(cfg) -> None:
@@ -37,14 +37,17 @@ def run(ctx: StageContext) -> dict:
     fr = explore.zarr("frames")
     rgb, depth, inst = _arr(fr, "rgb"), _arr(fr, "depth"), _arr(fr, "instance")
     check_inputs(rgb, depth, inst, cfg.segmenter, cfg.encoder)   # fail before loading any model
+    # ground truth (instance buffer, instances table) only for the gt-fed ablation backends sim / sim_vlm
+    gt = cfg.segmenter == "sim" or cfg.encoder == "sim_vlm"
     instances = None
-    if (explore.path / "instances.parquet").exists():
+    if gt and (explore.path / "instances.parquet").exists():
         instances = explore.table("instances")
     intr = Intrinsics.from_dict(explore.attrs["intrinsics"]) if "intrinsics" in explore.attrs else None
     segmenter = build_segmenter(cfg, intrinsics=intr)
     encoder = build_encoder(cfg, instances=instances)
 
-    res = perceive(rgb, depth, inst, segmenter, encoder, frame_stride=cfg.frame_stride, progress=ctx.progress)
+    res = perceive(rgb, depth, inst if gt else None, segmenter, encoder, frame_stride=cfg.frame_stride,
+                   progress=ctx.progress)
     ctx.out.write_arrays("masks", {"labels": res.labels, "frames": res.frames})
     ctx.out.write_table("masks", res.table)
 
@@ -54,6 +57,10 @@ def run(ctx: StageContext) -> dict:
     if n_prev > 0:
         if instances is not None:
             cats = sorted(set(map(str, instances["category"])))
+        elif (explore.path / "instances.parquet").exists():   # procedural: the world's vocabulary, unread table
+            from pipeline.perception.train_tinyvlm import catalogue
+
+            cats = catalogue()
         else:
             cats = list(cfg.preview.categories)
         temb = encoder.encode_text(cats)

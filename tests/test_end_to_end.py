@@ -71,3 +71,31 @@ def test_predictions_land_in_the_house(run):
     x0, x1 = ox + ix.min() * cell - 0.5, ox + ix.max() * cell + 0.5
     z0, z1 = oz + iz.min() * cell - 0.5, oz + iz.max() * cell + 0.5
     assert ((xyz[:, 0] >= x0) & (xyz[:, 0] <= x1) & (xyz[:, 2] >= z0) & (xyz[:, 2] <= z1)).all()
+
+
+def test_no_ground_truth_between_explore_and_score(run, tmp_path):
+    """The default offline perception (perception=fast = classical + tinyvlm) reads no instance buffer:
+    with the explore artifact's and the goal images' instance buffers replaced by garbage, perceive,
+    memory, vlmaps and localize give byte-identical masks, features and predictions."""
+    import shutil
+
+    import zarr
+
+    arts, _, _ = run
+    assert arts["perceive"].attrs["segmenter"] == "classical" and arts["perceive"].attrs["encoder"].startswith("tinyvlm")
+    dirty = tmp_path / "dirty"
+    for stage in ("explore", "goals", "reconstruct"):
+        shutil.copytree(Path(arts[stage].path), dirty / "tiny" / stage / arts[stage].key)
+    rng = np.random.default_rng(123)
+    for sub in (f"explore/{arts['explore'].key}/frames.zarr", f"goals/{arts['goals'].key}/goal_images.zarr"):
+        a = zarr.open_group(str(dirty / "tiny" / sub), mode="r+")["instance"]
+        before = np.asarray(a[...])
+        a[...] = rng.integers(-1, 500, size=a.shape).astype(a.dtype)
+        assert (np.asarray(a[...]) != before).mean() > 0.5
+    cfg = compose(fast_overrides() + [f"paths.artifacts={dirty}", "runtime.progress=false"])
+    b = run_target(cfg, "localize", report=lambda s: None)
+    assert b["explore"].key == arts["explore"].key and Path(b["perceive"].path).is_relative_to(dirty)
+    np.testing.assert_array_equal(arts["perceive"].zarr("masks")["labels"][:], b["perceive"].zarr("masks")["labels"][:])
+    assert arts["perceive"].arrow("masks").equals(b["perceive"].arrow("masks"))      # areas, scores, fp16 features
+    assert arts["localize"].arrow("goal_embeddings").equals(b["localize"].arrow("goal_embeddings"))
+    assert arts["localize"].arrow("predictions").equals(b["localize"].arrow("predictions"))

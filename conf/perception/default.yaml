@@ -1,7 +1,9 @@
-# Offline default (procedural scenes): the simulator's instance buffer with the documented
-# error model, and the simulated VLM sensor in all-MiniLM-L6-v2 space (docs/perception.md).
+# Offline default (procedural scenes): no ground truth between explore and score. The weights-free
+# RGB-D `classical` segmenter and the learned `tinyvlm` vision-language model (a small CNN image
+# tower trained on TRAIN-split houses against the frozen all-MiniLM-L6-v2 text tower; model card
+# and sensor card in docs/perception.md). The earlier ground-truth-fed sensor: perception=sim.
 # Every key and its meaning: pipeline/perception/config.py.
-segmenter: sim
-encoder: sim_vlm
+segmenter: classical
+encoder: tinyvlm
 frame_stride: 1
 seed: 0

@@ -1,6 +1,6 @@
-# Test profile: the offline default with fewer preview pictures (same masks and features).
-segmenter: sim
-encoder: sim_vlm
+# Test profile: the offline default (classical + tinyvlm) with fewer preview pictures (same masks and features).
+segmenter: classical
+encoder: tinyvlm
 frame_stride: 1
 seed: 0
 preview:

@@ -38,7 +38,8 @@ class EncodedGoals:
 def encode_goals(goals: pd.DataFrame, goal_images, encoder, object_template: str = "{}",
                  progress: bool = False) -> EncodedGoals:
     """Encode each scorable goal: object/text via ``encoder.encode_text``, image via ``encoder.encode_image``
-    on ``goal_images["rgb"][image_index]`` with its instance and depth buffers (None when absent)."""
+    on ``goal_images["rgb"][image_index]`` with its depth buffer and, unless the encoder has
+    ``reads_instance_buffer = False`` (tinyvlm, open_clip), its instance buffer (None when absent)."""
     from tqdm import tqdm
 
     scorable = goals["scorable"].astype(bool).to_numpy() if "scorable" in goals else np.ones(len(goals), bool)
@@ -52,7 +53,9 @@ def encode_goals(goals: pd.DataFrame, goal_images, encoder, object_template: str
             i = int(goal["image_index"])
             if goal_images is None or i < 0 or i >= goal_images["rgb"].shape[0]:
                 raise UserError(f"goal {goal['goal_id']}: image_index {i} not in goal_images.zarr; rerun the goals stage")
-            inst = goal_images["instance"][i] if "instance" in goal_images else None
+            # the goal image's instance buffer only reaches encoders that declare they read it (sim_vlm)
+            reads = getattr(encoder, "reads_instance_buffer", True)
+            inst = goal_images["instance"][i] if reads and "instance" in goal_images else None
             depth = goal_images["depth"][i] if "depth" in goal_images else None
             e = np.asarray(encoder.encode_image(np.asarray(goal_images["rgb"][i]),
                                                 instance=None if inst is None else np.asarray(inst),

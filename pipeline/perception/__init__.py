@@ -6,13 +6,15 @@ Public API (docs/architecture.md, "Perception encoder interface"):
   -> object with ``name``, ``segment(rgb, depth, instance=None) -> labels [H, W] int16``
   (-1 = none, masks numbered 0..M-1 by decreasing area) and ``segment_with_scores``
   (-> labels, scores [M] float32).
-* :func:`build_encoder` (``perception.encoder`` = ``sim_vlm`` | ``open_clip``)
+* :func:`build_encoder` (``perception.encoder`` = ``tinyvlm`` | ``open_clip`` | ``sim_vlm``)
   -> object with ``name``, ``dim``, ``encode_text(list[str]) -> [N, D]``,
   ``encode_masks(rgb, labels, instance=None, depth=None) -> [M, D]`` and
   ``encode_image(rgb, instance=None, depth=None) -> [D]``; float32, L2-normalised.
 * :func:`pixel_features` (labels [H, W], features [M, D]) -> [H, W, D], zeros where -1.
 
-Real backends (``sam``, ``open_clip``) raise :class:`~pipeline.errors.UserError` at
+``tinyvlm`` (the offline default) and ``open_clip`` see pixels only; ``sim`` and ``sim_vlm`` read
+the simulator's instance buffer (ground-truth-fed ablations). Real backends (``sam``, ``open_clip``)
+raise :class:`~pipeline.errors.UserError` at
 construction when their weights are not on disk; they never use random weights.
 """
 
@@ -23,7 +25,7 @@ from pipeline.perception.config import PerceptionConfig, coerce_config
 from pipeline.perception.masks import mask_stats, masks_table, pixel_features, relabel, table_features
 
 SEGMENTERS = ("sim", "classical", "sam")
-ENCODERS = ("sim_vlm", "open_clip")
+ENCODERS = ("tinyvlm", "open_clip", "sim_vlm")
 
 __all__ = [
     "check_weights",
@@ -60,6 +62,12 @@ def check_weights(perception_cfg=None) -> None:
         from pipeline.perception.clip import locate_weights
 
         locate_weights(cfg.open_clip)
+    if cfg.encoder == "tinyvlm":
+        from pipeline.config import resolve_path
+
+        if not resolve_path(cfg.tinyvlm.weights).is_file():
+            raise UserError(f"tinyvlm weights {cfg.tinyvlm.weights} not found (perception.tinyvlm.weights); they "
+                            "ship in the repository: restore them with git or retrain with `make train-sensor`")
 
 
 def build_segmenter(perception_cfg=None, intrinsics=None):
@@ -82,9 +90,13 @@ def build_segmenter(perception_cfg=None, intrinsics=None):
 
 def build_encoder(perception_cfg=None, instances=None):
     """The configured encoder. ``instances``: explore's instances table (pandas), needed by ``sim_vlm``
-    for masks and image goals (text encoding works without it). Cheap to build again: model weights
-    are shared within the process."""
+    for masks and image goals (text encoding works without it) and never passed to the others.
+    Cheap to build again: model weights are shared within the process."""
     cfg = coerce_config(perception_cfg)
+    if cfg.encoder == "tinyvlm":
+        from pipeline.perception.tinyvlm import TinyVLMEncoder
+
+        return TinyVLMEncoder(cfg.tinyvlm)
     if cfg.encoder == "sim_vlm":
         from pipeline.perception.sim_vlm import SimVLMEncoder
 

@@ -168,7 +168,8 @@ def main(argv: list[str] | None = None) -> dict:
     cfg = compose([f"scene={a.scene}", *a.overrides])
     pcfg = coerce_config(OmegaConf.to_container(cfg.perception, resolve=True))
     if pcfg.encoder != "sim_vlm":
-        print("calibrate measures the simulated sensor; set perception.encoder=sim_vlm", file=sys.stderr)
+        print("calibrate measures the simulated sensor; add the override perception=sim "
+              "(the learned default's card: python -m pipeline.perception.sensor_card)", file=sys.stderr)
     t0 = time.perf_counter()
     explore = run_target(cfg, "explore")["explore"]
     fr = explore.zarr("frames")

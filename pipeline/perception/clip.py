@@ -142,6 +142,8 @@ def locate_weights(cfg: OpenClipConfig) -> tuple[str, dict, str]:
 class OpenClipEncoder:
     """CLIP mask / image / text features. ``random_weights=True`` is for tests only."""
 
+    reads_instance_buffer = False
+
     def __init__(self, cfg: OpenClipConfig, device: str = "cpu", random_weights: bool = False):
         self.cfg = cfg
         self.device = device

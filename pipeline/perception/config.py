@@ -128,6 +128,57 @@ class SimVLMConfig:
 
 
 @dataclass
+class TinyVLMConfig:
+    """The offline learned vision-language model (``encoder=tinyvlm``): a small CNN image tower
+    locked to the frozen all-MiniLM-L6-v2 text tower (``pipeline/perception/tinyvlm.py``).
+
+    Sees pixels and depth only: a mask is cut out with the open_clip backend's masked crop
+    (``clip.masked_crop``: bbox + ``crop_margin``, outside black, padded square) at
+    ``crop_size`` pixels, plus its mask as a fourth channel and 9 geometry numbers (bbox
+    position and size as image fractions, fill, median depth, metric size). Image goals: the
+    whole image the same way. The weights file must have ``weights_sha256`` (so a new training
+    run is a new config and a new cache key); model card: docs/perception.md.
+    """
+
+    weights: str = "pipeline/perception/weights/tinyvlm.pt"  # relative to the repository root
+    weights_sha256: str = "5c77bb2b3aad1917ed4329905fd58a14b137dd4bda8bd1d206ff38bff5b575a9"
+    batch_size: int = 256          # crops per forward pass
+
+
+@dataclass
+class TinyVLMTrainConfig:
+    """Training of the tinyvlm image tower (``python -m pipeline.perception.train_tinyvlm``;
+    YAML ``conf/perception/train/tinyvlm.yaml``). Renders TRAIN-split houses only
+    (``pipeline.world.splits``); ground truth (instance buffers, attributes) builds the data.
+    """
+
+    n_houses: int = 40             # the first n train seeds (100000, 100001, ...)
+    views_per_house: int = 32      # random navigable views per house (camera as scene.camera)
+    goal_views_per_house: int = 8  # goal-style views of random targets (goal camera), whole image
+    pitch_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, -30.0, 30.0])  # drawn uniformly
+    min_px: int = 20               # smallest ground-truth mask used (pixels at 160x120)
+    crop_size: int = 24            # side of the square crop (pixels)
+    crop_margin: float = 0.1       # bbox margin, fraction of its side (as open_clip)
+    width: int = 24                # channels of the first conv stage (x2 per stage, 4 stages)
+    epochs: int = 6
+    batch_instances: int = 64      # P instances per batch ...
+    batch_views: int = 4           # ... x K views each
+    lr: float = 3e-3
+    weight_decay: float = 1e-4
+    instance_weight: float = 0.5   # weight of the instance-identity (SupCon) loss
+    instance_temperature: float = 0.1
+    hard_negative_categories: int = 2  # text-nearest other categories added per caption as negatives
+    templates: list[str] = field(default_factory=lambda: [
+        "{category}", "a photo of a {colour} {category}", "a {material} {category}",
+        "the {colour} {material} {category}", "a {category} in the {room}",
+    ])
+    seed: int = 0
+    threads: int = 2               # torch threads
+    check_seed: int = 199999       # a train seed never used for training: the card's small fixed check set
+    check_views: int = 8
+
+
+@dataclass
 class PreviewConfig:
     """Preview pictures (masks overlaid, nearest catalogue category per mask)."""
 
@@ -142,8 +193,8 @@ class PreviewConfig:
 
 @dataclass
 class PerceptionConfig:
-    segmenter: str = "sim"     # sam | classical | sim
-    encoder: str = "sim_vlm"   # open_clip | sim_vlm
+    segmenter: str = "sim"     # sam | classical | sim (conf/perception/default.yaml: classical)
+    encoder: str = "sim_vlm"   # open_clip | tinyvlm | sim_vlm (conf/perception/default.yaml: tinyvlm)
     frame_stride: int = 1      # perceive every k-th explore frame
     seed: int = 0
     device: str = "auto"       # auto | cpu | cuda (non-semantic)
@@ -153,6 +204,7 @@ class PerceptionConfig:
     sam: SamConfig = field(default_factory=SamConfig)
     open_clip: OpenClipConfig = field(default_factory=OpenClipConfig)
     sim_vlm: SimVLMConfig = field(default_factory=SimVLMConfig)
+    tinyvlm: TinyVLMConfig = field(default_factory=TinyVLMConfig)
     preview: PreviewConfig = field(default_factory=PreviewConfig)
 
 

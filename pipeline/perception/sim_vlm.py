@@ -42,6 +42,7 @@ class SimVLMEncoder:
     """The simulated sensor. ``instances``: the explore instances table (needed for masks and images)."""
 
     name = "sim_vlm"
+    reads_instance_buffer = True     # ground-truth-fed: an ablation option only
 
     def __init__(self, cfg: SimVLMConfig, instances=None, seed: int = 0):
         self.cfg = cfg

@@ -27,7 +27,7 @@ REGISTRY = {"explore": Stage(StageSpec("explore", 1, (), ("scene",)), fake_explo
 
 
 def cfg(tmp_path, *over):
-    return compose(["scene=demo", "perception=fast", f"paths.artifacts={tmp_path}", "runtime.progress=false", *over])
+    return compose(["scene=demo", "perception=sim", f"paths.artifacts={tmp_path}", "runtime.progress=false", *over])
 
 
 def test_stage_writes_the_contract(tmp_path):
