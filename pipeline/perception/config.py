@@ -141,7 +141,7 @@ class TinyVLMConfig:
     """
 
     weights: str = "pipeline/perception/weights/tinyvlm.pt"  # relative to the repository root
-    weights_sha256: str = "5c77bb2b3aad1917ed4329905fd58a14b137dd4bda8bd1d206ff38bff5b575a9"
+    weights_sha256: str = "137fb20fc5adf80997f2816ee0d939a67c1381b10f01db8dfdbe2f5fd6f38e8e"
     batch_size: int = 256          # crops per forward pass
 
 

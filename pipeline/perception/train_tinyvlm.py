@@ -253,7 +253,7 @@ def train(data: dict, tc: TinyVLMTrainConfig, progress: bool = True) -> tuple[Im
             bar.set_postfix(text=f"{hist[-1][0]:.2f}", inst=f"{hist[-1][1]:.2f}")
     bar.close()
     model.eval()
-    info = {"steps": steps, "caption_bank": n_texts, "logit_scale": float(scale.exp()),
+    info = {"steps": steps, "caption_bank": n_texts, "logit_scale": float(scale.detach().exp()),
             "final_loss_text": float(np.mean([h[0] for h in hist[-20:]])) if hist else None,
             "final_loss_instance": float(np.mean([h[1] for h in hist[-20:]])) if hist else None}
     return model, info
