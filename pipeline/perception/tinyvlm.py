@@ -160,13 +160,27 @@ def load_tower(path: str | Path, expect_sha256: str = "") -> tuple[ImageTower, d
         return _MODELS[key]
 
 
-def embed(model: ImageTower, crops: np.ndarray, geom: np.ndarray, batch_size: int = 256) -> np.ndarray:
-    """[B, 384] float32 L2-normalised embeddings of prepared crops (eval mode, no grad)."""
+def embed(model: ImageTower, crops: np.ndarray, geom: np.ndarray, batch_size: int = 256,
+          single_thread_crops: int = 512) -> np.ndarray:
+    """[B, 384] float32 L2-normalised embeddings of prepared crops (eval mode, no grad).
+
+    Up to ``single_thread_crops`` crops (a frame's masks) run on one thread: on busy shared cores
+    extra intra-op threads mostly wait for each other (measured on the demo house under load
+    ~18: 347 masks/s on one thread, 22 on two), as for the text encoder.
+    """
     out = []
-    with torch.no_grad():
-        for i in range(0, len(crops), batch_size):
-            x, g = to_tensors(crops[i:i + batch_size], geom[i:i + batch_size])
-            out.append(model(x, g).numpy())
+    threads = torch.get_num_threads()
+    one = len(crops) <= single_thread_crops and threads > 1
+    if one:
+        torch.set_num_threads(1)
+    try:
+        with torch.no_grad():
+            for i in range(0, len(crops), batch_size):
+                x, g = to_tensors(crops[i:i + batch_size], geom[i:i + batch_size])
+                out.append(model(x, g).numpy())
+    finally:
+        if one:
+            torch.set_num_threads(threads)
     return np.concatenate(out).astype(np.float32) if out else np.zeros((0, model.dim), np.float32)
 
 
