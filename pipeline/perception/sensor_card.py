@@ -151,7 +151,7 @@ def to_markdown(card: dict) -> str:
     pct = (lambda x: "-" if x is None else f"{100 * x:.1f} %")
     encs = list(card["encoders"])
     r = {e: card["encoders"][e] for e in encs}
-    lines = [f"Houses {card['seeds']} ({card['split']} split), every {card['stride']}th explore frame, "
+    lines = [f"Houses {card['seeds']} ({card['split']} split), explore frames at stride {card['stride']}, "
              f"GT instance masks >= {card['min_px']} px; catalogue of {card['catalogue_size']} categories "
              f"(chance {pct(1 / card['catalogue_size'])}).", "",
              "| metric | " + " | ".join(encs) + " |", "|---|" + "---|" * len(encs)]
