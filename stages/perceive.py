@@ -58,7 +58,7 @@ def run(ctx: StageContext) -> dict:
         if instances is not None:
             cats = sorted(set(map(str, instances["category"])))
         elif (explore.path / "instances.parquet").exists():   # procedural: the world's vocabulary, unread table
-            from pipeline.perception.train_tinyvlm import catalogue
+            from pipeline.perception.tinyvlm import catalogue
 
             cats = catalogue()
         else:

@@ -204,7 +204,7 @@ def main(argv: list[str] | None = None) -> dict:
     from omegaconf import OmegaConf
 
     from pipeline.perception import build_encoder, coerce_config
-    from pipeline.perception.train_tinyvlm import catalogue
+    from pipeline.perception.tinyvlm import catalogue
     from pipeline.runner import compose, run_target
     from pipeline.world.splits import check_split
 

@@ -69,6 +69,14 @@ class ImageTower(nn.Module):
         return nn.functional.normalize(self.head(h), dim=-1)
 
 
+def catalogue() -> list[str]:
+    """The offline zero-shot vocabulary: every world catalogue category plus wall, floor, ceiling
+    (the world's vocabulary, not the contents of any house)."""
+    from pipeline.world.catalogue import CATEGORIES, STRUCTURE
+
+    return sorted(set(CATEGORIES) | set(STRUCTURE))
+
+
 def geometry_features(labels: np.ndarray, depth: np.ndarray | None, area: np.ndarray,
                       bbox: np.ndarray) -> np.ndarray:
     """[M, 9] float32 geometry numbers of masks 0..M-1 (see the module doc); depth in metres, 0 = invalid."""

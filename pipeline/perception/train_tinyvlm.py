@@ -34,14 +34,13 @@ import argparse
 import json
 import re
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
 from pipeline.perception.config import TinyVLMTrainConfig
-from pipeline.perception.tinyvlm import ImageTower, embed, prepare_image, prepare_masks, save_tower, to_tensors
+from pipeline.perception.tinyvlm import ImageTower, catalogue, embed, prepare_image, prepare_masks, save_tower, to_tensors
 
 DEFAULT_OUT = "pipeline/perception/weights/tinyvlm.pt"
 YAML = "conf/perception/train/tinyvlm.yaml"
@@ -257,13 +256,6 @@ def train(data: dict, tc: TinyVLMTrainConfig, progress: bool = True) -> tuple[Im
             "final_loss_text": float(np.mean([h[0] for h in hist[-20:]])) if hist else None,
             "final_loss_instance": float(np.mean([h[1] for h in hist[-20:]])) if hist else None}
     return model, info
-
-
-def catalogue() -> list[str]:
-    """Zero-shot vocabulary: every world catalogue category plus wall, floor, ceiling."""
-    from pipeline.world.catalogue import CATEGORIES, STRUCTURE
-
-    return sorted(set(CATEGORIES) | set(STRUCTURE))
 
 
 def check_set(tc: TinyVLMTrainConfig) -> dict:
