@@ -27,7 +27,9 @@ REGISTRY = {"explore": Stage(StageSpec("explore", 1, (), ("scene",)), fake_explo
 
 
 def cfg(tmp_path, *over):
-    return compose(["scene=demo", "perception=sim", f"paths.artifacts={tmp_path}", "runtime.progress=false", *over])
+    # the gt-fed sim path (perception=sim) with two previews: the fake explore has an instance buffer
+    return compose(["scene=demo", "perception=sim", "perception.preview.n_frames=2", f"paths.artifacts={tmp_path}",
+                    "runtime.progress=false", *over])
 
 
 def test_stage_writes_the_contract(tmp_path):
