@@ -7,10 +7,10 @@ SCENE ?= demo
 ARGS ?=
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test test-slow localize status clean sweep ablate bench calibrate evaluate tune help
+.PHONY: install test test-slow localize status clean sweep ablate bench calibrate evaluate tune train-sensor sensor-card help
 
 help:
-	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | status | clean | sweep | ablate | bench | evaluate | tune METHOD=vlmaps"
+	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | status | clean | sweep | ablate | bench | evaluate | tune METHOD=vlmaps | train-sensor | sensor-card"
 
 install: $(VENV)/.installed
 
@@ -54,3 +54,10 @@ evaluate: install
 METHOD ?= vlmaps
 tune: install
 	$(BIN)/python -m pipeline.eval.tune method=$(METHOD) $(ARGS)
+
+# The offline vision-language model: retrain its image tower (train houses only) / measure its card (test houses).
+train-sensor: install
+	$(BIN)/python -m pipeline.perception.train_tinyvlm $(ARGS)
+
+sensor-card: install
+	$(BIN)/python -m pipeline.perception.sensor_card --out benchmarks/results/sensor_card.json $(ARGS)

@@ -25,7 +25,8 @@ def run(ctx: StageContext) -> dict:
 
     cfg = ctx.cfg.localize
     memory, vlmaps, goals_art, explore = (ctx.inputs[n] for n in ("memory", "vlmaps", "goals", "explore"))
-    encoder = build_encoder(ctx.cfg.perception, instances=_instances(explore))
+    gt = ctx.cfg.perception.encoder == "sim_vlm"          # only the gt-fed ablation sensor reads instances
+    encoder = build_encoder(ctx.cfg.perception, instances=_instances(explore) if gt else None)
     indexes = {}
     for m in cfg.methods:
         if m == "lagmemo":
