@@ -23,7 +23,7 @@ import importlib.util
 import torch
 
 from pipeline.errors import UserError
-from pipeline.splat.rasterize import Camera, RenderOutput, footprint_extent, on_screen, project_gaussians
+from pipeline.splat.core import Camera, RenderOutput, footprint_extent, on_screen, project_gaussians
 
 
 def available() -> bool:

@@ -40,7 +40,7 @@ import math
 
 import torch
 
-from pipeline.splat.rasterize import (ALPHA_MAX, ALPHA_MIN, T_MIN, Camera, PixelWeights, RenderOutput,
+from pipeline.splat.core import (ALPHA_MAX, ALPHA_MIN, T_MIN, Camera, PixelWeights, RenderOutput,
                                       footprint_extent, on_screen, project_gaussians)
 
 LOG_T_MIN = math.log(T_MIN)

@@ -14,7 +14,7 @@ from pipeline.camera import Intrinsics, look_at
 from pipeline.errors import UserError
 from pipeline.splat import Camera, render, splat_labels
 
-BACKENDS = ("dense", "torch")
+BACKENDS = ("dense", "torch", "numba")
 
 
 def _camera(W=24, H=18, hfov=80.0, c2w=None, near=0.01, dtype=torch.float64):

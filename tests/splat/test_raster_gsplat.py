@@ -64,4 +64,4 @@ def test_gsplat_backend_plumbing_matches_torch(fake_gsplat):
 def test_gsplat_unavailable_on_cpu():
     assert not gsplat_backend.available() or torch.cuda.is_available()
     from pipeline.splat import select_backend
-    assert select_backend("auto", torch.device("cpu")) == "torch"
+    assert select_backend("auto", torch.device("cpu")) == "numba"          # the compiled CPU default
