@@ -93,21 +93,26 @@ def _bin_fill(uv, ext, H, W, t, TW, offsets):
     return lists
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _gather(P, A, lists, s, e):
-    """Contiguous copies of the tile's Gaussians: params [e - s, 6], attrs [e - s, K]."""
-    Pl = np.empty((e - s, 6))
+    """Contiguous copies of the tile's Gaussians: params [e - s, 7] (the 6 of P, then the m^2 cutoff), attrs [e - s, K].
+
+    Cutoff: ``o exp(-m^2 / 2) >= 1/255`` needs ``m^2 <= 2 ln(255 o)``; pixels beyond it (plus a
+    1e-9 relative margin, so the exact test below still decides every borderline case) skip the exp.
+    """
+    Pl = np.empty((e - s, 7))
     Al = np.empty((e - s, A.shape[1]))
     for j in range(s, e):
         g = lists[j]
         for c in range(6):
             Pl[j - s, c] = P[g, c]
+        Pl[j - s, 6] = 2.0 * math.log(P[g, 5] / ALPHA_MIN) * (1.0 + 1e-9) + 1e-9
         for c in range(A.shape[1]):
             Al[j - s, c] = A[g, c]
     return Pl, Al
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def _forward(P, A, offsets, lists, H, W, t, TW, out, t_final, n_end, count):
     """Composite every tile front to back.
 
@@ -131,6 +136,8 @@ def _forward(P, A, offsets, lists, H, W, t, TW, out, t_final, n_end, count):
                     dx = px - Pl[j, 0]
                     dy = py - Pl[j, 1]
                     m2 = Pl[j, 2] * dx * dx + 2.0 * Pl[j, 3] * dx * dy + Pl[j, 4] * dy * dy
+                    if m2 > Pl[j, 6]:
+                        continue
                     al = min(ALPHA_MAX, Pl[j, 5] * math.exp(-0.5 * m2))
                     if al < ALPHA_MIN:
                         continue
@@ -151,7 +158,7 @@ def _forward(P, A, offsets, lists, H, W, t, TW, out, t_final, n_end, count):
                 count[py, px] = cnt
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def _backward(P, A, offsets, lists, H, W, t, TW, grad_out, t_final, n_end, gP, gA):
     """3DGS backward: per pixel back to front with the suffix sum; gradients into per-entry slots.
 
@@ -174,6 +181,8 @@ def _backward(P, A, offsets, lists, H, W, t, TW, grad_out, t_final, n_end, gP, g
                     dy = py - Pl[j, 1]
                     a, b, c, o = Pl[j, 2], Pl[j, 3], Pl[j, 4], Pl[j, 5]
                     m2 = a * dx * dx + 2.0 * b * dx * dy + c * dy * dy
+                    if m2 > Pl[j, 6]:
+                        continue
                     G = math.exp(-0.5 * m2)
                     raw = o * G
                     al = min(ALPHA_MAX, raw)
@@ -199,7 +208,7 @@ def _backward(P, A, offsets, lists, H, W, t, TW, grad_out, t_final, n_end, gP, g
                     gP[s + j, 5] += g_al * G
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _reduce(lists, g_entry, n):
     """Sum per-entry gradients [E, C] into per-Gaussian [n, C], in entry order (deterministic)."""
     out = np.zeros((n, g_entry.shape[1]))
@@ -210,7 +219,7 @@ def _reduce(lists, g_entry, n):
     return out
 
 
-@njit(parallel=True, cache=True)
+@njit(parallel=True, cache=True, error_model="numpy")
 def _weights(P, offsets, lists, H, W, t, TW, n_end, starts, pix, gau, wts):
     """Sparse weights of every pixel (rows at ``starts[v * W + u]``, front to back) after :func:`_forward`."""
     for tile in prange(len(offsets) - 1):

@@ -1,4 +1,5 @@
-"""Rasteriser tests: tiled torch backend vs the dense reference, closed-form footprints, gradcheck, edge cases."""
+"""Rasteriser tests: tiled torch and compiled numba backends vs the dense reference, closed-form footprints,
+gradcheck, edge cases (empty scenes, Gaussians on tile borders, dense overlaps)."""
 
 from __future__ import annotations
 
@@ -49,6 +50,30 @@ def _render_with_grads(params, cam, backend, **kw):
     return out, [p.grad for p in ps]
 
 
+def _assert_same(ref, gref, out, gout, rtol=1e-9, atol=1e-10, grtol=1e-7, gatol=1e-8):
+    for name in ("color", "depth", "alpha", "features"):
+        a, b = getattr(ref, name), getattr(out, name)
+        if a is None:
+            assert b is None
+            continue
+        torch.testing.assert_close(b, a, rtol=rtol, atol=atol, msg=name)
+    for ga, gb in zip(gref, gout):
+        torch.testing.assert_close(gb, ga, rtol=grtol, atol=gatol)
+    assert torch.equal(ref.visible, out.visible)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(n=st.integers(1, 60), seed=st.integers(0, 10_000), W=st.integers(5, 29), H=st.integers(4, 23),
+       tile=st.sampled_from([2, 3, 4, 8, 16]), C=st.integers(0, 3), bg=st.booleans())
+def test_numba_matches_dense_values_and_gradients(n, seed, W, H, tile, C, bg):
+    cam = _camera(W, H)
+    params = _scene(n, seed, C=C)
+    kw = {"bg": torch.tensor([0.2, 0.5, 0.9], dtype=torch.float64)} if bg else {}
+    ref, gref = _render_with_grads(params, cam, "dense", **kw)
+    out, gout = _render_with_grads(params, cam, "numba", tile_size=tile, **kw)
+    _assert_same(ref, gref, out, gout)
+
+
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(n=st.integers(1, 60), seed=st.integers(0, 10_000), W=st.integers(5, 29), H=st.integers(4, 23),
        tile=st.sampled_from([2, 3, 4, 8, 16]), block=st.sampled_from([1, 4, 16, 32]), C=st.integers(0, 3),
@@ -59,15 +84,7 @@ def test_tiles_match_dense_values_and_gradients(n, seed, W, H, tile, block, C, b
     kw = {"bg": torch.tensor([0.2, 0.5, 0.9], dtype=torch.float64)} if bg else {}
     ref, gref = _render_with_grads(params, cam, "dense", **kw)
     out, gout = _render_with_grads(params, cam, "torch", tile_size=tile, block=block, **kw)
-    for name in ("color", "depth", "alpha", "features"):
-        a, b = getattr(ref, name), getattr(out, name)
-        if a is None:
-            assert b is None
-            continue
-        torch.testing.assert_close(b, a, rtol=1e-9, atol=1e-10, msg=name)
-    for ga, gb in zip(gref, gout):
-        torch.testing.assert_close(gb, ga, rtol=1e-7, atol=1e-8)
-    assert torch.equal(ref.visible, out.visible)
+    _assert_same(ref, gref, out, gout)
 
 
 def test_tiles_match_dense_float32_crowded_scene():
@@ -82,6 +99,71 @@ def test_tiles_match_dense_float32_crowded_scene():
     torch.testing.assert_close(out.alpha, ref.alpha, rtol=1e-4, atol=1e-5)
     for ga, gb in zip(gref, gout):
         torch.testing.assert_close(gb, ga, rtol=1e-3, atol=1e-3 * float(ga.abs().max()))
+
+
+def test_numba_matches_dense_dense_overlap():
+    """Dense overlap in float64: 1500 Gaussians, most pixels terminate early; values and gradients 1e-5."""
+    cam = _camera(40, 30)
+    params = _scene(1500, 3, rad=(0.05, 0.2), op=(0.3, 1.0), C=2)
+    ref, gref = _render_with_grads(params, cam, "dense")
+    assert float(ref.alpha.detach().median()) > 0.999
+    for tile in (4, 16):
+        out, gout = _render_with_grads(params, cam, "numba", tile_size=tile)
+        _assert_same(ref, gref, out, gout, rtol=1e-5, atol=1e-5, grtol=1e-5, gatol=1e-5)
+
+
+def test_all_cpu_backends_agree_float32():
+    """float32 inputs, a random 160x120-like scene: numba and torch equal the dense reference within 1e-5."""
+    cam = _camera(64, 48, dtype=torch.float32)
+    params = _scene(3000, 11, dtype=torch.float32, rad=(0.01, 0.06))
+    ref, gref = _render_with_grads(params, cam, "dense")
+    for backend in ("torch", "numba"):
+        out, gout = _render_with_grads(params, cam, backend)
+        for name in ("color", "depth", "alpha"):
+            torch.testing.assert_close(getattr(out, name), getattr(ref, name), rtol=1e-5, atol=1e-5, msg=backend + name)
+        for ga, gb in zip(gref, gout):
+            torch.testing.assert_close(gb, ga, rtol=1e-4, atol=1e-5 * float(ga.abs().max()), msg=backend)
+
+
+@pytest.mark.parametrize("backend", ["torch", "numba"])
+@pytest.mark.parametrize("tile", [4, 8])
+def test_single_gaussian_on_tile_borders(backend, tile):
+    """One Gaussian centred on a tile corner / edge / pixel just inside a tile: same as dense, values and gradients."""
+    W, H = 3 * tile + 1, 2 * tile + 3
+    intr = Intrinsics.from_hfov(W, H, 70.0)
+    cam = Camera.from_c2w(np.eye(4), intr, dtype=torch.float64)
+    z = 2.0
+    for u, v in [(tile - 0.5, tile - 0.5), (tile - 0.5, 3.0), (2 * tile, tile - 1.0), (0.0, 0.0), (W - 1.0, H - 1.0)]:
+        xyz = [(u - intr.cx) / intr.fx * z, (v - intr.cy) / intr.fy * z, z]
+        t = lambda *x: torch.tensor(x, dtype=torch.float64)  # noqa: E731
+        params = [t(xyz), t([0.3, 0.6, 0.9]), t(1.5 * z / intr.fx), t(0.8)]
+        ref, gref = _render_with_grads(params, cam, "dense")
+        out, gout = _render_with_grads(params, cam, backend, tile_size=tile)
+        _assert_same(ref, gref, out, gout)
+        assert float(out.alpha.detach().max()) > 0.5
+
+
+def test_numba_deterministic_across_thread_counts():
+    """Gradients go to per-entry slots summed in list order: bit-identical for 1 and 2 threads."""
+    cam = _camera(40, 30, dtype=torch.float32)
+    params = _scene(800, 4, dtype=torch.float32, rad=(0.05, 0.2))
+    n = torch.get_num_threads()
+    results = []
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            results.append(_render_with_grads(params, cam, "numba"))
+    finally:
+        torch.set_num_threads(n)
+    (o1, g1), (o2, g2) = results
+    assert torch.equal(o1.color, o2.color) and torch.equal(o1.alpha, o2.alpha)
+    assert all(torch.equal(a, b) for a, b in zip(g1, g2))
+
+
+def test_numba_rejects_cuda_tensors_cleanly():
+    from pipeline.splat import select_backend
+    with pytest.raises(UserError, match="numba"):
+        select_backend("numba", torch.device("cuda"))
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -266,3 +348,14 @@ def test_bad_input_raises_user_error():
         render(m, torch.zeros(3, 3), torch.ones(3), torch.ones(3), cam, backend="gsplat")
     with pytest.raises(UserError, match="c2w"):
         Camera.from_c2w(np.eye(3), Intrinsics.from_hfov(8, 8, 90))
+
+
+def test_numba_weights_equal_dense_weights():
+    """return_weights: the same (pixel, Gaussian, weight) rows as the dense reference, grouped by pixel."""
+    cam = _camera(30, 20)
+    params = _scene(400, 9)
+    ref = render(*params, cam, backend="dense", return_weights=True).weights.sorted()
+    out = render(*params, cam, backend="numba", return_weights=True).weights
+    assert bool((out.pixel[1:] >= out.pixel[:-1]).all())                      # already grouped by pixel
+    assert torch.equal(out.pixel, ref.pixel) and torch.equal(out.gaussian, ref.gaussian)
+    torch.testing.assert_close(out.weight, ref.weight, rtol=1e-12, atol=1e-14)
