@@ -1,7 +1,7 @@
 # SplaTAM-style mapping with known poses (pipeline/splat/mapping.py, docs/reconstruction.md).
 # CPU profile for 2 cores (the demo house in under 10 minutes). Paper / GPU values are in
 # recon=gpu; where this profile differs, the paper value is given in the comment.
-backend: auto            # auto = gsplat on CUDA, else the tiled torch rasteriser
+backend: auto            # auto = gsplat on CUDA, else the compiled numba CPU rasteriser
 device: auto
 frame_stride: 4          # map every 4th frame (paper: every frame); eval still renders all
 resolution_scale: 1.0    # relative to the explore frames (demo: 160x120 already)

@@ -27,7 +27,7 @@ from tqdm import tqdm
 from pipeline.errors import StageFailed, UserError
 from pipeline.memory.data import View
 from pipeline.memory.features import subsample_per_group, view_pixels
-from pipeline.memory.query import GROUND, _as_query, distinct_top_k
+from pipeline.memory.ranking import GROUND, as_query, distinct_top_k
 from pipeline.memory.render import RenderFn, normalised_by_alpha
 
 
@@ -161,7 +161,7 @@ class AutoencoderIndex:
 
     def gaussian_scores(self, embedding) -> np.ndarray:
         """Cosine similarity [N'] of every (opaque) Gaussian's decoded latent with the goal embedding."""
-        return (self.decoded @ _as_query(embedding, self.dim))[self.code]
+        return (self.decoded @ as_query(embedding, self.dim))[self.code]
 
     def query(self, embedding, top_k: int = 5) -> tuple[np.ndarray, np.ndarray]:
         """Top-k cluster locations [k', 3] float32 and scores [k'] (k' <= top_k when fewer clusters exist)."""

@@ -106,7 +106,7 @@ class MemoryConfig:
     association: AssociationConfig = field(default_factory=AssociationConfig)
     query: QueryConfig = field(default_factory=QueryConfig)
     autoencoder: AutoencoderConfig = field(default_factory=AutoencoderConfig)
-    render_backend: str = "auto"  # rasteriser backend (pipeline.splat): auto | torch | dense | gsplat
+    render_backend: str = "auto"  # rasteriser backend (pipeline.splat): auto | numba | torch | dense | gsplat
     label: str = ""               # method-name suffix in the scores (``lagmemo-<label>``), for ablation variants
     seed: int = 0
     device: str = "auto"

@@ -27,39 +27,7 @@ import numpy as np
 import torch
 
 from pipeline.errors import UserError
-
-GROUND = (0, 2)   # world x, z: the ground plane (y is up)
-
-
-def distinct_top_k(order: np.ndarray, locations: np.ndarray, k: int, radius: float) -> np.ndarray:
-    """Greedy selection of k indices from ``order`` (best first) with ground-plane spacing > radius."""
-    if radius <= 0 or len(order) <= 1:
-        return order[:k]
-    chosen: list[int] = []
-    skipped: list[int] = []
-    g = locations[:, GROUND]
-    for i in order:
-        if len(chosen) == k:
-            break
-        if chosen and np.min(np.linalg.norm(g[chosen] - g[i], axis=1)) <= radius:
-            skipped.append(int(i))
-            continue
-        chosen.append(int(i))
-    if len(chosen) < k:
-        chosen += skipped[: k - len(chosen)]
-    return np.asarray(chosen, dtype=np.int64)
-
-
-def _as_query(embedding, dim: int) -> np.ndarray:
-    q = np.asarray(embedding, dtype=np.float32).reshape(-1)
-    if q.shape[0] != dim:
-        raise UserError(f"memory query: embedding has {q.shape[0]} dims but the memory's language features have {dim}; "
-                        "use the same perception encoder for the memory and the goals")
-    n = float(np.linalg.norm(q))
-    if not np.isfinite(n) or n == 0:
-        raise UserError("memory query: the goal embedding is zero or not finite; check the goal's encoder input")
-    return q / n
-
+from pipeline.memory.ranking import GROUND, as_query, distinct_top_k
 
 class MemoryIndex:
     """LagMemo codebook index: one language feature and one location per kept entry."""
@@ -86,7 +54,7 @@ class MemoryIndex:
         quantizer = art.attrs.get("quantizer", "codebook")
         qcfg = art.attrs.get("query", {})
         if quantizer == "autoencoder":
-            from pipeline.memory.autoencoder import AutoencoderIndex
+            from pipeline.memory.autoencoder import AutoencoderIndex   # (autoencoder imports ranking, not query)
             return AutoencoderIndex.from_artifact(art)
         if quantizer != "codebook":
             raise UserError(f"memory artifact {art.path} has unknown quantizer {quantizer!r}; rerun the memory stage")
@@ -105,7 +73,7 @@ class MemoryIndex:
 
     def scores(self, embedding) -> np.ndarray:
         """Cosine similarity [E] of the goal embedding with every entry."""
-        return self.features @ _as_query(embedding, self.dim)
+        return self.features @ as_query(embedding, self.dim)
 
     def query(self, embedding, top_k: int = 5) -> tuple[np.ndarray, np.ndarray]:
         """Top-k locations [k, 3] float32 (world) and scores [k] float32 for a goal embedding [D]."""

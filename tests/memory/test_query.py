@@ -4,7 +4,8 @@ import pytest
 from pipeline.errors import UserError
 from pipeline.memory.build import build_memory, write_memory
 from pipeline.memory.ply import read_memory_ply
-from pipeline.memory.query import MemoryIndex, distinct_top_k
+from pipeline.memory.query import MemoryIndex
+from pipeline.memory.ranking import distinct_top_k
 from pipeline.store import Store
 
 BLOB_CENTRES = np.array([[-0.8, 0.0, 4.0], [0.8, 0.0, 4.0]])
