@@ -1,10 +1,12 @@
-"""Rasteriser benchmark: tiled torch backend vs the dense reference (forward + backward, CPU).
+"""Rasteriser benchmark: compiled numba and tiled torch backends vs the dense reference (forward + backward, CPU).
 
 Scenes are SplaTAM-like: Gaussians spread over the view frustum at 1-4 m, radius ~ depth / focal
 (0.7-1.5 px standard deviation before the 0.3 px^2 dilation), opacity 0.3-0.95. Reported:
-forward+backward time of both backends at 160x120 with 20 000 visible Gaussians (target: torch
->= 10x faster than dense), the throughput in contributing Gaussian-pixel pairs (w > 0) per second,
-the 100 000-Gaussian case, the tile-size sweep and the wide-feature (one-hot, C = 200) paths.
+forward+backward time of the backends at 160x120 with 20 000 and 100 000 visible Gaussians (targets:
+numba >= 10x faster than tiled torch in the same run, >= 20 M pairs/s; torch >= 10x faster than dense),
+the throughput in contributing Gaussian-pixel pairs (w > 0) per second, the largest difference to the
+dense reference, the tile-size sweeps, the wide-feature (one-hot, C = 200) paths and the numba
+first-call cost with a cold and a warm kernel cache (``cache=True``).
 
 Run: ``.venv/bin/python -m benchmarks.bench_raster`` (``--quick`` for a small smoke run).
 """
@@ -12,8 +14,11 @@ Run: ``.venv/bin/python -m benchmarks.bench_raster`` (``--quick`` for a small sm
 from __future__ import annotations
 
 import json
+import os
 import platform
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -55,7 +60,32 @@ def _time_fwd_bwd(params, cam, backend, repeats, **kw):
 
 def _pairs(params, cam) -> int:
     with torch.no_grad():
-        return int(len(render(*params, cam, backend="torch", return_weights=True).weights.weight))
+        return int(len(render(*params, cam, backend="numba", return_weights=True).weights.weight))
+
+
+_FIRST_CALL = """
+import time, numpy as np, torch
+t0 = time.perf_counter()
+from pipeline.camera import Intrinsics
+from pipeline.splat import Camera, render
+intr = Intrinsics.from_hfov(32, 24, 90.0)
+m = torch.tensor([[0.0, 0.0, 2.0]], requires_grad=True)
+out = render(m, torch.ones(1, 3), torch.tensor([0.05]), torch.tensor([0.5]), Camera.from_c2w(np.eye(4), intr),
+             backend="numba", return_weights=True)
+out.alpha.sum().backward()
+print(time.perf_counter() - t0)
+"""
+
+
+def _first_call_seconds() -> tuple[float, float]:
+    """Wall seconds of import + first numba render (forward, backward, weights) in a fresh process:
+    with an empty kernel cache (compiles every kernel), then again with that cache filled."""
+    root = Path(__file__).resolve().parent.parent
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=str(root))
+        run = lambda: float(subprocess.run([sys.executable, "-c", _FIRST_CALL], env=env, cwd=root,  # noqa: E731
+                                           capture_output=True, text=True, check=True).stdout.split()[-1])
+        return run(), run()
 
 
 def main(quick: bool = False) -> str:
@@ -72,6 +102,9 @@ def main(quick: bool = False) -> str:
     c0 = time.process_time()
     f, b, out = _time_fwd_bwd(params, cam, "torch", reps)
     cpu_torch = (time.process_time() - c0) / (reps + (1 if reps > 1 else 0))
+    c0 = time.process_time()
+    fn, bn, outn = _time_fwd_bwd(params, cam, "numba", reps)
+    cpu_numba = (time.process_time() - c0) / (reps + (1 if reps > 1 else 0))
     pairs = _pairs(params, cam)
     visible = int(out.visible.sum())
     # The dense reference costs exactly N x pixels, so it is timed on a band of rows (same Gaussians,
@@ -85,60 +118,96 @@ def main(quick: bool = False) -> str:
     fd, bd, ref = _time_fwd_bwd(params, band, "dense", 1)
     cpu_dense = (time.process_time() - c0) * H / rows
     fd, bd = fd * H / rows, bd * H / rows
-    err = float((ref.color - out.color[v0:v0 + rows]).detach().abs().max())
+
+    def diff(o):
+        return max(float((getattr(ref, k) - getattr(o, k)[v0:v0 + rows]).detach().abs().max()) for k in ("color", "depth", "alpha"))
+
     res["main"] = {"n": n_main, "visible": visible, "pairs": pairs, "torch_fwd_s": f, "torch_bwd_s": b,
+                   "numba_fwd_s": fn, "numba_bwd_s": bn,
                    "dense_fwd_s": fd, "dense_bwd_s": bd, "dense_rows_timed": rows, "speedup": (fd + bd) / (f + b),
-                   "cpu_s_torch": cpu_torch, "cpu_s_dense": cpu_dense, "speedup_cpu_time": cpu_dense / cpu_torch,
-                   "pairs_per_s": pairs / (f + b), "max_abs_color_diff": err}
+                   "speedup_numba_vs_torch": (f + b) / (fn + bn),
+                   "cpu_s_torch": cpu_torch, "cpu_s_numba": cpu_numba, "cpu_s_dense": cpu_dense,
+                   "speedup_cpu_time": cpu_dense / cpu_torch, "speedup_numba_vs_torch_cpu_time": cpu_torch / cpu_numba,
+                   "pairs_per_s": pairs / (f + b), "numba_pairs_per_s": pairs / (fn + bn),
+                   "max_abs_color_diff": diff(out), "numba_max_abs_diff_vs_dense": diff(outn)}
 
     big = _scene(intr, n_big, seed=1)
     f2, b2, out2 = _time_fwd_bwd(big, cam, "torch", reps)
-    res["big"] = {"n": n_big, "visible": int(out2.visible.sum()), "pairs": _pairs(big, cam),
-                  "torch_fwd_s": f2, "torch_bwd_s": b2}
+    fn2, bn2, _ = _time_fwd_bwd(big, cam, "numba", reps)
+    pairs2 = _pairs(big, cam)
+    res["big"] = {"n": n_big, "visible": int(out2.visible.sum()), "pairs": pairs2,
+                  "torch_fwd_s": f2, "torch_bwd_s": b2, "numba_fwd_s": fn2, "numba_bwd_s": bn2,
+                  "speedup_numba_vs_torch": (f2 + b2) / (fn2 + bn2), "numba_pairs_per_s": pairs2 / (fn2 + bn2)}
 
     res["tile_sweep"] = {}
     for ts in (2, 4, 8, 16):
         ft, bt, _ = _time_fwd_bwd(params, cam, "torch", max(1, reps - 2), tile_size=ts)
         res["tile_sweep"][str(ts)] = ft + bt
+    res["numba_tile_sweep"] = {}
+    for ts in (4, 8, 16):
+        row = {}
+        for name, sc in (("20k", params), ("100k", big)):
+            ft, bt, _ = _time_fwd_bwd(sc, cam, "numba", max(1, reps - 2), tile_size=ts)
+            row[name] = ft + bt
+        res["numba_tile_sweep"][str(ts)] = row
 
     # wide one-hot features (2D-3D association) under no_grad: channels vs sparse weights
     C = 200
     labels = torch.randint(0, C, (n_main,), generator=torch.Generator().manual_seed(0))
+    res["onehot"] = {"channels": C}
     with torch.no_grad():
         onehot = torch.nn.functional.one_hot(labels, C).float()
-        t0 = time.perf_counter()
-        o1 = render(*params, cam, features=onehot, backend="torch")
-        t1 = time.perf_counter()
-        o2 = render(*params, cam, backend="torch", return_weights=True)
-        lab = splat_labels(o2.weights, labels, C)
-        t2 = time.perf_counter()
-    res["onehot"] = {"channels": C, "features_s": t1 - t0, "weights_plus_splat_labels_s": t2 - t1,
-                     "max_abs_diff": float((o1.features - lab).abs().max())}
+        for be in ("torch", "numba"):
+            t0 = time.perf_counter()
+            o1 = render(*params, cam, features=onehot, backend=be)
+            t1 = time.perf_counter()
+            o2 = render(*params, cam, backend=be, return_weights=True)
+            lab = splat_labels(o2.weights, labels, C)
+            t2 = time.perf_counter()
+            res["onehot"][be] = {"features_s": t1 - t0, "weights_plus_splat_labels_s": t2 - t1,
+                                 "max_abs_diff": float((o1.features - lab).abs().max())}
+    cold, warm = _first_call_seconds()
+    res["numba_first_call"] = {"cold_cache_s": cold, "warm_cache_s": warm}
 
     RESULTS.parent.mkdir(parents=True, exist_ok=True)
     RESULTS.write_text(json.dumps(res, indent=2))
-    m, bg, oh = res["main"], res["big"], res["onehot"]
+    m, bg, oh, fc = res["main"], res["big"], res["onehot"], res["numba_first_call"]
     sweep = ", ".join(f"{k}px {1e3 * v:.0f} ms" for k, v in res["tile_sweep"].items())
+    nsweep = ", ".join(f"{k}px {1e3 * v['20k']:.0f} / {1e3 * v['100k']:.0f} ms" for k, v in res["numba_tile_sweep"].items())
+
+    def row(label, be, fw, bw, prs):
+        return (f"| {label} | {be} | {1e3 * fw:.0f} ms | {1e3 * bw:.0f} ms | {1e3 * (fw + bw):.0f} ms | "
+                f"{prs / (fw + bw) / 1e6:.1f} M |")
+
     return "\n".join([
         "## Rasteriser (CPU)",
         "",
-        f"{W}x{H}, float32, {res['threads']} torch threads{' (quick mode)' if quick else ''}.",
+        f"{W}x{H}, float32, {res['threads']} torch threads{' (quick mode)' if quick else ''}. Timings on a shared "
+        "machine are contended; the ratios are measured in the same run.",
         "",
         "| scene | backend | forward | backward | fwd+bwd | pairs/s |",
         "|---|---|---|---|---|---|",
-        f"| {m['visible']} visible | torch (tiled) | {1e3 * m['torch_fwd_s']:.0f} ms | {1e3 * m['torch_bwd_s']:.0f} ms | "
-        f"{1e3 * (m['torch_fwd_s'] + m['torch_bwd_s']):.0f} ms | {m['pairs_per_s'] / 1e6:.1f} M |",
+        row(f"{m['visible']} visible", "numba (compiled)", m["numba_fwd_s"], m["numba_bwd_s"], m["pairs"]),
+        row(f"{m['visible']} visible", "torch (tiled)", m["torch_fwd_s"], m["torch_bwd_s"], m["pairs"]),
         f"| {m['visible']} visible | dense reference | {m['dense_fwd_s']:.1f} s | {m['dense_bwd_s']:.1f} s | "
         f"{m['dense_fwd_s'] + m['dense_bwd_s']:.1f} s | {m['pairs'] / (m['dense_fwd_s'] + m['dense_bwd_s']) / 1e6:.2f} M |",
-        f"| {bg['visible']} visible | torch (tiled) | {1e3 * bg['torch_fwd_s']:.0f} ms | {1e3 * bg['torch_bwd_s']:.0f} ms | "
-        f"{1e3 * (bg['torch_fwd_s'] + bg['torch_bwd_s']):.0f} ms | {bg['pairs'] / (bg['torch_fwd_s'] + bg['torch_bwd_s']) / 1e6:.1f} M |",
+        row(f"{bg['visible']} visible", "numba (compiled)", bg["numba_fwd_s"], bg["numba_bwd_s"], bg["pairs"]),
+        row(f"{bg['visible']} visible", "torch (tiled)", bg["torch_fwd_s"], bg["torch_bwd_s"], bg["pairs"]),
         "",
-        f"Speed-up torch vs dense (forward+backward): **{m['speedup']:.0f}x** wall, {m['speedup_cpu_time']:.0f}x CPU time "
-        f"(target >= 10x; dense timed on {m['dense_rows_timed']} of {H} rows and scaled, its cost being linear in pixels); "
-        f"{m['pairs']} contributing Gaussian-pixel pairs; max |colour difference| {m['max_abs_color_diff']:.1e}.",
-        f"Tile-size sweep (fwd+bwd, {m['visible']} visible): {sweep}.",
-        f"One-hot features, C = {oh['channels']} (no grad): as feature channels {1e3 * oh['features_s']:.0f} ms, "
-        f"as return_weights + splat_labels {1e3 * oh['weights_plus_splat_labels_s']:.0f} ms.",
+        f"Speed-up numba vs tiled torch (forward+backward, same run): **{m['speedup_numba_vs_torch']:.1f}x** wall at "
+        f"{m['visible']} visible ({m['speedup_numba_vs_torch_cpu_time']:.1f}x CPU time), "
+        f"**{bg['speedup_numba_vs_torch']:.1f}x** at {bg['visible']} (target >= 10x, >= 20 M pairs/s).",
+        f"Speed-up torch vs dense: {m['speedup']:.0f}x wall, {m['speedup_cpu_time']:.0f}x CPU time "
+        f"(dense timed on {m['dense_rows_timed']} of {H} rows and scaled, its cost being linear in pixels); "
+        f"{m['pairs']} contributing Gaussian-pixel pairs; max |difference to dense| (colour, depth, silhouette): "
+        f"numba {m['numba_max_abs_diff_vs_dense']:.1e}, torch {m['max_abs_color_diff']:.1e}.",
+        f"Tile-size sweep (fwd+bwd): torch {sweep}; numba (20k / 100k) {nsweep}.",
+        f"One-hot features, C = {oh['channels']} (no grad): as feature channels torch "
+        f"{1e3 * oh['torch']['features_s']:.0f} ms, numba {1e3 * oh['numba']['features_s']:.0f} ms; as return_weights + "
+        f"splat_labels torch {1e3 * oh['torch']['weights_plus_splat_labels_s']:.0f} ms, numba "
+        f"{1e3 * oh['numba']['weights_plus_splat_labels_s']:.0f} ms.",
+        f"numba first call (fresh process, import + forward + backward + weights): {fc['cold_cache_s']:.1f} s with an "
+        f"empty kernel cache (compilation), {fc['warm_cache_s']:.1f} s with the cache filled.",
         "",
     ])
 

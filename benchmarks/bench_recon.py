@@ -85,15 +85,15 @@ def _run(explore, cfg, n_frames: int | None = None) -> dict:
     n = len(ids) if n_frames is None else min(n_frames, len(ids))
     rgb, depth = z["rgb"], z["depth"]
     with PeakRSS() as mem:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         frames = prepare_frames(rgb[:n], depth[:n], c2w[:n], intr, cfg, frame_ids=ids[:n])
         res = reconstruct(frames, cfg, progress=False)
-        seconds = time.perf_counter() - t0
+        seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     m = res.metrics
     ev = m[m.kind == "eval"]
     return dict(
         frames=n, mapped=res.summary["n_mapped"], width=frames.intr.width, height=frames.intr.height,
-        seconds=round(seconds, 1), mapping_seconds=round(res.summary["mapping_seconds"], 1),
+        seconds=round(seconds, 1), cpu_seconds=round(cpu, 1), mapping_seconds=round(res.summary["mapping_seconds"], 1),
         peak_rss_gb=round(mem.peak / 2**30, 2), n_gaussians=res.summary["n_gaussians"],
         mean_psnr=round(float(ev.psnr.mean()), 2), mean_depth_l1=round(float(np.nanmean(ev.depth_l1)), 4),
         mapped_frames_psnr=round(float(ev[ev.frame.isin(m[m.kind == "mapping"].frame)].psnr.mean()), 2),
@@ -163,7 +163,38 @@ def main(quick: bool = False) -> str:
     return "\n".join(lines) + "\n"
 
 
+# Tuning study of the CPU defaults (docs/reconstruction.md, "CPU defaults study"): dev houses only
+# (pipeline/world/splits.py: demo = seed 0, and seed 1), the first STUDY_FRAMES frames of each recording,
+# one torch thread per run; (frame_stride, iters_current, iters_keyframes, densify_pixel_stride).
+STUDY_FRAMES = 96
+STUDY_CONFIGS = [(4, 4, 8, 2), (4, 8, 16, 2), (2, 4, 8, 2), (2, 8, 16, 2), (4, 8, 16, 1), (2, 6, 12, 1),
+                 (1, 4, 8, 2), (2, 12, 24, 2)]
+
+
+def study(seed: int, configs=STUDY_CONFIGS, n_frames: int = STUDY_FRAMES) -> list[dict]:
+    """Mean PSNR / depth L1 over the first ``n_frames`` frames of dev house ``seed`` for each config."""
+    import torch
+
+    from pipeline.world.splits import check_split
+
+    check_split([seed], "dev")
+    torch.set_num_threads(1)
+    explore, cfg = _load("demo", [f"scene.seed={seed}"])
+    rows = []
+    for stride, p1, p2, dstride in configs:
+        c = replace(cfg, frame_stride=stride, iters_current=p1, iters_keyframes=p2, densify_pixel_stride=dstride)
+        r = _run(explore, c, n_frames)
+        r.update(seed=seed, frame_stride=stride, iters_current=p1, iters_keyframes=p2, densify_pixel_stride=dstride)
+        print(json.dumps(r), flush=True)
+        rows.append(r)
+    return rows
+
+
 if __name__ == "__main__":
     import sys
 
-    print(main(quick="quick" in sys.argv[1:]))
+    if sys.argv[1:2] == ["study"]:
+        out = [r for s in sys.argv[2:] for r in study(int(s))]
+        (RESULTS / "recon_study.json").write_text(json.dumps(out, indent=1))
+    else:
+        print(main(quick="quick" in sys.argv[1:]))

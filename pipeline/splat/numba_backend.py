@@ -37,6 +37,7 @@ both libraries and two Hydra jobs side by side do not oversubscribe the cores.
 from __future__ import annotations
 
 import math
+import os
 
 import numba
 import numpy as np
@@ -45,6 +46,10 @@ from numba import njit, prange
 
 from pipeline.splat.core import (ALPHA_MAX, ALPHA_MIN, T_MIN, Camera, PixelWeights, RenderOutput,
                                  footprint_extent, on_screen, project_gaussians)
+
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    # OpenMP first (torch uses it too); numba's default tries TBB first and warns about an old TBB
+    numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 
 DEFAULT_TILE = 8   # tile side in pixels (benchmarks/bench_raster.py tile sweep at 160x120, 1-3 px Gaussians)
 

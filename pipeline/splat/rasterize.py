@@ -1,7 +1,10 @@
-"""Rasteriser entry point: :class:`Camera`, :class:`RenderOutput`, projection and :func:`render`.
+"""Rasteriser dispatcher: :func:`render` (input checks, backend choice, background).
 
-Semantics shared by every backend (``dense`` reference, ``torch`` tiled, ``gsplat`` CUDA)
-------------------------------------------------------------------------------------------
+Types, constants and the projection live in :mod:`pipeline.splat.core`; imports run one way,
+this module -> backends (``dense``, ``tiles``, ``numba_backend``, ``gsplat_backend``) -> ``core``.
+
+Semantics shared by every backend (``dense`` reference, ``torch`` tiled, ``numba`` compiled CPU, ``gsplat`` CUDA)
+------------------------------------------------------------------------------------------------------------------
 Gaussians are isotropic: centre ``means`` [N, 3] (world frame, metres), standard deviation
 ``radius`` [N] (metres, already activated), ``opacity`` [N] in 0..1, colour ``rgb`` [N, 3]
 and optional feature channels ``features`` [N, C].
@@ -14,7 +17,7 @@ and optional feature channels ``features`` [N, C].
    Jacobian ``J = [[fx/z, 0, -fx x'/z^2], [0, fy/z, -fy y'/z^2]]`` where ``x' = z clamp(x/z)``,
    ``y' = z clamp(y/z)`` are clamped to 1.3x the half field of view (as 3DGS/gsplat do, so that
    Gaussians far outside the image do not blow up). ``0.3 px^2`` is the low-pass dilation
-   (:data:`EPS2D`).
+   (:data:`pipeline.splat.core.EPS2D`).
 3. Culling. Gaussians with ``z <= camera.near`` are dropped (no contribution, zero gradient).
 4. Compositing, per pixel, front to back in order of increasing centre depth ``z``::
 
