@@ -166,9 +166,9 @@ def main(quick: bool = False) -> str:
 # Tuning study of the CPU defaults (docs/reconstruction.md, "CPU defaults study"): dev houses only
 # (pipeline/world/splits.py: demo = seed 0, and seed 1), the first STUDY_FRAMES frames of each recording,
 # one torch thread per run; (frame_stride, iters_current, iters_keyframes, densify_pixel_stride).
-STUDY_FRAMES = 96
-STUDY_CONFIGS = [(4, 4, 8, 2), (4, 8, 16, 2), (2, 4, 8, 2), (2, 8, 16, 2), (4, 8, 16, 1), (2, 6, 12, 1),
-                 (1, 4, 8, 2), (2, 12, 24, 2)]
+# (Sized down to what a machine shared by five engineers could run before the deadline of issue #14.)
+STUDY_FRAMES = 32
+STUDY_CONFIGS = [(4, 4, 8, 2), (4, 8, 16, 2), (2, 4, 8, 2)]
 
 
 def study(seed: int, configs=STUDY_CONFIGS, n_frames: int = STUDY_FRAMES) -> list[dict]:

@@ -56,18 +56,16 @@ def ssim_map(
     a, b = _to_nchw(x), _to_nchw(y)                  # [1, C, H, W]
     c = a.shape[1]
     g = gaussian_window(window, sigma, dtype=a.dtype, device=a.device)
-    kh = g.view(1, 1, window, 1).expand(c, 1, window, 1)
-    kw = g.view(1, 1, 1, window).expand(c, 1, 1, window)
+    # the five local statistics in one grouped convolution pair: [1, 5C, H, W]
+    kh = g.view(1, 1, window, 1).expand(5 * c, 1, window, 1)
+    kw = g.view(1, 1, 1, window).expand(5 * c, 1, 1, window)
     pad = window // 2
-
-    def blur(t: torch.Tensor) -> torch.Tensor:
-        t = F.conv2d(t, kh, padding=(pad, 0), groups=c)
-        return F.conv2d(t, kw, padding=(0, pad), groups=c)
-
-    mu_a, mu_b = blur(a), blur(b)
-    var_a = blur(a * a) - mu_a * mu_a
-    var_b = blur(b * b) - mu_b * mu_b
-    cov = blur(a * b) - mu_a * mu_b
+    t = torch.cat([a, b, a * a, b * b, a * b], 1)
+    t = F.conv2d(F.conv2d(t, kh, padding=(pad, 0), groups=5 * c), kw, padding=(0, pad), groups=5 * c)
+    mu_a, mu_b, e_aa, e_bb, e_ab = t.split(c, 1)
+    var_a = e_aa - mu_a * mu_a
+    var_b = e_bb - mu_b * mu_b
+    cov = e_ab - mu_a * mu_b
     c1, c2 = (0.01 * data_range) ** 2, (0.03 * data_range) ** 2
     num = (2 * mu_a * mu_b + c1) * (2 * cov + c2)
     den = (mu_a * mu_a + mu_b * mu_b + c1) * (var_a + var_b + c2)

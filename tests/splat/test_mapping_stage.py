@@ -52,7 +52,7 @@ def registry(explore_fn):
 
 def overrides(root, *extra):
     return [f"paths.artifacts={root}", "runtime.progress=false", "recon=fast", "recon.frame_stride=2",
-            "recon.backend=torch", "recon.device=cpu", *extra]
+            "recon.backend=numba", "recon.device=cpu", *extra]
 
 
 @pytest.fixture(scope="module")

@@ -359,3 +359,18 @@ def test_numba_weights_equal_dense_weights():
     assert bool((out.pixel[1:] >= out.pixel[:-1]).all())                      # already grouped by pixel
     assert torch.equal(out.pixel, ref.pixel) and torch.equal(out.gaussian, ref.gaussian)
     torch.testing.assert_close(out.weight, ref.weight, rtol=1e-12, atol=1e-14)
+
+
+def test_numba_threads_follow_torch():
+    """Kernel threads = torch's intra-op threads (runtime.torch_threads), capped by numba's pool."""
+    import numba
+
+    from pipeline.splat import numba_backend
+    n = torch.get_num_threads()
+    try:
+        torch.set_num_threads(1)
+        assert numba_backend.threads() == 1
+        torch.set_num_threads(64)
+        assert numba_backend.threads() == min(64, numba.config.NUMBA_NUM_THREADS)
+    finally:
+        torch.set_num_threads(n)
