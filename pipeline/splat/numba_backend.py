@@ -320,12 +320,12 @@ def render_numba(means, rgb, radius, opacity, camera: Camera, features=None, ret
     ext = footprint_extent(proj, opacity)
     visible = on_screen(proj, ext, camera)
     vis = torch.nonzero(visible).squeeze(1)
-    vis = vis[torch.argsort(proj.depth.detach()[vis], stable=True)]         # [n] front to back
+    vis = vis.index_select(0, torch.argsort(proj.depth.detach().index_select(0, vis), stable=True))   # [n] front to back
+    # one gather each (index_select: several times faster than advanced indexing on CPU, also backward)
     parts = [rgb, proj.depth[:, None]] + ([features] if features is not None else [])
-    attrs = torch.cat([p.to(means.dtype) for p in parts], 1)[vis]          # [n, 4 + C]
-    m2d = proj.means2d[vis]                                                 # [n, 2]
-    params = torch.cat([m2d, proj.conic[vis], opacity[vis].to(means.dtype)[:, None]], 1)   # [n, 6]
-    binning = _Binning(_np64(m2d), _np64(ext[vis]), H, W, int(tile_size))
+    attrs = torch.cat([p.to(means.dtype) for p in parts], 1).index_select(0, vis)     # [n, 4 + C]
+    params = torch.cat([proj.means2d, proj.conic, opacity.to(means.dtype)[:, None]], 1).index_select(0, vis)  # [n, 6]
+    binning = _Binning(_np64(params[:, :2]), _np64(ext.index_select(0, vis)), H, W, int(tile_size))
     img, n_end, count = _Composite.apply(params, attrs, binning)           # [H, W, K + 1]
     weights = _pixel_weights(params, binning, n_end, count, vis) if return_weights else None
     K = attrs.shape[1]
