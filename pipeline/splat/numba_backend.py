@@ -48,8 +48,11 @@ from pipeline.splat.core import (ALPHA_MAX, ALPHA_MIN, T_MIN, Camera, PixelWeigh
                                  footprint_extent, on_screen, project_gaussians)
 
 if "NUMBA_THREADING_LAYER" not in os.environ:
-    # OpenMP first (torch uses it too); numba's default tries TBB first and warns about an old TBB
-    numba.config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
+    # numba's own thread pool: its OpenMP layer loads a second OpenMP runtime next to torch's, whose
+    # spinning threads made torch's ops ~15x slower in CPU time after the first kernel (measured); TBB
+    # here is too old for numba. The workqueue layer does not allow two Python threads to launch
+    # kernels at the same time (the pipeline renders from one thread).
+    numba.config.THREADING_LAYER = "workqueue"
 
 DEFAULT_TILE = 8   # tile side in pixels (benchmarks/bench_raster.py tile sweep at 160x120, 1-3 px Gaussians)
 
