@@ -168,7 +168,8 @@ def main(quick: bool = False) -> str:
 # one torch thread per run; (frame_stride, iters_current, iters_keyframes, densify_pixel_stride).
 # (Sized down to what a machine shared by five engineers could run before the deadline of issue #14.)
 STUDY_FRAMES = 32
-STUDY_CONFIGS = [(4, 4, 8, 2), (4, 8, 16, 2), (2, 4, 8, 2)]
+STUDY_CONFIGS = [(4, 4, 8, 2), (4, 8, 16, 2), (2, 4, 8, 2), (2, 8, 16, 2), (4, 16, 32, 2), (4, 8, 16, 1),
+                 (2, 2, 4, 2), (1, 2, 4, 2), (1, 4, 8, 2)]
 
 
 def study(seed: int, configs=STUDY_CONFIGS, n_frames: int = STUDY_FRAMES) -> list[dict]:

@@ -1,15 +1,18 @@
 # SplaTAM-style mapping with known poses (pipeline/splat/mapping.py, docs/reconstruction.md).
 # CPU profile for 2 cores (the demo house in under 10 minutes). Paper / GPU values are in
 # recon=gpu; where this profile differs, the paper value is given in the comment.
+# frame_stride re-tuned by the "CPU defaults study" of issue #14 (docs/reconstruction.md; dev houses
+# seed 0 = demo and seed 1, first 32 frames, numba backend): selected by the rule stated there.
 backend: auto            # auto = gsplat on CUDA, else the compiled numba CPU rasteriser
 device: auto
-frame_stride: 4          # map every 4th frame (paper: every frame); eval still renders all
+frame_stride: 2          # map every 2nd frame (paper: every frame; was 4 before the issue-#14 study: 19.7 -> 26.4 dB
+                         # on demo / 21.1 -> 25.2 dB on seed 1 over the first 32 frames); eval still renders all
 resolution_scale: 1.0    # relative to the explore frames (demo: 160x120 already)
 depth_downsample: min
 seed: 0
 
-iters_current: 4         # p1 (paper: 30)
-iters_keyframes: 8       # p2 (paper: 60)
+iters_current: 4         # p1 (paper: 30); kept by the issue-#14 study (8/16 at stride 2: +0.3 dB for 2x cost)
+iters_keyframes: 8       # p2 (paper: 60); kept by the issue-#14 study
 keyframes: true
 no_keyframes_iters: current   # keyframes=false: p2 iterations go to the current frame
 keyframe_power: 4.0
@@ -32,7 +35,7 @@ mask_invalid_depth: true   # colour loss + PSNR over valid-depth pixels only
 
 densify_alpha: 0.5
 densify_depth_factor: 50.0
-densify_pixel_stride: 2  # one candidate per 2x2 block, offset cycling (paper: every pixel = 1)
+densify_pixel_stride: 2  # one candidate per 2x2 block, offset cycling (paper: every pixel = 1); kept (issue-#14 study)
 init_opacity: 0.5
 init_radius_scale: 1.0
 
