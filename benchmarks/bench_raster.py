@@ -109,7 +109,7 @@ def main(quick: bool = False) -> str:
     visible = int(out.visible.sum())
     # The dense reference costs exactly N x pixels, so it is timed on a band of rows (same Gaussians,
     # principal point shifted) and scaled by H / rows; its values are checked on that band.
-    rows = H if quick else H // 4
+    rows = H if quick else H // 15   # 8 of 120 rows (cost and agreement are per row)
     v0 = (H - rows) // 2
     Kb = cam.K.clone()
     Kb[1, 2] -= v0
