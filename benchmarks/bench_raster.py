@@ -199,7 +199,7 @@ def main(quick: bool = False) -> str:
         f"**{bg['speedup_numba_vs_torch']:.1f}x** at {bg['visible']} (target >= 10x, >= 20 M pairs/s).",
         f"Speed-up torch vs dense: {m['speedup']:.0f}x wall, {m['speedup_cpu_time']:.0f}x CPU time "
         f"(dense timed on {m['dense_rows_timed']} of {H} rows and scaled, its cost being linear in pixels); "
-        f"{m['pairs']} contributing Gaussian-pixel pairs; max |difference to dense| (colour, depth, silhouette): "
+        f"{m['pairs']} contributing Gaussian-pixel pairs; max |difference to the float32 dense reference| (colour, depth, silhouette; the gaps are borderline pairs at the 1/255 cut-off, evaluated in float32 by the reference and in float64 by numba or by another float32 formula by torch, each worth up to T/255 of a channel; the 1e-5 agreement is checked in tests/splat): "
         f"numba {m['numba_max_abs_diff_vs_dense']:.1e}, torch {m['max_abs_color_diff']:.1e}.",
         f"Tile-size sweep (fwd+bwd): torch {sweep}; numba (20k / 100k) {nsweep}.",
         f"One-hot features, C = {oh['channels']} (no grad): as feature channels torch "
