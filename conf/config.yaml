@@ -17,7 +17,7 @@ command: run
 
 hydra:
   run:
-    dir: ${paths.artifacts}/_hydra/runs/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    dir: ${lagmemo_hydra_dir:${paths.artifacts},runs}
   sweep:
     dir: ${paths.artifacts}/_hydra/sweeps/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${hydra.job.num}

@@ -1,4 +1,9 @@
-"""The Hydra task function: dispatches run / status / clean and turns user errors into one line."""
+"""The Hydra task function: dispatches run / status / clean and turns every failure into one line.
+
+Exit codes: 2 for a :class:`UserError` (bad input or config), 3 for anything else (a stage's
+own failure, an OSError such as a full disk or a read-only store, a bug), 130 on Ctrl-C.
+``runtime.debug=true`` re-raises instead, with the full traceback.
+"""
 
 from __future__ import annotations
 
@@ -13,16 +18,27 @@ from omegaconf import DictConfig, OmegaConf
 
 import pipeline.config  # noqa: F401  (registers the structured schema)
 from pipeline.config import CONF_DIR, resolve_path
-from pipeline.errors import StageFailed, UserError
+from pipeline.errors import StageError, StageFailed, UserError, describe
 
 log = logging.getLogger("pipeline")
 
 
-def _print_status(rows: list[dict]) -> None:
+def _print_status(rows: list[dict], leftovers: list[dict]) -> None:
     print(f"{'stage':<12} {'key':<17} {'cached':<7} {'size MB':>8} {'wall s':>8} {'peak MB':>8}")
     for r in rows:
         f = lambda v: "-" if v is None else v  # noqa: E731
         print(f"{r['stage']:<12} {r['key']:<17} {str(r['cached']):<7} {f(r['size_mb']):>8} {f(r['wall_s']):>8} {f(r['peak_rss_mb']):>8}")
+    if not leftovers:
+        return
+    what = {"writing": "being written", "tmp": "leftover tmp dir", "corrupt": "damaged (moved aside)",
+            "incomplete": "incomplete (no manifest)"}
+    print(f"\n{'kind':<22} {'size MB':>8}  path")
+    for r in leftovers:
+        who = f"  (pid {r.get('pid', '?')} on {r.get('host', '?')} since {r.get('start_time', '?')})" \
+            if r["kind"] == "writing" else ""
+        print(f"{what[r['kind']]:<22} {r['size_bytes'] / 1e6:>8.2f}  {r['path']}{who}")
+    if any(r["kind"] != "writing" for r in leftovers):
+        print("`make clean` removes the leftover, damaged and incomplete directories")
 
 
 def _print_scores(arts: dict) -> dict:
@@ -45,7 +61,7 @@ def _run(cfg: DictConfig) -> None:
 
     runner.configure_threads(cfg)
     if cfg.command == "status":
-        _print_status(runner.status(cfg))
+        _print_status(*runner.status(cfg))
         return
     if cfg.command == "clean":
         from pipeline.store import Store
@@ -73,11 +89,14 @@ def _write_job_result(cfg: DictConfig, arts: dict, scores: dict, elapsed: float)
     except ValueError:
         return
     out = resolve_path(hc.runtime.output_dir) / "result.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({
-        "overrides": list(hc.overrides.task), "scene": str(cfg.scene.name), "stage": str(cfg.stage),
-        "keys": {n: a.key for n, a in arts.items()}, "scores": scores, "seconds": round(elapsed, 2),
-    }, indent=2))
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps({
+            "overrides": list(hc.overrides.task), "scene": str(cfg.scene.name), "stage": str(cfg.stage),
+            "keys": {n: a.key for n, a in arts.items()}, "scores": scores, "seconds": round(elapsed, 2),
+        }, indent=2))
+    except OSError as e:
+        log.warning("could not write %s (%s)", out, e.strerror or e)
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")
@@ -85,12 +104,17 @@ def app(cfg: DictConfig) -> None:
     logging.getLogger().setLevel(str(cfg.runtime.log_level).upper())
     try:
         _run(cfg)
-    except (UserError, StageFailed) as e:
+    except Exception as e:
         if cfg.runtime.debug:
             raise
-        kind = "error" if isinstance(e, UserError) else "stage failed"
-        print(f"{kind}: {e}", file=sys.stderr)
-        sys.exit(2 if isinstance(e, UserError) else 3)
+        if isinstance(e, UserError):
+            print(f"error: {e}", file=sys.stderr)
+            sys.exit(2)
+        if isinstance(e, (StageError, StageFailed)):
+            print(f"stage failed: {e}", file=sys.stderr)
+        else:
+            print(f"error: {describe(e)}; rerun with runtime.debug=true for the traceback", file=sys.stderr)
+        sys.exit(3)
     except KeyboardInterrupt:
         print("interrupted: the cache is still valid; rerun to continue", file=sys.stderr)
         sys.exit(130)

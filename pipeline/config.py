@@ -9,7 +9,9 @@ defines which keys are non-semantic (never part of an artifact key).
 from __future__ import annotations
 
 import os
+import tempfile
 from dataclasses import dataclass, field
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -39,8 +41,17 @@ class RuntimeConfig:
     workers: int = 2
     torch_threads: int = 0    # 0 = torch's default
     progress: bool = True     # tqdm bars
-    debug: bool = False       # full tracebacks for user errors
+    debug: bool = False       # full tracebacks for every error
     log_level: str = "INFO"
+    #: how a cached artifact is checked before use: every file's size always, plus the xxh3 hash of
+    #: files up to verify_small_bytes ("small") or of every file ("full"); zarr chunks also carry
+    #: a crc32c checksum checked on every read. Default "small" keeps a warm demo run under 10 s
+    #: (measured on the demo house, dev seed 0: see docs/architecture.md "Verified reads").
+    verify: str = "small"
+    verify_small_bytes: int = 1048576
+    #: external input files (GOAT-Core recordings, query folders, weights) up to this size enter
+    #: the key with a content hash, larger ones with size and mtime only; changing it changes keys
+    fingerprint_hash_bytes: int = 262144
 
 
 @dataclass
@@ -76,6 +87,23 @@ class Config:
 
 def register() -> None:
     ConfigStore.instance().store(name="base_config", node=Config)
+    if not OmegaConf.has_resolver("lagmemo_hydra_dir"):
+        OmegaConf.register_new_resolver("lagmemo_hydra_dir", hydra_dir, use_cache=True)
+
+
+#: one id per process: start time (UTC, microseconds) and pid, so two runs never share a Hydra run dir
+_RUN_ID = f"{datetime.now(timezone.utc):%Y-%m-%d/%H-%M-%S-%f}-{os.getpid()}"
+
+
+def hydra_dir(artifacts: str, kind: str = "runs") -> str:
+    """``<artifacts>/_hydra/<kind>/<date>/<time>-<pid>``; under the system temp dir instead when the
+    artifact root is read-only (a read-only store still serves cached runs)."""
+    root = resolve_path(artifacts)
+    probe = root
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    base = root / "_hydra" if os.access(probe, os.W_OK) else Path(tempfile.gettempdir()) / "lagmemo-hydra"
+    return str(base / kind / _RUN_ID)
 
 
 register()

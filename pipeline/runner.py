@@ -1,11 +1,23 @@
 """Stage graph, content-keyed caching, inter-process locking and the run loop.
 
 A stage module (``stages/<name>.py``) exposes ``SPEC: StageSpec`` and
-``run(ctx: StageContext) -> dict``. Its artifact key is the first 16 hex
-digits of sha256 over canonical JSON of ``{stage, version, config, upstream}``
-where ``config`` is the declared config groups without non-semantic keys and
-``upstream`` maps each input stage to its key. Same inputs, same key, on any
-machine.
+``run(ctx: StageContext) -> dict``, optionally ``preflight(cfg)`` (config
+validation and cheap checks, run for every stage of the target's closure
+before any stage computes) and ``external_files(cfg) -> list[Path]`` (files
+or folders it reads from outside the artifact store). Its artifact key is the
+first 16 hex digits of sha256 over canonical JSON of ``{stage, version,
+config, upstream[, external]}`` where ``config`` is the declared config groups
+without non-semantic keys, ``upstream`` maps each input stage to its key and
+``external`` is the :func:`fingerprint` of its external files. Same inputs,
+same key.
+
+A stage reads its upstream only through the store (``ctx.inputs``): the
+artifact a stage hands to its downstream is the one read back from disk, so
+a run that computes everything in one process and a run that finds the
+upstream cached see the same bytes. Any exception inside a stage removes its
+tmp dir; if an input then fails full verification it is moved aside and
+recomputed and the stage retried, otherwise the error is raised as
+:class:`~pipeline.errors.StageError` (one line; the CLI exits 3).
 """
 
 from __future__ import annotations
@@ -30,7 +42,7 @@ from omegaconf import DictConfig, OmegaConf
 
 import pipeline
 from pipeline.config import CONF_DIR, NON_SEMANTIC_GROUPS, REPO_ROOT, resolve_path, semantic
-from pipeline.errors import UserError
+from pipeline.errors import StageError, StageFailed, UserError
 from pipeline.store import Artifact, ArtifactWriter, Store
 
 log = logging.getLogger("pipeline")
@@ -67,6 +79,8 @@ class Stage:
     run: Callable[[StageContext], dict | None]
     #: optional cheap check of the config (e.g. model weights on disk), run before any stage computes
     preflight: Callable[[DictConfig], None] | None = None
+    #: optional: files / folders the stage reads from outside the store; their fingerprint enters the key
+    external_files: Callable[[DictConfig], list[Path]] | None = None
 
 
 def load_registry(names: tuple[str, ...] = STAGE_NAMES) -> dict[str, Stage]:
@@ -74,8 +88,54 @@ def load_registry(names: tuple[str, ...] = STAGE_NAMES) -> dict[str, Stage]:
     reg = {}
     for n in names:
         mod = importlib.import_module(f"stages.{n}")
-        reg[n] = Stage(mod.SPEC, mod.run, getattr(mod, "preflight", None))
+        reg[n] = Stage(mod.SPEC, mod.run, getattr(mod, "preflight", None), getattr(mod, "external_files", None))
     return reg
+
+
+def _runtime(cfg: DictConfig, name: str, default: Any) -> Any:
+    rt = cfg.get("runtime") or {}
+    return rt.get(name, default)
+
+
+def store_for(cfg: DictConfig) -> Store:
+    """The artifact store of ``cfg`` with its verification settings (``runtime.verify*``)."""
+    return Store(resolve_path(cfg.paths.artifacts), verify=str(_runtime(cfg, "verify", "small")),
+                 small_bytes=int(_runtime(cfg, "verify_small_bytes", 1 << 20)))
+
+
+def fingerprint(paths: list[Path], hash_bytes: int) -> list[dict]:
+    """Fingerprint of external input files: per file its resolved path, size in bytes, modification
+    time (ns) and, for files up to ``hash_bytes``, an xxh3-64 content hash. Folders are walked
+    (every file below them, sorted); a missing path is recorded as missing."""
+    from pipeline.store import file_hash
+
+    out: list[dict] = []
+    for p in paths:
+        p = Path(p).resolve()
+        files = sorted(f for f in p.rglob("*") if f.is_file()) if p.is_dir() else [p]
+        if not files:
+            out.append({"path": str(p), "missing": True})
+        for f in files:
+            try:
+                st = f.stat()
+            except OSError:
+                out.append({"path": str(f), "missing": True})
+                continue
+            row = {"path": str(f), "size": st.st_size, "mtime_ns": st.st_mtime_ns}
+            if st.st_size <= hash_bytes:
+                row["xxh3"] = file_hash(f)
+            out.append(row)
+    return out
+
+
+def external_fingerprint(stage: Stage, cfg: DictConfig) -> list[dict] | None:
+    """The :func:`fingerprint` of the stage's external files, or None for a stage that reads none."""
+    if stage.external_files is None:
+        return None
+    paths = stage.external_files(cfg)
+    if not paths:
+        return None
+    return fingerprint(paths, int(_runtime(cfg, "fingerprint_hash_bytes", 1 << 18)))
 
 
 def upstream_order(registry: Mapping[str, Stage], target: str) -> list[str]:
@@ -115,9 +175,13 @@ def stage_config(cfg: DictConfig, spec: StageSpec) -> dict:
     return out
 
 
-def compute_key(spec: StageSpec, cfg: DictConfig, upstream: Mapping[str, str]) -> str:
+def compute_key(spec: StageSpec, cfg: DictConfig, upstream: Mapping[str, str],
+                external: list[dict] | None = None) -> str:
+    """The artifact key; ``external`` (a :func:`fingerprint`) enters the payload only when given."""
     payload = {"stage": spec.name, "version": spec.version, "config": stage_config(cfg, spec),
                "upstream": {k: upstream[k] for k in sorted(upstream)}}
+    if external:
+        payload["external"] = external
     blob = json.dumps(payload, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -126,7 +190,7 @@ def compute_keys(registry: Mapping[str, Stage], cfg: DictConfig, target: str) ->
     keys: dict[str, str] = {}
     for n in upstream_order(registry, target):
         spec = registry[n].spec
-        keys[n] = compute_key(spec, cfg, {u: keys[u] for u in spec.inputs})
+        keys[n] = compute_key(spec, cfg, {u: keys[u] for u in spec.inputs}, external_fingerprint(registry[n], cfg))
     return keys
 
 
@@ -180,6 +244,10 @@ def _stage_cfg(cfg: DictConfig, spec: StageSpec) -> DictConfig:
     return sub
 
 
+class _DamagedInput(Exception):
+    """An input artifact of a failing stage failed full verification (it has been moved aside)."""
+
+
 def _execute(store: Store, stage: Stage, cfg: DictConfig, scene: str, key: str,
              inputs: dict[str, Artifact]) -> Artifact:
     spec = stage.spec
@@ -191,9 +259,18 @@ def _execute(store: Store, stage: Stage, cfg: DictConfig, scene: str, key: str,
     try:
         with _PeakMemory() as mem:
             summary = stage.run(ctx) or {}
-    except BaseException:
+    except BaseException as e:
         store.abort(writer)
-        raise
+        if not isinstance(e, Exception):  # KeyboardInterrupt, SystemExit: pass through untouched
+            raise
+        damaged = [n for n, a in inputs.items() if _damaged(store, a)]
+        if damaged:
+            raise _DamagedInput(", ".join(damaged)) from e
+        if isinstance(e, UserError):
+            raise
+        if isinstance(e, StageFailed):
+            raise StageError(spec.name, str(e)) from e
+        raise StageError.from_exception(spec.name, e) from e
     cpu1 = psutil.Process().cpu_times()
     manifest = {
         "key": key, "stage": spec.name, "version": spec.version, "scene": scene,
@@ -204,38 +281,92 @@ def _execute(store: Store, stage: Stage, cfg: DictConfig, scene: str, key: str,
         "peak_rss_bytes": int(mem.peak),
         "package_version": pipeline.__version__, "git_commit": _git_commit(),
         "host": socket.gethostname(), "platform": platform.platform(),
+        "torch_threads": _torch_threads(),
         "summary": summary,
     }
-    return store.commit(writer, manifest)
+    external = external_fingerprint(stage, cfg)
+    if external:
+        manifest["external"] = external
+    try:
+        return store.commit(writer, manifest)
+    except OSError as e:
+        raise StageError.from_exception(spec.name, e) from e
+
+
+def _torch_threads() -> int | None:
+    import sys
+
+    torch = sys.modules.get("torch")
+    return int(torch.get_num_threads()) if torch is not None else None
+
+
+def _damaged(store: Store, art: Artifact) -> bool:
+    """Full verification of an input after its reader failed; a damaged one is moved aside."""
+    try:
+        problem = art.problem("full", store.small_bytes)
+    except OSError as e:
+        problem = f"{art.path}: {e}"
+    if problem is None:
+        return False
+    store.quarantine(art.path, problem)
+    return True
+
+
+#: how often one run recomputes damaged inputs before giving up
+MAX_REPAIRS = 2
 
 
 def run_target(cfg: DictConfig, stage: str | None = None, registry: Mapping[str, Stage] | None = None,
                report: Callable[[str], None] | None = None) -> dict[str, Artifact]:
     """Run ``stage`` (default ``cfg.stage``) and its upstream, reusing cached artifacts.
 
-    Two processes asking for the same key serialise on the key's lock: the
-    second waits and then reuses what the first wrote. Returns the artifact
-    of every stage in the target's closure.
+    Every stage's ``preflight`` (config validation, weights on disk) runs before any stage
+    computes. Two processes asking for the same key serialise on the key's lock: the second
+    waits and then reuses what the first wrote. A cached artifact that fails verification is
+    moved aside and recomputed. Returns the artifact of every stage in the target's closure.
     """
     registry = registry if registry is not None else load_registry()
     target = stage or cfg.stage
     report = report or log.info
     scene = str(cfg.scene.name)
-    store = Store(resolve_path(cfg.paths.artifacts))
-    arts: dict[str, Artifact] = {}
+    store = store_for(cfg)
+    if store.root.exists() and not store.root.is_dir():
+        raise UserError(f"paths.artifacts={store.root} is a file, not a folder; point it at a folder")
     order = upstream_order(registry, target)
     for n in order:
         if registry[n].preflight is not None:
             registry[n].preflight(cfg)
+    for attempt in range(MAX_REPAIRS + 1):
+        try:
+            arts = _run_order(store, registry, order, cfg, scene, report)
+            break
+        except _DamagedInput as e:
+            if attempt == MAX_REPAIRS:
+                raise StageError(str(e), "inputs stay damaged after recomputing them; check the disk") from e
+            report(f"damaged input ({e}) moved aside - recomputing")
+    try:
+        store.write_latest(scene, {n: a.key for n, a in arts.items()})
+    except OSError as e:
+        log.warning("could not update %s (%s); the run itself is complete", store.latest_path(scene), e.strerror or e)
+    return arts
+
+
+def _run_order(store: Store, registry: Mapping[str, Stage], order: list[str], cfg: DictConfig, scene: str,
+               report: Callable[[str], None]) -> dict[str, Artifact]:
+    arts: dict[str, Artifact] = {}
     for n in order:
         st = registry[n]
-        key = compute_key(st.spec, cfg, {u: arts[u].key for u in st.spec.inputs})
+        key = compute_key(st.spec, cfg, {u: arts[u].key for u in st.spec.inputs}, external_fingerprint(st, cfg))
         art = store.get(scene, n, key)
         if art is not None:
             report(f"[{n}] cached {key} (computed in {art.manifest.get('wall_seconds', 0):.1f}s) - reused")
         else:
-            lock = store.lock(scene, n, key)
-            if not _try_acquire(lock):
+            try:
+                lock = store.lock(scene, n, key)
+                got = _try_acquire(lock)
+            except OSError as e:
+                raise StageError.from_exception(n, e, "cannot take the key's lock (is the artifact store writable?)") from e
+            if not got:
                 report(f"[{n}] {key} is being computed by another process - waiting")
                 lock.acquire()
             try:
@@ -244,12 +375,14 @@ def run_target(cfg: DictConfig, stage: str | None = None, registry: Mapping[str,
                     report(f"[{n}] cached {key} (computed by another process) - reused")
                 else:
                     report(f"[{n}] computing {key}")
-                    art = _execute(store, st, cfg, scene, key, {u: arts[u] for u in st.spec.inputs})
+                    try:
+                        art = _execute(store, st, cfg, scene, key, {u: arts[u] for u in st.spec.inputs})
+                    except OSError as e:  # begin(): creating the tmp dir
+                        raise StageError.from_exception(n, e) from e
                     report(f"[{n}] done {key} in {art.manifest['wall_seconds']:.1f}s")
             finally:
                 lock.release()
         arts[n] = art
-    store.write_latest(scene, {n: a.key for n, a in arts.items()})
     return arts
 
 
@@ -263,19 +396,21 @@ def _try_acquire(lock) -> bool:
         return False
 
 
-def status(cfg: DictConfig, registry: Mapping[str, Stage] | None = None) -> list[dict]:
-    """Per stage of the scene's graph: key, cached, size, wall time."""
+def status(cfg: DictConfig, registry: Mapping[str, Stage] | None = None) -> tuple[list[dict], list[dict]]:
+    """(per stage of the scene's graph: key, cached, size, wall time; leftovers of the scene: damaged
+    artifacts moved aside, tmp dirs of killed runs, writes in progress with their pid and host)."""
     registry = registry if registry is not None else load_registry()
     target = cfg.stage
-    store = Store(resolve_path(cfg.paths.artifacts))
+    store = store_for(cfg)
+    scene = str(cfg.scene.name)
     rows = []
     for n, key in compute_keys(registry, cfg, target).items():
-        art = store.get(str(cfg.scene.name), n, key)
+        art = store.get(scene, n, key)
         rows.append({"stage": n, "key": key, "cached": art is not None,
                      "size_mb": round(art.manifest.get("size_bytes", 0) / 1e6, 2) if art else None,
                      "wall_s": art.manifest.get("wall_seconds") if art else None,
                      "peak_rss_mb": round(art.manifest.get("peak_rss_bytes", 0) / 1e6) if art else None})
-    return rows
+    return rows, store.leftovers(None if scene == "all" else scene)
 
 
 def compose(overrides: list[str] | None = None, config_name: str = "config") -> DictConfig:

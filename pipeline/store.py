@@ -7,18 +7,33 @@ Layout::
     <root>/<scene>/<stage>/<key>.lock        inter-process lock (fcntl, works across NFS hosts)
     <root>/<scene>/latest.json               keys of the latest run of each stage
 
-A directory is complete iff it is named ``<key>`` and holds ``manifest.json``.
-Writers fill ``<key>.tmp-<uuid>/``, write the manifest last, then ``os.replace``
-the directory into place, so a killed process never leaves an artifact that a
-later run would take as complete.
+    <root>/<scene>/<stage>/<key>.corrupt-<time>/  a damaged artifact moved aside (``clean`` removes it)
+
+A directory is complete iff it is named ``<key>`` and holds a ``manifest.json``
+with every required field. Writers fill ``<key>.tmp-<uuid>/``, write the
+manifest last, then ``os.replace`` the directory into place, so a killed
+process never leaves an artifact that a later run would take as complete.
+
+Verified reads: the manifest lists every file with its size in bytes and its
+xxh3-64 content hash (computed from the bytes as they are written: zarr chunks
+through :class:`_HashingStore`, parquet through an in-memory buffer; other
+files at commit). :meth:`Store.get` checks every size always and the hashes
+of files up to ``small_bytes`` (``verify="small"``) or of all files
+(``verify="full"``); zarr chunks also carry a crc32c checksum, so a damaged
+chunk fails on read whatever the mode. A damaged or incomplete artifact is
+moved aside as ``<key>.corrupt-<UTC time>`` and reported as missing, so the
+runner recomputes it.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
 import shutil
+import socket
 import uuid
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -26,12 +41,49 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
+import xxhash
 import zarr
 from filelock import FileLock, Timeout
+from zarr.codecs import Crc32cCodec, ZstdCodec
+from zarr.storage import LocalStore
 
 from pipeline.errors import UserError
 
+log = logging.getLogger("pipeline.store")
+
 MANIFEST = "manifest.json"
+#: the writer's pid/host/start time while a tmp dir is being filled (removed before the manifest is written)
+WRITER_INFO = "_writer.json"
+#: bumped when the manifest layout changes; older manifests count as incomplete (recomputed)
+MANIFEST_VERSION = 2
+#: fields without which a manifest is incomplete
+REQUIRED_FIELDS = ("manifest_version", "key", "stage", "version", "end_time", "files")
+#: verification modes of :meth:`Store.get` (``runtime.verify``)
+VERIFY_MODES = ("small", "full")
+#: zarr codecs of every written array: zstd (zarr's default level) then a crc32c checksum per chunk
+CODECS = dict(compressors=[ZstdCodec(level=0, checksum=False), Crc32cCodec()])
+
+
+def file_hash(path: Path, block: int = 1 << 22) -> str:
+    """xxh3-64 hex digest of a file's bytes."""
+    h = xxhash.xxh3_64()
+    with open(path, "rb") as fh:
+        while chunk := fh.read(block):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+class _HashingStore(LocalStore):
+    """A zarr LocalStore that records the size and xxh3-64 hash of every object it writes."""
+
+    def __init__(self, root: Path, record: dict[str, tuple[int, str]], prefix: str):
+        super().__init__(str(root))
+        self._record, self._prefix = record, prefix
+
+    async def _set(self, key: str, value, exclusive: bool = False) -> None:
+        await super()._set(key, value, exclusive=exclusive)
+        raw = value.as_numpy_array()
+        self._record[f"{self._prefix}/{key}"] = (int(raw.nbytes), xxhash.xxh3_64(raw).hexdigest())
 
 
 def dir_size(path: Path) -> int:
@@ -51,6 +103,32 @@ class Artifact:
             raise UserError(f"artifact {self.path} is unreadable ({e.__class__.__name__}); remove it or run `python -m pipeline clean`") from e
         self.key: str = self.manifest.get("key", self.path.name)
         self.stage: str = self.manifest.get("stage", self.path.parent.name)
+
+    def problem(self, mode: str = "small", small_bytes: int = 1 << 20) -> str | None:
+        """None if the artifact is complete and intact, else one line naming the first problem.
+
+        Sizes are always compared; hashes of files up to ``small_bytes`` (``mode="small"``)
+        or of every file (``mode="full"``).
+        """
+        if mode not in VERIFY_MODES:
+            raise UserError(f"runtime.verify must be one of {', '.join(VERIFY_MODES)}, got {mode!r}")
+        m = self.manifest
+        missing = [f for f in REQUIRED_FIELDS if f not in m]
+        if missing:
+            return f"{self.path / MANIFEST}: incomplete manifest (no {', '.join(missing)})"
+        if m["manifest_version"] != MANIFEST_VERSION or not isinstance(m["files"], dict):
+            return f"{self.path / MANIFEST}: manifest version {m['manifest_version']} (expected {MANIFEST_VERSION})"
+        for rel, info in sorted(m["files"].items()):
+            p = self.path / rel
+            try:
+                size = p.stat().st_size
+            except OSError:
+                return f"{p}: missing"
+            if not isinstance(info, dict) or size != info.get("size"):
+                return f"{p}: {size} bytes, the manifest says {info.get('size') if isinstance(info, dict) else info}"
+            if (mode == "full" or size <= small_bytes) and file_hash(p) != info.get("xxh3"):
+                return f"{p}: content hash differs from the manifest"
+        return None
 
     @property
     def attrs(self) -> dict:
@@ -102,22 +180,26 @@ class ArtifactWriter:
         self.path = self.final.parent / f"{self.final.name}.tmp-{uuid.uuid4().hex[:12]}"
         self.path.mkdir(parents=True)
         self.attrs: dict[str, Any] = {}
+        #: relative path -> (size, xxh3) of files hashed while they were written
+        self.hashes: dict[str, tuple[int, str]] = {}
+        (self.path / WRITER_INFO).write_text(json.dumps(
+            {"pid": os.getpid(), "host": socket.gethostname(), "start_time": datetime.now(timezone.utc).isoformat()}))
 
     def write_arrays(self, name: str, arrays: dict[str, np.ndarray], attrs: dict | None = None,
                      chunks: dict[str, tuple] | None = None) -> Path:
-        """Write ``<name>.zarr`` with one array per entry (zstd-compressed by zarr's defaults).
+        """Write ``<name>.zarr`` with one array per entry (zstd-compressed, crc32c per chunk).
 
         Default chunking: one chunk per leading index for arrays of rank >= 3
         (frames), one chunk otherwise.
         """
         p = self.path / f"{name}.zarr"
-        g = zarr.open_group(str(p), mode="w")
+        g = zarr.open_group(_HashingStore(p, self.hashes, p.name), mode="w")
         for k, a in arrays.items():
             a = np.asarray(a)
             c = (chunks or {}).get(k)
             if c is None:
                 c = (1,) + a.shape[1:] if a.ndim >= 3 and a.shape[0] > 0 else (a.shape if a.size else None)
-            g.create_array(k, data=a, chunks=c if c else "auto")
+            g.create_array(k, data=a, chunks=c if c else "auto", **CODECS)
         if attrs:
             g.attrs.update(_jsonable(attrs))
         return p
@@ -127,7 +209,11 @@ class ArtifactWriter:
         if isinstance(table, pd.DataFrame):
             table = pa.Table.from_pandas(table, preserve_index=False)
         p = self.path / f"{name}.parquet"
-        pq.write_table(table, p, compression="zstd")
+        sink = pa.BufferOutputStream()
+        pq.write_table(table, sink, compression="zstd")
+        buf = sink.getvalue()
+        p.write_bytes(buf)
+        self.hashes[p.name] = (buf.size, xxhash.xxh3_64(memoryview(buf)).hexdigest())
         return p
 
     def file(self, name: str) -> Path:
@@ -152,18 +238,57 @@ def _jsonable(x: Any) -> Any:
 
 
 class Store:
-    """The artifact root. All coordination between processes (and hosts) goes through files here."""
+    """The artifact root. All coordination between processes (and hosts) goes through files here.
 
-    def __init__(self, root: str | Path):
+    ``verify`` / ``small_bytes``: how :meth:`get` checks an artifact before handing it out
+    (see :meth:`Artifact.problem`; ``runtime.verify``, ``runtime.verify_small_bytes``).
+    """
+
+    def __init__(self, root: str | Path, verify: str = "small", small_bytes: int = 1 << 20):
+        if verify not in VERIFY_MODES:
+            raise UserError(f"runtime.verify must be one of {', '.join(VERIFY_MODES)}, got {verify!r}")
         self.root = Path(root)
+        self.verify, self.small_bytes = verify, int(small_bytes)
 
     def stage_dir(self, scene: str, stage: str) -> Path:
         return self.root / scene / stage
 
-    def get(self, scene: str, stage: str, key: str) -> Artifact | None:
-        """The complete artifact for ``key``, or None."""
+    def get(self, scene: str, stage: str, key: str, verify: str | None = None) -> Artifact | None:
+        """The complete, intact artifact for ``key``, or None.
+
+        A directory under the key's name that is incomplete or damaged is moved aside
+        (:meth:`quarantine`) and None is returned, so the caller recomputes it.
+        """
         p = self.stage_dir(scene, stage) / key
-        return Artifact(p) if (p / MANIFEST).is_file() else None
+        if not p.is_dir():
+            return None
+        try:
+            art = Artifact(p)
+            problem = art.problem(verify or self.verify, self.small_bytes)
+        except UserError as e:  # unreadable manifest
+            art, problem = None, f"{p / MANIFEST}: {e}"
+        if problem is None:
+            return art
+        self.quarantine(p, problem)
+        return None
+
+    def quarantine(self, path: Path, problem: str) -> Path | None:
+        """Move a damaged artifact aside as ``<key>.corrupt-<UTC time>`` and log one line.
+
+        Returns the new path, or None when the store is read-only (the artifact stays, and
+        a later write of the key fails with a one-line error).
+        """
+        stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S.%fZ")
+        dest = path.with_name(f"{path.name}.corrupt-{stamp}")
+        try:
+            os.replace(path, dest)
+        except FileNotFoundError:  # another process moved it first
+            return None
+        except OSError as e:
+            log.warning("damaged artifact %s (%s); cannot move it aside: %s", path, problem, e.strerror or e)
+            return None
+        log.warning("damaged artifact moved aside to %s: %s; recomputing", dest.name, problem)
+        return dest
 
     def lock(self, scene: str, stage: str, key: str, timeout: float = -1) -> FileLock:
         d = self.stage_dir(scene, stage)
@@ -178,21 +303,37 @@ class Store:
         return ArtifactWriter(final)
 
     def commit(self, writer: ArtifactWriter, manifest: dict) -> Artifact:
-        """Write the manifest last, fsync it, and rename the directory into place."""
-        manifest = dict(manifest)
-        manifest["attrs"] = _jsonable({**manifest.get("attrs", {}), **writer.attrs})
-        manifest["files"] = {
-            str(f.relative_to(writer.path)): f.stat().st_size for f in sorted(writer.path.rglob("*")) if f.is_file()
-        }
-        manifest["size_bytes"] = int(sum(manifest["files"].values()))
-        mpath = writer.path / MANIFEST
-        with open(mpath, "w") as fh:
-            json.dump(_jsonable(manifest), fh, indent=2, sort_keys=True)
-            fh.flush()
-            os.fsync(fh.fileno())
-        if writer.final.exists():  # a stale, incomplete directory under the final name
-            shutil.rmtree(writer.final)
-        os.replace(writer.path, writer.final)
+        """List and hash every file, write the manifest last, fsync it, and rename the directory into place.
+
+        On any error the tmp directory is removed and the error re-raised.
+        """
+        try:
+            (writer.path / WRITER_INFO).unlink(missing_ok=True)
+            files = {}
+            for f in sorted(writer.path.rglob("*")):
+                if not f.is_file():
+                    continue
+                rel = f.relative_to(writer.path).as_posix()
+                size = f.stat().st_size
+                rec = writer.hashes.get(rel)
+                digest = rec[1] if rec is not None and rec[0] == size else file_hash(f)  # hashed while written?
+                files[rel] = {"size": size, "xxh3": digest}
+            manifest = dict(manifest)
+            manifest["attrs"] = _jsonable({**manifest.get("attrs", {}), **writer.attrs})
+            manifest["manifest_version"] = MANIFEST_VERSION
+            manifest["files"] = files
+            manifest["size_bytes"] = int(sum(f["size"] for f in files.values()))
+            mpath = writer.path / MANIFEST
+            with open(mpath, "w") as fh:
+                json.dump(_jsonable(manifest), fh, indent=2, sort_keys=True)
+                fh.flush()
+                os.fsync(fh.fileno())
+            if writer.final.exists():  # a stale, incomplete directory under the final name
+                shutil.rmtree(writer.final)
+            os.replace(writer.path, writer.final)
+        except BaseException:
+            self.abort(writer)
+            raise
         return Artifact(writer.final)
 
     def abort(self, writer: ArtifactWriter) -> None:
@@ -203,7 +344,7 @@ class Store:
         d = self.stage_dir(scene, stage)
         if not d.is_dir():
             return []
-        arts = [Artifact(p) for p in d.iterdir() if p.is_dir() and ".tmp-" not in p.name and (p / MANIFEST).is_file()]
+        arts = [Artifact(p) for p in d.iterdir() if p.is_dir() and "." not in p.name and (p / MANIFEST).is_file()]
         return sorted(arts, key=lambda a: a.manifest.get("end_time", ""))
 
     def latest_path(self, scene: str) -> Path:
@@ -221,42 +362,86 @@ class Store:
         p.parent.mkdir(parents=True, exist_ok=True)
         keys = {**self.read_latest(scene), **keys}
         tmp = p.with_name(f"latest.json.tmp-{uuid.uuid4().hex[:8]}")
-        tmp.write_text(json.dumps({"keys": keys}, indent=2, sort_keys=True))
-        os.replace(tmp, p)
+        try:
+            tmp.write_text(json.dumps({"keys": keys}, indent=2, sort_keys=True))
+            os.replace(tmp, p)
+        finally:
+            tmp.unlink(missing_ok=True)
 
-    def clean(self, scene: str | None = None, unreferenced: bool = False) -> list[Path]:
-        """Remove tmp directories no live writer holds, and optionally complete artifacts that
-        ``latest.json`` does not reference. Returns the removed paths."""
-        removed: list[Path] = []
+    def _scenes(self, scene: str | None) -> list[str]:
         if scene:
-            scenes = [scene]
-        elif self.root.is_dir():
-            scenes = [p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith("_")]
-        else:
-            scenes = []
-        for sc in scenes:
-            latest = self.read_latest(sc)
+            return [scene]
+        if self.root.is_dir():
+            return sorted(p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith("_"))
+        return []
+
+    def leftovers(self, scene: str | None = None) -> list[dict]:
+        """Everything under the scene(s) that is not a complete artifact, one dict per directory.
+
+        ``kind``: ``writing`` (a tmp dir whose key lock a live process holds; ``pid``, ``host``,
+        ``start_time`` of the writer), ``tmp`` (a tmp dir nobody writes: left by a killed run),
+        ``corrupt`` (a damaged artifact moved aside) or ``incomplete`` (a key directory without
+        a manifest).
+        """
+        rows: list[dict] = []
+        for sc in self._scenes(scene):
             base = self.root / sc
             if not base.is_dir():
                 continue
-            for sd in base.iterdir():
-                if not sd.is_dir():
-                    continue
+            for sd in sorted(p for p in base.iterdir() if p.is_dir()):
                 for p in sorted(sd.iterdir()):
-                    if p.is_dir() and ".tmp-" in p.name:
+                    if not p.is_dir():
+                        continue
+                    row = {"scene": sc, "stage": sd.name, "path": p, "size_bytes": dir_size(p)}
+                    if ".tmp-" in p.name:
                         key = p.name.split(".tmp-")[0]
                         try:
                             with FileLock(str(sd / f"{key}.lock"), timeout=0):
-                                shutil.rmtree(p, ignore_errors=True)
-                                removed.append(p)
+                                row["kind"] = "tmp"
                         except Timeout:  # a live writer holds it
-                            pass
-                    elif p.is_dir() and not (p / MANIFEST).is_file():
-                        shutil.rmtree(p, ignore_errors=True)
-                        removed.append(p)
-                    elif p.is_dir() and unreferenced and latest.get(sd.name) != p.name:
-                        shutil.rmtree(p, ignore_errors=True)
-                        removed.append(p)
+                            row["kind"] = "writing"
+                            try:
+                                row.update(json.loads((p / WRITER_INFO).read_text()))
+                            except (OSError, json.JSONDecodeError):
+                                pass
+                        except OSError:  # read-only store: cannot take the lock to find out
+                            row["kind"] = "tmp"
+                    elif ".corrupt-" in p.name:
+                        row["kind"] = "corrupt"
+                    elif not (p / MANIFEST).is_file():
+                        row["kind"] = "incomplete"
+                    else:
+                        continue
+                    rows.append(row)
+        return rows
+
+    def clean(self, scene: str | None = None, unreferenced: bool = False) -> list[Path]:
+        """Remove tmp directories no live writer holds, damaged artifacts moved aside, key directories
+        without a manifest, and optionally complete artifacts that ``latest.json`` does not reference.
+        Returns the removed paths."""
+        removed: list[Path] = []
+        for row in self.leftovers(scene):
+            if row["kind"] == "writing":
+                continue
+            key = row["path"].name.split(".")[0]
+            if row["kind"] == "tmp":  # re-check under the lock: a writer may have started since
+                try:
+                    with FileLock(str(row["path"].parent / f"{key}.lock"), timeout=0):
+                        shutil.rmtree(row["path"], ignore_errors=True)
+                except Timeout:
+                    continue
+            else:
+                shutil.rmtree(row["path"], ignore_errors=True)
+            removed.append(row["path"])
+        if unreferenced:
+            for sc in self._scenes(scene):
+                latest = self.read_latest(sc)
+                base = self.root / sc
+                for sd in (p for p in (base.iterdir() if base.is_dir() else []) if p.is_dir()):
+                    for p in sorted(sd.iterdir()):
+                        if p.is_dir() and "." not in p.name and latest.get(sd.name) != p.name:
+                            shutil.rmtree(p, ignore_errors=True)
+                            removed.append(p)
         return removed
 
 

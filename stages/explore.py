@@ -14,6 +14,7 @@ from pipeline.errors import UserError
 from pipeline.runner import StageContext, StageSpec
 from pipeline.world.explore import explore_house, explore_outputs, recording_outputs
 from pipeline.world.goat_core import read_recording, recording_dir
+from pipeline.world.config import validate_explore, validate_scene
 from pipeline.world.house import generate_house
 from pipeline.world.render import camera_intrinsics
 from pipeline.world.topdown import write_png
@@ -23,10 +24,28 @@ SPEC = StageSpec(name="explore", version=2, inputs=(), config=("scene", "explore
                  ignore=("scene.goals", "scene.queries_dir"))
 
 
+def _recording(cfg):
+    """The GOAT-Core recording folder of the scene (the reader's layout resolution; UserError if absent).
+
+    The one place explore resolves where its external input lives: ``run`` reads it, ``preflight``
+    checks it and ``external_files`` fingerprints it into the key.
+    """
+    return recording_dir(resolve_path(cfg.paths.goat_core), cfg.scene.full_id, cfg.scene.sequence)
+
+
 def preflight(cfg) -> None:
-    """Before any stage runs: a GOAT-Core scene's recording must be on disk."""
+    """Before any stage runs: valid scene / explore values, and a GOAT-Core scene's recording on disk."""
+    validate_scene(cfg.scene)
+    validate_explore(cfg.explore)
     if cfg.scene.kind == "goat_core" and cfg.scene.full_id:
-        recording_dir(resolve_path(cfg.paths.goat_core), cfg.scene.full_id, cfg.scene.sequence)
+        _recording(cfg)
+
+
+def external_files(cfg) -> list:
+    """GOAT-Core scenes read the recording folder (every file below it enters the key's fingerprint)."""
+    if cfg.scene.kind == "goat_core" and cfg.scene.full_id:
+        return [_recording(cfg)]
+    return []
 
 
 def run(ctx: StageContext) -> dict:
@@ -38,7 +57,7 @@ def run(ctx: StageContext) -> dict:
     elif scene.kind == "goat_core":
         if not scene.full_id:
             raise UserError(f"scene {scene.name}: scene.full_id is empty; set it to the HM3D id, e.g. 00853-5cdEh9F2hJL")
-        folder = recording_dir(resolve_path(ctx.cfg.paths.goat_core), scene.full_id, scene.sequence)
+        folder = _recording(ctx.cfg)
         cam = scene.camera
         rec = read_recording(folder, camera_intrinsics(cam, scaled=False), cam.resolution_scale, scene.frame_stride,
                              scene.max_frames, (cam.depth_min, cam.depth_max), progress=ctx.progress)

@@ -15,12 +15,27 @@ from pipeline.config import resolve_path
 from pipeline.errors import UserError
 from pipeline.runner import StageContext, StageSpec
 from pipeline.world.goals import generate_goals
-from pipeline.world.goat_core import queries_to_goals, read_queries
+from pipeline.world.config import validate_scene
+from pipeline.world.goat_core import queries_scene_dir, queries_to_goals, read_queries
 from pipeline.world.house import generate_house
 from pipeline.world.render import camera_intrinsics
 from pipeline.world.tables import goals_table
 
 SPEC = StageSpec(name="goals", version=2, inputs=(), config=("scene",))
+
+
+def preflight(cfg) -> None:
+    """Before any stage runs: valid scene values, and a GOAT-Core scene's query folder on disk."""
+    validate_scene(cfg.scene)
+    if cfg.scene.kind == "goat_core" and cfg.scene.full_id:
+        queries_scene_dir(resolve_path(cfg.scene.queries_dir), cfg.scene.full_id)
+
+
+def external_files(cfg) -> list:
+    """GOAT-Core scenes read the scene's query folder (every file below it enters the key's fingerprint)."""
+    if cfg.scene.kind == "goat_core" and cfg.scene.full_id:
+        return [queries_scene_dir(resolve_path(cfg.scene.queries_dir), cfg.scene.full_id)]
+    return []
 
 
 def run(ctx: StageContext) -> dict:

@@ -7,11 +7,26 @@ import pyarrow as pa
 
 from pipeline.baselines.vlmaps import VLMapIndex
 from pipeline.errors import UserError
+from pipeline.eval.config import validate_localize
 from pipeline.eval.localize import encode_goals, lagmemo_method_name, query_methods
 from pipeline.runner import StageContext, StageSpec
 
 SPEC = StageSpec(name="localize", version=1, inputs=("memory", "vlmaps", "goals", "explore"),
                  config=("localize", "perception"))
+
+
+def preflight(cfg) -> None:
+    """Before any stage runs: valid localize values; the goal encoder's weights on disk."""
+    validate_localize(cfg.localize)
+
+
+def external_files(cfg) -> list:
+    """The goal encoder's local weight files (real backends) enter the key."""
+    from omegaconf import OmegaConf
+
+    from pipeline.perception import check_weights
+
+    return check_weights(OmegaConf.to_container(cfg.perception, resolve=True))
 
 
 def _instances(explore):

@@ -14,9 +14,13 @@ from pipeline.runner import StageContext, StageSpec
 SPEC = StageSpec(name="memory", version=2, inputs=("reconstruct", "perceive", "explore"), config=("memory",))
 
 
+def preflight(cfg) -> None:
+    """Before any stage runs: valid memory values (codebook sizes, view settings, ...)."""
+    validate_config(cfg.memory)
+
+
 def run(ctx: StageContext) -> dict:
     cfg = ctx.cfg.memory
-    validate_config(cfg)
     inputs = load_inputs(ctx.inputs["reconstruct"], ctx.inputs["perceive"], ctx.inputs["explore"], cfg.views,
                          cfg.association)
     build = build_memory(inputs, cfg, progress=ctx.progress)

@@ -13,6 +13,7 @@ from omegaconf import OmegaConf
 
 from pipeline.camera import Intrinsics
 from pipeline.perception import build_encoder, build_segmenter, check_weights, coerce_config
+from pipeline.perception.config import validate_perception
 from pipeline.perception.preview import nearest_names, render_preview, write_png
 from pipeline.perception.run import check_inputs, perceive
 from pipeline.runner import StageContext, StageSpec
@@ -21,8 +22,14 @@ SPEC = StageSpec(name="perceive", version=1, inputs=("explore",), config=("perce
 
 
 def preflight(cfg) -> None:
-    """Before any stage runs: real backends must have their weights on disk."""
+    """Before any stage runs: valid perception values, and real backends' weights on disk."""
+    validate_perception(cfg.perception)
     check_weights(OmegaConf.to_container(cfg.perception, resolve=True))
+
+
+def external_files(cfg) -> list:
+    """Local weight files of the real backends (SAM checkpoint, open_clip weights) enter the key."""
+    return check_weights(OmegaConf.to_container(cfg.perception, resolve=True))
 
 
 def _arr(group, name):

@@ -18,7 +18,7 @@ from pipeline.camera import Intrinsics
 from pipeline.errors import UserError
 from pipeline.runner import StageContext, StageSpec
 from pipeline.splat.config import ReconConfig
-from pipeline.splat.mapping import prepare_frames, reconstruct
+from pipeline.splat.mapping import prepare_frames, reconstruct, validate_config
 from pipeline.splat.ply import write_ply
 
 SPEC = StageSpec(name="reconstruct", version=1, inputs=("explore",), config=("recon",))
@@ -43,6 +43,11 @@ def read_poses(explore) -> tuple[np.ndarray, np.ndarray]:
     c2w = np.asarray(tbl.column("c2w").combine_chunks().flatten().to_numpy(), dtype=np.float64).reshape(-1, 4, 4)
     order = np.argsort(frame, kind="stable")
     return frame[order], c2w[order]
+
+
+def preflight(cfg) -> None:
+    """Before any stage runs: valid recon values."""
+    validate_config(recon_config(cfg.recon))
 
 
 def run(ctx: StageContext) -> dict:

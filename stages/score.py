@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from pipeline.baselines.vlmaps.io import fixed_list_to_numpy, trajectory_c2w
+from pipeline.eval.config import validate_eval
 from pipeline.eval.failures import failure_breakdown
 from pipeline.eval.metrics import aggregate_scores, per_goal_scores
 from pipeline.eval.plots import house_image, pick_goals, success_bars, topdown_predictions
@@ -13,6 +14,11 @@ from pipeline.runner import StageContext, StageSpec
 
 SPEC = StageSpec(name="score", version=1, inputs=("localize", "goals", "explore", "memory", "reconstruct"),
                  config=("eval",))
+
+
+def preflight(cfg) -> None:
+    """Before any stage runs: valid scoring values."""
+    validate_eval(cfg.eval)
 
 
 def _lagmemo_failures(ctx, per_goal, goals, lag, cfg):

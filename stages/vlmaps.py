@@ -8,11 +8,17 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from pipeline.baselines.vlmaps import VLMapIndex, build_grid, grid_extent
+from pipeline.baselines.config import validate_baseline
 from pipeline.baselines.vlmaps.io import grid_to_arrays, iter_frames
 from pipeline.camera import Intrinsics
 from pipeline.runner import StageContext, StageSpec
 
 SPEC = StageSpec(name="vlmaps", version=1, inputs=("explore", "perceive"), config=("baseline",))
+
+
+def preflight(cfg) -> None:
+    """Before any stage runs: valid VLMaps values."""
+    validate_baseline(cfg.baseline)
 
 
 def run(ctx: StageContext) -> dict:

@@ -41,3 +41,22 @@ class BaselineConfig:
     distance_sigma_sq_m2: float = 0.6  # VLMaps builder: sigma_sq = 0.6
     pad_m: float = 0.5                # margin around the explore map when sizing the grid
     query: VLMapsQueryConfig = field(default_factory=VLMapsQueryConfig)
+
+
+def validate_baseline(cfg) -> None:
+    """One-line UserError for VLMaps values the grid builder cannot use (run before any stage)."""
+    from pipeline.errors import UserError
+
+    checks = [
+        (float(cfg.cell_m) > 0, f"baseline.cell_m={cfg.cell_m} must be > 0"),
+        (int(cfg.frame_stride) >= 1, f"baseline.frame_stride={cfg.frame_stride} must be >= 1"),
+        (int(cfg.pixel_stride) >= 1, f"baseline.pixel_stride={cfg.pixel_stride} must be >= 1"),
+        (0 <= float(cfg.depth_min_m) < float(cfg.depth_max_m),
+         f"baseline.depth_min_m/depth_max_m must satisfy 0 <= min < max, got {cfg.depth_min_m}, {cfg.depth_max_m}"),
+        (float(cfg.height_min_m) < float(cfg.height_max_m),
+         f"baseline.height_min_m must be < height_max_m, got {cfg.height_min_m}, {cfg.height_max_m}"),
+        (int(cfg.query.connectivity) in (1, 2), f"baseline.query.connectivity={cfg.query.connectivity} must be 1 or 2"),
+    ]
+    for ok, msg in checks:
+        if not ok:
+            raise UserError(msg + " (set it in conf/baseline/*.yaml or on the command line)")

@@ -36,3 +36,24 @@ class EvalConfig:
     top_k: int = 5
     failure: FailureConfig = field(default_factory=FailureConfig)
     plot: PlotConfig = field(default_factory=PlotConfig)
+
+
+def validate_localize(cfg) -> None:
+    """One-line UserError for localize values (run before any stage)."""
+    from pipeline.errors import UserError
+
+    if int(cfg.top_k) < 1:
+        raise UserError(f"localize.top_k={cfg.top_k} must be >= 1")
+    bad = [m for m in cfg.methods if m not in ("lagmemo", "vlmaps")]
+    if bad or not len(cfg.methods):
+        raise UserError(f"localize.methods={list(cfg.methods)}: choose one or more of lagmemo, vlmaps")
+
+
+def validate_eval(cfg) -> None:
+    """One-line UserError for scoring values (run before any stage)."""
+    from pipeline.errors import UserError
+
+    if not float(cfg.success_radius_m) > 0:
+        raise UserError(f"eval.success_radius_m={cfg.success_radius_m} must be > 0")
+    if int(cfg.top_k) < 1:
+        raise UserError(f"eval.top_k={cfg.top_k} must be >= 1")

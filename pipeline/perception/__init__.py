@@ -46,20 +46,23 @@ def resolve_device(device: str) -> str:
     return d
 
 
-def check_weights(perception_cfg=None) -> None:
+def check_weights(perception_cfg=None) -> list[str]:
     """Fail fast (UserError naming the file or tag) when a configured real backend has no local weights.
 
-    Cheap: checks files only, loads nothing. The runner calls it before any stage runs.
+    Cheap: checks files only, loads nothing. The runner calls it before any stage runs. Returns
+    the weight files of the configured real backends (their fingerprint enters the perceive key).
     """
     cfg = coerce_config(perception_cfg)
+    files = []
     if cfg.segmenter == "sam":
         from pipeline.perception.segment_sam import sam_checkpoint_path
 
-        sam_checkpoint_path(cfg.sam.model_type, cfg.sam.checkpoint)
+        files.append(sam_checkpoint_path(cfg.sam.model_type, cfg.sam.checkpoint))
     if cfg.encoder == "open_clip":
         from pipeline.perception.clip import locate_weights
 
-        locate_weights(cfg.open_clip)
+        files.append(locate_weights(cfg.open_clip)[0])
+    return files
 
 
 def build_segmenter(perception_cfg=None, intrinsics=None):

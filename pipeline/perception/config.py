@@ -171,3 +171,20 @@ def coerce_config(cfg) -> PerceptionConfig:
         return OmegaConf.to_object(node)
     except Exception as e:  # omegaconf raises ConfigKeyError / ValidationError
         raise UserError(f"bad perception config: {e}; see pipeline/perception/config.py for the keys") from None
+
+
+def validate_perception(cfg) -> None:
+    """One-line UserError for perception values no backend can use (run before any stage)."""
+    from pipeline.errors import UserError
+    from pipeline.perception import ENCODERS, SEGMENTERS
+
+    checks = [
+        (cfg.segmenter in SEGMENTERS, f"perception.segmenter={cfg.segmenter!r}: use one of {', '.join(SEGMENTERS)}"),
+        (cfg.encoder in ENCODERS, f"perception.encoder={cfg.encoder!r}: use one of {', '.join(ENCODERS)}"),
+        (int(cfg.frame_stride) >= 1, f"perception.frame_stride={cfg.frame_stride} must be >= 1"),
+        (1 <= int(cfg.max_masks_per_frame) <= 32767,
+         f"perception.max_masks_per_frame={cfg.max_masks_per_frame} must be in 1..32767 (int16 label maps)"),
+    ]
+    for ok, msg in checks:
+        if not ok:
+            raise UserError(msg + " (set it in conf/perception/*.yaml or on the command line)")

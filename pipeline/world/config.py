@@ -104,3 +104,63 @@ class ExploreConfig:
     odometry_drift_m: float = 0.0   # std of the per-step position drift of the recorded poses
     odometry_drift_deg: float = 0.0 # std of the per-step yaw drift of the recorded poses
     seed: int = 0                   # drift / tie-breaking noise
+
+
+# ------------------------------------------------------------------------------------------
+# validation (the runner calls these before any stage runs; see stages/explore.py, goals.py)
+# ------------------------------------------------------------------------------------------
+
+
+def _check(checks: list[tuple[bool, str]], where: str) -> None:
+    from pipeline.errors import UserError
+
+    for ok, msg in checks:
+        if not ok:
+            raise UserError(f"{msg} (set it in {where} or on the command line)")
+
+
+def validate_camera(cam, prefix: str) -> None:
+    """One-line UserError for a camera the renderer / reader cannot use (sizes in pixels, depths in metres)."""
+    scale = float(cam.resolution_scale)
+    _check([
+        (int(cam.width) >= 1 and int(cam.height) >= 1, f"{prefix}.width/height must be >= 1 pixel, got {cam.width}x{cam.height}"),
+        (scale > 0, f"{prefix}.resolution_scale={scale} must be > 0"),
+        (round(int(cam.width) * scale) >= 1 and round(int(cam.height) * scale) >= 1,
+         f"{prefix}.resolution_scale={scale} gives a {round(int(cam.width) * scale)}x{round(int(cam.height) * scale)} image; "
+         "it must be at least 1x1"),
+        (float(cam.hfov_deg) > 0 or (float(cam.fx) > 0 and float(cam.fy) > 0),
+         f"{prefix}.fx/fy must be > 0 (or set hfov_deg), got {cam.fx}, {cam.fy}"),
+        (0 <= float(cam.hfov_deg) < 180, f"{prefix}.hfov_deg={cam.hfov_deg} must be in [0, 180) (0 = use fx/fy)"),
+        (0 <= float(cam.depth_min) < float(cam.depth_max),
+         f"{prefix}.depth_min/depth_max must satisfy 0 <= depth_min < depth_max, got {cam.depth_min}, {cam.depth_max}"),
+        (float(cam.depth_noise_std) >= 0, f"{prefix}.depth_noise_std={cam.depth_noise_std} must be >= 0"),
+    ], "conf/scene/*.yaml")
+
+
+def validate_scene(scene) -> None:
+    """One-line UserError for scene values no stage can use (before any stage runs)."""
+    _check([
+        (scene.kind in ("procedural", "goat_core"), f"scene.kind={scene.kind!r} is not known; use 'procedural' or 'goat_core'"),
+        (int(scene.frame_stride) >= 1, f"scene.frame_stride={scene.frame_stride} must be >= 1"),
+        (int(scene.max_frames) >= 0, f"scene.max_frames={scene.max_frames} must be >= 0 (0 = all)"),
+        (scene.kind != "procedural" or int(scene.n_rooms) >= 1, f"scene.n_rooms={scene.n_rooms} must be >= 1"),
+        (scene.kind != "procedural" or float(scene.area_m2) > 0, f"scene.area_m2={scene.area_m2} must be > 0"),
+    ], "conf/scene/*.yaml")
+    validate_camera(scene.camera, "scene.camera")
+    validate_camera(scene.goals.camera, "scene.goals.camera")
+
+
+def validate_explore(ex) -> None:
+    """One-line UserError for exploration values the agent cannot use (step counts, lengths, angles)."""
+    _check([
+        (int(ex.max_steps) >= 1, f"explore.max_steps={ex.max_steps} must be >= 1"),
+        (float(ex.forward_m) > 0, f"explore.forward_m={ex.forward_m} must be > 0"),
+        (float(ex.turn_deg) > 0, f"explore.turn_deg={ex.turn_deg} must be > 0"),
+        (float(ex.cell_m) > 0, f"explore.cell_m={ex.cell_m} must be > 0"),
+        (float(ex.base_radius_m) > 0, f"explore.base_radius_m={ex.base_radius_m} must be > 0"),
+        (float(ex.obstacle_min_m) < float(ex.obstacle_max_m),
+         f"explore.obstacle_min_m must be < obstacle_max_m, got {ex.obstacle_min_m}, {ex.obstacle_max_m}"),
+        (int(ex.ray_stride) >= 1, f"explore.ray_stride={ex.ray_stride} must be >= 1"),
+        (int(ex.replan_every) >= 1, f"explore.replan_every={ex.replan_every} must be >= 1"),
+        (int(ex.min_frontier_cells) >= 1, f"explore.min_frontier_cells={ex.min_frontier_cells} must be >= 1"),
+    ], "conf/explore/*.yaml")

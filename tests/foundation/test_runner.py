@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from pipeline.runner import compute_keys, run_target
-from pipeline.store import Store, open_artifact
+from pipeline.store import Store, file_hash, open_artifact
 from tests.foundation.toy_pipeline import REGISTRY, make_cfg
 
 HERE = Path(__file__).parent
@@ -86,7 +86,10 @@ def test_manifest_records_what_the_issue_asks(tmp_path):
     assert m["config"] == {"b": {"scale": 1.0, "sleep": 0.0}}  # non-semantic 'workers' dropped
     assert m["peak_rss_bytes"] > 10_000_000
     files_a = arts["a"].manifest["files"]
-    assert any(f.startswith("data.zarr/") for f in files_a) and all(s > 0 for s in files_a.values())
+    assert any(f.startswith("data.zarr/") for f in files_a) and all(v["size"] > 0 for v in files_a.values())
+    for rel, v in files_a.items():  # the hash recorded while writing is the hash of the bytes on disk
+        assert v["size"] == (arts["a"].path / rel).stat().st_size and v["xxh3"] == file_hash(arts["a"].path / rel)
+    assert "_writer.json" not in files_a and not (arts["a"].path / "_writer.json").exists()
     assert open_artifact("toy", "c", root=tmp_path).key == arts["c"].key
 
 
@@ -165,8 +168,8 @@ def test_truncated_artifact_is_a_clear_error(tmp_path):
     with pytest.raises(UserError, match="not a readable parquet"):
         arts["c"].table("result")
     (arts["a"].path / "manifest.json").write_text("{trunc")
-    with pytest.raises(UserError, match="unreadable"):
-        Store(tmp_path).get("toy", "a", arts["a"].key)
+    assert Store(tmp_path).get("toy", "a", arts["a"].key) is None  # moved aside, so the runner recomputes it
+    assert [p.name.split(".corrupt-")[0] for p in (tmp_path / "toy" / "a").glob("*.corrupt-*")] == [arts["a"].key]
 
 
 def test_ignored_keys_do_not_enter_the_key(tmp_path):
