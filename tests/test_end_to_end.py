@@ -71,3 +71,70 @@ def test_predictions_land_in_the_house(run):
     x0, x1 = ox + ix.min() * cell - 0.5, ox + ix.max() * cell + 0.5
     z0, z1 = oz + iz.min() * cell - 0.5, oz + iz.max() * cell + 0.5
     assert ((xyz[:, 0] >= x0) & (xyz[:, 0] <= x1) & (xyz[:, 2] >= z0) & (xyz[:, 2] <= z1)).all()
+
+
+#: parquet columns that hold wall-clock timings (the only content allowed to differ between two runs)
+TIMING_COLUMNS = {"seconds", "encode_ms", "lookup_ms"}
+
+_RECOMPUTE = """
+import sys
+from pipeline.runner import compose, run_target
+root, stage, *over = sys.argv[1:]
+cfg = compose(over + [f"paths.artifacts={root}", "runtime.progress=false"])
+msgs = []
+arts = run_target(cfg, stage, report=msgs.append)
+assert [m for m in msgs if "computing" in m] == [f"[{stage}] computing {arts[stage].key}"], msgs
+print(arts[stage].path)
+"""
+
+
+def artifact_contents(path: Path) -> dict[str, bytes]:
+    """Every file of an artifact but its manifest: raw bytes, parquet tables without timing columns."""
+    import pyarrow.parquet as pq
+
+    out = {}
+    for f in sorted(Path(path).rglob("*")):
+        if not f.is_file() or f.name == "manifest.json":
+            continue
+        rel = f.relative_to(path).as_posix()
+        if f.suffix == ".parquet":
+            t = pq.read_table(f)
+            t = t.drop([c for c in t.column_names if c in TIMING_COLUMNS])
+            out[rel] = repr(t.schema).encode() + b"\n" + repr(t.to_pydict()).encode()
+        else:
+            out[rel] = f.read_bytes()
+    return out
+
+
+def test_every_stage_same_bytes_from_cache(run, tmp_path):
+    """One result per key: each stage recomputed in a fresh process from its upstream read back from
+    the store gives the same files, byte for byte, as the run that computed everything in one process."""
+    import shutil
+    import subprocess
+    import sys
+
+    arts, _, root = run
+    scene = arts["explore"].manifest["scene"]
+    registry_inputs = {n: list(a.manifest["upstream"]) for n, a in arts.items()}
+    differing = {}
+    for stage, art in arts.items():
+        closure, todo = set(), list(registry_inputs[stage])
+        while todo:
+            u = todo.pop()
+            if u not in closure:
+                closure.add(u)
+                todo += registry_inputs[u]
+        other = tmp_path / stage
+        for u in closure:
+            shutil.copytree(arts[u].path, other / scene / u / arts[u].key)
+        r = subprocess.run([sys.executable, "-c", _RECOMPUTE, str(other), stage, *fast_overrides()],
+                           capture_output=True, text=True, cwd=ROOT, timeout=600)
+        assert r.returncode == 0, r.stderr[-3000:]
+        again = Path(r.stdout.strip().splitlines()[-1])
+        assert again.name == art.key
+        a, b = artifact_contents(art.path), artifact_contents(again)
+        assert sorted(a) == sorted(b), stage
+        bad = [f for f in a if a[f] != b[f]]
+        if bad:
+            differing[stage] = bad
+    assert not differing, f"files that differ between in-process and cached upstream: {differing}"
