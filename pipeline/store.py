@@ -32,6 +32,7 @@ import logging
 import os
 import shutil
 import socket
+import time
 import uuid
 from datetime import datetime, timezone
 from pathlib import Path
@@ -81,7 +82,12 @@ class _HashingStore(LocalStore):
         self._record, self._prefix = record, prefix
 
     async def _set(self, key: str, value, exclusive: bool = False) -> None:
-        await super()._set(key, value, exclusive=exclusive)
+        try:
+            await super()._set(key, value, exclusive=exclusive)
+        except OSError as e:  # zarr's atomic write does not name the file (e.g. a full disk)
+            if e.filename or not e.errno:
+                raise
+            raise OSError(e.errno, e.strerror, str(self.root / key)) from e
         raw = value.as_numpy_array()
         self._record[f"{self._prefix}/{key}"] = (int(raw.nbytes), xxhash.xxh3_64(raw).hexdigest())
 
@@ -336,8 +342,14 @@ class Store:
             raise
         return Artifact(writer.final)
 
-    def abort(self, writer: ArtifactWriter) -> None:
-        shutil.rmtree(writer.path, ignore_errors=True)
+    def abort(self, writer: ArtifactWriter, settle_s: float = 0.2, tries: int = 25) -> None:
+        """Remove the writer's tmp dir. zarr writes chunks from worker threads that may still finish
+        after the error that stopped the stage, so the removal repeats until the dir stays gone."""
+        for _ in range(tries):
+            shutil.rmtree(writer.path, ignore_errors=True)
+            time.sleep(settle_s)
+            if not writer.path.exists():
+                return
 
     # ------------------------------------------------------------------ listing
     def complete(self, scene: str, stage: str) -> list[Artifact]:
