@@ -36,8 +36,7 @@ def fast_overrides(scene: str = "tiny") -> list[str]:
 
 
 def _bytes(art, prefixes: tuple[str, ...]) -> int:
-    files = art.manifest.get("files", {})
-    return int(sum(v for k, v in files.items() if k.split("/")[0] in prefixes))
+    return int(sum(v for k, v in art.file_sizes.items() if k.split("/")[0] in prefixes))
 
 
 def _median_ms(fn, repeats: int) -> float:

@@ -32,8 +32,7 @@ STORAGE_TARGET_MB = 20.0
 
 
 def _mb(art, names: tuple[str, ...]) -> float:
-    files = art.manifest.get("files", {})
-    return sum(v for k, v in files.items() if k.split("/")[0] in names) / 2**20
+    return sum(v for k, v in art.file_sizes.items() if k.split("/")[0] in names) / 2**20
 
 
 def measure(overrides: list[str], n_queries: int = 200, seed: int = 0) -> dict:

@@ -141,6 +141,11 @@ class Artifact:
         return self.manifest.get("attrs", {})
 
     @property
+    def file_sizes(self) -> dict[str, int]:
+        """Relative path -> size in bytes of every file the manifest lists."""
+        return {k: int(v["size"]) for k, v in self.manifest.get("files", {}).items()}
+
+    @property
     def summary(self) -> dict:
         return self.manifest.get("summary", {})
 
