@@ -249,7 +249,7 @@ class _DamagedInput(Exception):
 
 
 def _execute(store: Store, stage: Stage, cfg: DictConfig, scene: str, key: str,
-             inputs: dict[str, Artifact]) -> Artifact:
+             inputs: dict[str, Artifact], external: list[dict] | None = None) -> Artifact:
     spec = stage.spec
     writer = store.begin(scene, spec.name, key)
     ctx = StageContext(scene=scene, cfg=_stage_cfg(cfg, spec), inputs=inputs, out=writer, key=key,
@@ -284,7 +284,6 @@ def _execute(store: Store, stage: Stage, cfg: DictConfig, scene: str, key: str,
         "torch_threads": _torch_threads(),
         "summary": summary,
     }
-    external = external_fingerprint(stage, cfg)
     if external:
         manifest["external"] = external
     try:
@@ -356,7 +355,8 @@ def _run_order(store: Store, registry: Mapping[str, Stage], order: list[str], cf
     arts: dict[str, Artifact] = {}
     for n in order:
         st = registry[n]
-        key = compute_key(st.spec, cfg, {u: arts[u].key for u in st.spec.inputs}, external_fingerprint(st, cfg))
+        external = external_fingerprint(st, cfg)
+        key = compute_key(st.spec, cfg, {u: arts[u].key for u in st.spec.inputs}, external)
         art = store.get(scene, n, key)
         if art is not None:
             report(f"[{n}] cached {key} (computed in {art.manifest.get('wall_seconds', 0):.1f}s) - reused")
@@ -376,7 +376,7 @@ def _run_order(store: Store, registry: Mapping[str, Stage], order: list[str], cf
                 else:
                     report(f"[{n}] computing {key}")
                     try:
-                        art = _execute(store, st, cfg, scene, key, {u: arts[u] for u in st.spec.inputs})
+                        art = _execute(store, st, cfg, scene, key, {u: arts[u] for u in st.spec.inputs}, external)
                     except OSError as e:  # begin(): creating the tmp dir
                         raise StageError.from_exception(n, e) from e
                     report(f"[{n}] done {key} in {art.manifest['wall_seconds']:.1f}s")
