@@ -14,7 +14,8 @@ same key.
 A stage reads its upstream only through the store (``ctx.inputs``): the
 artifact a stage hands to its downstream is the one read back from disk, so
 a run that computes everything in one process and a run that finds the
-upstream cached see the same bytes. Any exception inside a stage removes its
+upstream cached see the same bytes; torch's deterministic algorithms are on
+(``runtime.deterministic``) so that the same bytes give the same result. Any exception inside a stage removes its
 tmp dir; if an input then fails full verification it is moved aside and
 recomputed and the stage retried, otherwise the error is raised as
 :class:`~pipeline.errors.StageError` (one line; the CLI exits 3).
@@ -329,6 +330,7 @@ def run_target(cfg: DictConfig, stage: str | None = None, registry: Mapping[str,
     report = report or log.info
     scene = str(cfg.scene.name)
     store = store_for(cfg)
+    configure_determinism(cfg)
     if store.root.exists() and not store.root.is_dir():
         raise UserError(f"paths.artifacts={store.root} is a file, not a folder; point it at a folder")
     order = upstream_order(registry, target)
@@ -426,6 +428,14 @@ def compose(overrides: list[str] | None = None, config_name: str = "config") -> 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         cfg = hcompose(config_name=config_name, overrides=list(overrides or []))
     return cfg
+
+
+def configure_determinism(cfg: DictConfig) -> None:
+    """``runtime.deterministic``: torch's deterministic algorithms (warn-only for ops that have none)."""
+    if bool(_runtime(cfg, "deterministic", True)):
+        import torch
+
+        torch.use_deterministic_algorithms(True, warn_only=True)
 
 
 def configure_threads(cfg: DictConfig) -> None:
