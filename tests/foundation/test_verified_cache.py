@@ -331,3 +331,25 @@ def test_fingerprint_sees_every_one_byte_change(tmp_path_factory, data, pos, fli
     f.write_bytes(bytes(b))
     os_utime(f, st0)
     assert fingerprint([d], 1024) != fp0
+
+
+def test_stage_results_are_deterministic_under_the_runner(tmp_path):
+    """The CPU backward of advanced indexing (index_put_ with accumulate) sums in a thread-timing
+    order unless torch's deterministic algorithms are on; the runner turns them on for every stage."""
+    import torch
+
+    def grad_stage(ctx):
+        g = torch.Generator().manual_seed(0)
+        idx = torch.randint(0, 1000, (1_000_000,), generator=g)
+        w = torch.randn(1_000_000, 1, generator=g)
+        f = torch.randn(1000, 6, generator=g).requires_grad_()
+        (f[idx] * w).sum().backward()
+        ctx.out.write_arrays("grad", {"g": f.grad.numpy()})
+        return {}
+
+    reg = {"a": Stage(StageSpec("a", 1, (), ("a",)), grad_stage)}
+    torch.set_num_threads(max(2, torch.get_num_threads()))
+    runs = [run_target(make_cfg(str(tmp_path / str(i)), stage="a"), registry=reg, report=lambda m: None)["a"]
+            for i in range(3)]
+    grads = [r.zarr("grad")["g"][:].tobytes() for r in runs]
+    assert grads[0] == grads[1] == grads[2]
