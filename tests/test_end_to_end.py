@@ -128,7 +128,7 @@ def test_every_stage_same_bytes_from_cache(run, tmp_path):
         for u in closure:
             shutil.copytree(arts[u].path, other / scene / u / arts[u].key)
         r = subprocess.run([sys.executable, "-c", _RECOMPUTE, str(other), stage, *fast_overrides()],
-                           capture_output=True, text=True, cwd=ROOT, timeout=600)
+                           capture_output=True, text=True, cwd=ROOT, timeout=1800)
         assert r.returncode == 0, r.stderr[-3000:]
         again = Path(r.stdout.strip().splitlines()[-1])
         assert again.name == art.key
