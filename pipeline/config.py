@@ -50,8 +50,9 @@ class RuntimeConfig:
     log_level: str = "INFO"
     #: how a cached artifact is checked before use: every file's size always, plus the xxh3 hash of
     #: files up to verify_small_bytes ("small") or of every file ("full"); zarr chunks also carry
-    #: a crc32c checksum checked on every read. Default "small" keeps a warm demo run under 10 s
-    #: (measured on the demo house, dev seed 0: see docs/architecture.md "Verified reads").
+    #: a crc32c checksum checked on every read. Measured on the demo house (dev seed 0; explore +
+    #: perceive cached, 1838 files, 12.5 MB; loaded 2-core machine): 0.34 s small, 0.36 s full,
+    #: per-file open/stat dominates, so "full" would do too; "small" bounds the cost on big stores.
     verify: str = "small"
     verify_small_bytes: int = 1048576
     #: external input files (GOAT-Core recordings, query folders, weights) up to this size enter
