@@ -14,8 +14,8 @@ class StageFailed(Exception):
     """A stage stopped on a problem detected in its own computation (e.g. NaN during optimisation)."""
 
 
-class StageError(Exception):
-    """Any other failure inside a stage (an OSError such as a full disk, or a bug), as one line.
+class StageError(StageFailed):
+    """Any failure inside a stage but a UserError (a StageFailed, an OSError such as a full disk, a bug), as one line.
 
     The message names the stage, the file where the cause names one, and the cause; the CLI
     prints it and exits 3 (the full traceback only with ``runtime.debug=true``).

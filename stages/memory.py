@@ -21,6 +21,7 @@ def preflight(cfg) -> None:
 
 def run(ctx: StageContext) -> dict:
     cfg = ctx.cfg.memory
+    validate_config(cfg)   # also here: tests and scripts call run() without the runner's preflight
     inputs = load_inputs(ctx.inputs["reconstruct"], ctx.inputs["perceive"], ctx.inputs["explore"], cfg.views,
                          cfg.association)
     build = build_memory(inputs, cfg, progress=ctx.progress)
