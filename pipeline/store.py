@@ -167,7 +167,7 @@ class Artifact:
         """``<name>.parquet`` as a pyarrow Table."""
         p = self._existing(f"{name}.parquet")
         try:
-            return pq.read_table(p)
+            return pq.read_table(p, page_checksum_verification=True)
         except Exception as e:
             raise UserError(f"{p} is not a readable parquet table ({e}); remove the artifact and rerun") from e
 
@@ -216,12 +216,12 @@ class ArtifactWriter:
         return p
 
     def write_table(self, name: str, table: pd.DataFrame | pa.Table) -> Path:
-        """Write ``<name>.parquet`` (zstd)."""
+        """Write ``<name>.parquet`` (zstd, a CRC per page that :meth:`Artifact.arrow` verifies)."""
         if isinstance(table, pd.DataFrame):
             table = pa.Table.from_pandas(table, preserve_index=False)
         p = self.path / f"{name}.parquet"
         sink = pa.BufferOutputStream()
-        pq.write_table(table, sink, compression="zstd")
+        pq.write_table(table, sink, compression="zstd", write_page_checksum=True)
         buf = sink.getvalue()
         p.write_bytes(buf)
         self.hashes[p.name] = (buf.size, xxhash.xxh3_64(memoryview(buf)).hexdigest())

@@ -353,3 +353,31 @@ def test_stage_results_are_deterministic_under_the_runner(tmp_path):
             for i in range(3)]
     grads = [r.zarr("grad")["g"][:].tobytes() for r in runs]
     assert grads[0] == grads[1] == grads[2]
+
+
+def test_damaged_large_table_fails_its_page_crc_and_is_recomputed(tmp_path):
+    """A table above verify_small_bytes is not hashed before use; its parquet page CRCs catch a flipped
+    byte when the downstream stage reads it, and the runner recomputes the table's artifact."""
+    import pandas as pd
+
+    def write(ctx):
+        ctx.out.write_table("t", pd.DataFrame({"x": np.random.default_rng(0).normal(size=300_000)}))  # 2.4 MB
+        return {}
+
+    def read(ctx):
+        ctx.out.attrs["sum"] = float(ctx.inputs["a"].table("t")["x"].sum())
+        return {}
+
+    reg = {"a": Stage(StageSpec("a", 1, (), ("a",)), write), "b": Stage(StageSpec("b", 1, ("a",), ("b",)), read)}
+    cfg = make_cfg(str(tmp_path), stage="b")
+    arts = run_target(cfg, registry=reg, report=lambda m: None)
+    p = arts["a"].path / "t.parquet"
+    assert p.stat().st_size > (1 << 20)
+    shutil.rmtree(arts["b"].path)
+    b = bytearray(p.read_bytes())
+    b[len(b) // 2] ^= 0xFF
+    p.write_bytes(bytes(b))
+    msgs: list[str] = []
+    again = run_target(cfg, registry=reg, report=msgs.append)
+    assert any("damaged input (a)" in m for m in msgs), msgs
+    assert again["b"].attrs["sum"] == arts["b"].attrs["sum"] and len(_corrupt_dirs(tmp_path, "a")) == 1
