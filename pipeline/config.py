@@ -9,7 +9,9 @@ defines which keys are non-semantic (never part of an artifact key).
 from __future__ import annotations
 
 import os
+import tempfile
 from dataclasses import dataclass, field
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -38,9 +40,24 @@ class RuntimeConfig:
     device: str = "auto"      # auto | cpu | cuda
     workers: int = 2
     torch_threads: int = 0    # 0 = torch's default
+    #: torch.use_deterministic_algorithms for every stage: without it the CPU backward of advanced
+    #: indexing (index_put_ with accumulate, e.g. the gradient of features[idx] in the memory's
+    #: feature learning) sums in a thread-timing-dependent order, so one key gave two results
+    #: (issue #12, tiny house, dev seed 0); measured cost on that op: within timing noise
+    deterministic: bool = True
     progress: bool = True     # tqdm bars
-    debug: bool = False       # full tracebacks for user errors
+    debug: bool = False       # full tracebacks for every error
     log_level: str = "INFO"
+    #: how a cached artifact is checked before use: every file's size always, plus the xxh3 hash of
+    #: files up to verify_small_bytes ("small") or of every file ("full"); zarr chunks also carry
+    #: a crc32c checksum checked on every read. Measured on the demo house (dev seed 0; explore +
+    #: perceive cached, 1838 files, 12.5 MB; loaded 2-core machine): 0.34 s small, 0.36 s full,
+    #: per-file open/stat dominates, so "full" would do too; "small" bounds the cost on big stores.
+    verify: str = "small"
+    verify_small_bytes: int = 1048576
+    #: external input files (GOAT-Core recordings, query folders, weights) up to this size enter
+    #: the key with a content hash, larger ones with size and mtime only; changing it changes keys
+    fingerprint_hash_bytes: int = 262144
 
 
 @dataclass
@@ -76,6 +93,23 @@ class Config:
 
 def register() -> None:
     ConfigStore.instance().store(name="base_config", node=Config)
+    if not OmegaConf.has_resolver("lagmemo_hydra_dir"):
+        OmegaConf.register_new_resolver("lagmemo_hydra_dir", hydra_dir, use_cache=True)
+
+
+#: one id per process: start time (UTC, microseconds) and pid, so two runs never share a Hydra run dir
+_RUN_ID = f"{datetime.now(timezone.utc):%Y-%m-%d/%H-%M-%S-%f}-{os.getpid()}"
+
+
+def hydra_dir(artifacts: str, kind: str = "runs") -> str:
+    """``<artifacts>/_hydra/<kind>/<date>/<time>-<pid>``; under the system temp dir instead when the
+    artifact root is read-only (a read-only store still serves cached runs)."""
+    root = resolve_path(artifacts)
+    probe = root
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    base = root / "_hydra" if os.access(probe, os.W_OK) else Path(tempfile.gettempdir()) / "lagmemo-hydra"
+    return str(base / kind / _RUN_ID)
 
 
 register()

@@ -15,6 +15,7 @@ from pipeline.errors import UserError
 from pipeline.runner import StageContext, StageSpec
 from pipeline.world.explore import explore_house, explore_outputs, recording_outputs
 from pipeline.world.goat_core import read_recording, resolve_recording
+from pipeline.world.config import validate_explore, validate_scene
 from pipeline.world.house import generate_house
 from pipeline.world.render import camera_intrinsics
 from pipeline.world.topdown import write_png
@@ -25,10 +26,29 @@ SPEC = StageSpec(name="explore", version=3, inputs=(), config=("scene", "explore
                  ignore=("scene.goals", "scene.queries_dir"))
 
 
+def _recording(cfg):
+    """The GOAT-Core recording layout of the scene (UserError naming every layout tried if absent).
+
+    The one place explore resolves where its external input lives: ``run`` reads it, ``preflight``
+    checks it and ``external_files`` fingerprints exactly the files it reads into the key.
+    """
+    return resolve_recording(resolve_path(cfg.paths.goat_core), cfg.scene)
+
+
 def preflight(cfg) -> None:
-    """Before any stage runs: a GOAT-Core scene's recording must be on disk (no model weights needed here)."""
+    """Before any stage runs: valid scene / explore values, and a GOAT-Core scene's recording on disk
+    (no model weights needed here)."""
+    validate_scene(cfg.scene)
+    validate_explore(cfg.explore)
     if cfg.scene.kind == "goat_core" and cfg.scene.full_id:
-        resolve_recording(resolve_path(cfg.paths.goat_core), cfg.scene)
+        _recording(cfg)
+
+
+def external_files(cfg) -> list:
+    """GOAT-Core scenes: the pose file and the kept colour and depth frames enter the key's fingerprint."""
+    if cfg.scene.kind == "goat_core" and cfg.scene.full_id:
+        return _recording(cfg).files()
+    return []
 
 
 def run(ctx: StageContext) -> dict:
@@ -38,7 +58,9 @@ def run(ctx: StageContext) -> dict:
         res = explore_house(house, scene, ex, progress=ctx.progress)
         out = explore_outputs(house, res, scene)
     elif scene.kind == "goat_core":
-        layout = resolve_recording(resolve_path(ctx.cfg.paths.goat_core), scene)
+        if not scene.full_id:
+            raise UserError(f"scene {scene.name}: scene.full_id is empty; set it to the HM3D id, e.g. 00853-5cdEh9F2hJL")
+        layout = _recording(ctx.cfg)
         cam = scene.camera
         rec = read_recording(layout, camera_intrinsics(cam, scaled=False), cam.resolution_scale,
                              (cam.depth_min, cam.depth_max), scene.pose_order, scene.upright_tol_deg,

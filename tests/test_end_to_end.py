@@ -73,6 +73,17 @@ def test_predictions_land_in_the_house(run):
     assert ((xyz[:, 0] >= x0) & (xyz[:, 0] <= x1) & (xyz[:, 2] >= z0) & (xyz[:, 2] <= z1)).all()
 
 
+def _reseal(root: Path) -> None:
+    """Re-hash every file of an artifact directory into its manifest (after a deliberate edit)."""
+    import json
+
+    from pipeline.store import MANIFEST, file_hash
+
+    m = json.loads((root / MANIFEST).read_text())
+    m["files"] = {rel: {"size": (root / rel).stat().st_size, "xxh3": file_hash(root / rel)} for rel in m["files"]}
+    (root / MANIFEST).write_text(json.dumps(m, indent=2, sort_keys=True))
+
+
 def test_no_ground_truth_between_explore_and_score(run, tmp_path):
     """The default offline perception (perception=fast = classical + tinyvlm) reads no instance buffer:
     with the explore artifact's and the goal images' instance buffers replaced by garbage, perceive,
@@ -87,15 +98,89 @@ def test_no_ground_truth_between_explore_and_score(run, tmp_path):
     for stage in ("explore", "goals", "reconstruct"):
         shutil.copytree(Path(arts[stage].path), dirty / "tiny" / stage / arts[stage].key)
     rng = np.random.default_rng(123)
-    for sub in (f"explore/{arts['explore'].key}/frames.zarr", f"goals/{arts['goals'].key}/goal_images.zarr"):
-        a = zarr.open_group(str(dirty / "tiny" / sub), mode="r+")["instance"]
+    garbage = {}
+    for stage, group in (("explore", "frames.zarr"), ("goals", "goal_images.zarr")):
+        root = dirty / "tiny" / stage / arts[stage].key
+        a = zarr.open_group(str(root / group), mode="r+")["instance"]
         before = np.asarray(a[...])
         a[...] = rng.integers(-1, 500, size=a.shape).astype(a.dtype)
-        assert (np.asarray(a[...]) != before).mean() > 0.5
+        garbage[stage] = np.asarray(a[...])
+        assert (garbage[stage] != before).mean() > 0.5
+        _reseal(root)  # the verified cache would otherwise (rightly) call the tampered artifact damaged
     cfg = compose(fast_overrides() + [f"paths.artifacts={dirty}", "runtime.progress=false"])
     b = run_target(cfg, "localize", report=lambda s: None)
     assert b["explore"].key == arts["explore"].key and Path(b["perceive"].path).is_relative_to(dirty)
+    # the tampered artifacts were served, not recomputed: the garbage is what perceive and localize saw
+    np.testing.assert_array_equal(b["explore"].zarr("frames")["instance"][...], garbage["explore"])
+    np.testing.assert_array_equal(b["goals"].zarr("goal_images")["instance"][...], garbage["goals"])
     np.testing.assert_array_equal(arts["perceive"].zarr("masks")["labels"][:], b["perceive"].zarr("masks")["labels"][:])
     assert arts["perceive"].arrow("masks").equals(b["perceive"].arrow("masks"))      # areas, scores, fp16 features
     assert arts["localize"].arrow("goal_embeddings").equals(b["localize"].arrow("goal_embeddings"))
     assert arts["localize"].arrow("predictions").equals(b["localize"].arrow("predictions"))
+
+
+#: parquet columns that hold wall-clock timings (the only content allowed to differ between two runs)
+TIMING_COLUMNS = {"seconds", "encode_ms", "lookup_ms"}
+
+_RECOMPUTE = """
+import sys
+from pipeline.runner import compose, run_target
+root, stage, *over = sys.argv[1:]
+cfg = compose(over + [f"paths.artifacts={root}", "runtime.progress=false"])
+msgs = []
+arts = run_target(cfg, stage, report=msgs.append)
+assert [m for m in msgs if "computing" in m] == [f"[{stage}] computing {arts[stage].key}"], msgs
+print(arts[stage].path)
+"""
+
+
+def artifact_contents(path: Path) -> dict[str, bytes]:
+    """Every file of an artifact but its manifest: raw bytes, parquet tables without timing columns."""
+    import pyarrow.parquet as pq
+
+    out = {}
+    for f in sorted(Path(path).rglob("*")):
+        if not f.is_file() or f.name == "manifest.json":
+            continue
+        rel = f.relative_to(path).as_posix()
+        if f.suffix == ".parquet":
+            t = pq.read_table(f)
+            t = t.drop([c for c in t.column_names if c in TIMING_COLUMNS])
+            out[rel] = repr(t.schema).encode() + b"\n" + repr(t.to_pydict()).encode()
+        else:
+            out[rel] = f.read_bytes()
+    return out
+
+
+def test_every_stage_same_bytes_from_cache(run, tmp_path):
+    """One result per key: each stage recomputed in a fresh process from its upstream read back from
+    the store gives the same files, byte for byte, as the run that computed everything in one process."""
+    import shutil
+    import subprocess
+    import sys
+
+    arts, _, root = run
+    scene = arts["explore"].manifest["scene"]
+    registry_inputs = {n: list(a.manifest["upstream"]) for n, a in arts.items()}
+    differing = {}
+    for stage, art in arts.items():
+        closure, todo = set(), list(registry_inputs[stage])
+        while todo:
+            u = todo.pop()
+            if u not in closure:
+                closure.add(u)
+                todo += registry_inputs[u]
+        other = tmp_path / stage
+        for u in closure:
+            shutil.copytree(arts[u].path, other / scene / u / arts[u].key)
+        r = subprocess.run([sys.executable, "-c", _RECOMPUTE, str(other), stage, *fast_overrides()],
+                           capture_output=True, text=True, cwd=ROOT, timeout=1800)
+        assert r.returncode == 0, r.stderr[-3000:]
+        again = Path(r.stdout.strip().splitlines()[-1])
+        assert again.name == art.key
+        a, b = artifact_contents(art.path), artifact_contents(again)
+        assert sorted(a) == sorted(b), stage
+        bad = [f for f in a if a[f] != b[f]]
+        if bad:
+            differing[stage] = bad
+    assert not differing, f"files that differ between in-process and cached upstream: {differing}"
