@@ -1,12 +1,13 @@
 # SplaTAM-style mapping with known poses (pipeline/splat/mapping.py, docs/reconstruction.md).
 # CPU profile for 2 cores (the demo house in under 10 minutes). Paper / GPU values are in
 # recon=gpu; where this profile differs, the paper value is given in the comment.
-# frame_stride re-tuned by the "CPU defaults study" of issue #14 (docs/reconstruction.md; dev houses
-# seed 0 = demo and seed 1, first 32 frames, numba backend): selected by the rule stated there.
+# frame_stride: the issue-#14 "CPU defaults study" (docs/reconstruction.md; dev houses seed 0 = demo and
+# seed 1, numba backend) preferred 2 on its first-32-frame runs, but the whole-recording check on the
+# demo house (dev) failed the study's own cost rule (stride 2: 252 s mapping for 19.77 dB / 0.291 m;
+# stride 4: 96 s for 19.68 dB / 0.309 m; 2.6x the cost for +0.09 dB), so 4 stays.
 backend: auto            # auto = gsplat on CUDA, else the compiled numba CPU rasteriser
 device: auto
-frame_stride: 2          # map every 2nd frame (paper: every frame; was 4 before the issue-#14 study: 19.7 -> 26.4 dB
-                         # on demo / 21.1 -> 25.2 dB on seed 1 over the first 32 frames); eval still renders all
+frame_stride: 4          # map every 4th frame (paper: every frame); eval still renders all
 resolution_scale: 1.0    # relative to the explore frames (demo: 160x120 already)
 depth_downsample: min
 seed: 0

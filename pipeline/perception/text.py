@@ -115,46 +115,39 @@ class MiniLMTextEncoder:
 
     name = "all-MiniLM-L6-v2"
     dim = 384
-    single_thread_tokens = 2048   # batches of at most this many tokens run on one thread
 
-    def __init__(self, batch_size: int = 64):
+    def __init__(self):
         path = minilm_path()
-        self.batch_size = int(batch_size)
         self.model, self.tokenizer = _load(path)
         self._cache = _EMBEDDINGS.setdefault(str(path), {})
 
-    def _forward(self, ids: list[list[int]]) -> np.ndarray:
-        """Token ids of equal length [B, T] (no padding) -> [B, 384].
+    def _forward(self, ids: list[int]) -> np.ndarray:
+        """Token ids of one text [T] -> [384], on one thread.
 
-        Small batches run on one thread: their matrices are too small to gain from more, and
-        with busy cores extra intra-op threads mostly wait for each other (measured: ~15x slower).
+        One text at a time on one thread, so an embedding is the same bytes whatever else was
+        encoded before or beside it (batch shape and thread count change float rounding; a stage
+        computed after others in one process must equal the same stage computed alone). A text's
+        matrices are too small to gain from more threads anyway.
         """
-        t = torch.tensor(ids, dtype=torch.long)
+        t = torch.tensor([ids], dtype=torch.long)
         threads = torch.get_num_threads()
-        small = t.numel() <= self.single_thread_tokens
-        if small and threads > 1:
+        if threads > 1:
             torch.set_num_threads(1)
         try:
-            return self.model(t, torch.ones_like(t)).numpy().astype(np.float32)
+            return self.model(t, torch.ones_like(t)).numpy()[0].astype(np.float32)
         finally:
-            if small and threads > 1:
+            if threads > 1:
                 torch.set_num_threads(threads)
 
     def encode_text(self, texts: list[str]) -> np.ndarray:
-        """[N, 384] float32 L2-normalised. Texts are batched only with texts of the same token
-        length (no padding), so an embedding does not depend on the other texts of the batch."""
+        """[N, 384] float32 L2-normalised; each text is encoded alone (see ``_forward``), so an
+        embedding does not depend on the other texts or on what was encoded before."""
         if isinstance(texts, str):
             raise UserError("encode_text takes a list of strings, got one string; wrap it in a list")
         texts = [str(t) for t in texts]
         todo = sorted({t for t in texts if t not in self._cache})
-        by_len: dict[int, list[tuple[str, list[int]]]] = {}
         for t, enc in zip(todo, self.tokenizer.encode_batch(todo) if todo else []):
-            by_len.setdefault(len(enc.ids), []).append((t, enc.ids))
-        for group in by_len.values():
-            for i in range(0, len(group), self.batch_size):
-                chunk = group[i:i + self.batch_size]
-                for (t, _), e in zip(chunk, self._forward([ids for _, ids in chunk])):
-                    self._cache[t] = e
+            self._cache[t] = self._forward(enc.ids)
         if not texts:
             return np.zeros((0, self.dim), np.float32)
         return np.stack([self._cache[t] for t in texts]).astype(np.float32)

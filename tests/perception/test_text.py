@@ -36,3 +36,23 @@ def test_normalised_cached_and_independent_of_batch():
     assert a[0] @ a[1] < 0.9                          # different texts, different embeddings
     with pytest.raises(UserError):
         e.encode_text("chair")
+
+
+def test_embedding_independent_of_what_was_encoded_before(monkeypatch):
+    """One result per key: a text's embedding is the same bytes encoded alone in a fresh cache or
+    after (and among) hundreds of texts of its token length on two threads."""
+    from pipeline.perception import text as text_mod
+
+    colours = ["red", "blue", "green", "white", "black", "brown", "grey", "pink", "gold", "tan"]
+    things = ["chair", "table", "lamp", "bed", "sofa", "desk", "door", "plant", "clock", "shelf"]
+    many = [f"a {c} {t}" for c in colours for t in things]
+    threads = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        monkeypatch.setattr(text_mod, "_EMBEDDINGS", {})
+        alone = MiniLMTextEncoder().encode_text(["a red chair"])[0]
+        monkeypatch.setattr(text_mod, "_EMBEDDINGS", {})
+        among = MiniLMTextEncoder().encode_text(many)[many.index("a red chair")]
+    finally:
+        torch.set_num_threads(threads)
+    assert alone.tobytes() == among.tobytes()
