@@ -114,6 +114,14 @@ class RenderOutput:
     visible: torch.Tensor | None = None
     weights: PixelWeights | None = None
 
+    @classmethod
+    def from_channels(cls, img: torch.Tensor, has_features: bool, visible: torch.Tensor,
+                      weights: PixelWeights | None = None) -> "RenderOutput":
+        """Split composited channels ``img`` [H, W, K + 1] = (rgb 3, depth 1, features C, alpha 1)."""
+        K = img.shape[-1] - 1
+        return cls(color=img[..., :3], depth=img[..., 3], alpha=img[..., K],
+                   features=img[..., 4:K] if has_features else None, visible=visible, weights=weights)
+
 
 class Projected(NamedTuple):
     """Per-Gaussian screen-space quantities (all differentiable except ``valid``)."""

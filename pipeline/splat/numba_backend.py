@@ -331,15 +331,7 @@ def render_numba(means, rgb, radius, opacity, camera: Camera, features=None, ret
     binning = _Binning(_np64(params[:, :2]), _np64(ext.index_select(0, vis)), H, W, int(tile_size))
     img, n_end, count = _Composite.apply(params, attrs, binning)           # [H, W, K + 1]
     weights = _pixel_weights(params, binning, n_end, count, vis) if return_weights else None
-    K = attrs.shape[1]
-    return RenderOutput(
-        color=img[..., :3],
-        depth=img[..., 3],
-        alpha=img[..., K],
-        features=img[..., 4:K] if features is not None else None,
-        visible=visible,
-        weights=weights,
-    )
+    return RenderOutput.from_channels(img, features is not None, visible, weights)
 
 
 def _pixel_weights(params, binning: _Binning, n_end, count, vis) -> PixelWeights:

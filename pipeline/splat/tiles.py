@@ -265,15 +265,7 @@ def render_tiles(means, rgb, radius, opacity, camera: Camera, features=None, ret
     out, blk, w = _Composite.apply(params, attrs_vis, lay, return_weights)
     img = lay.tiles_to_image(out)                                            # [H, W, K + 1]
     weights = _pixel_weights(blk, w.detach(), lay, vis) if return_weights else None
-    K = attrs_vis.shape[1]
-    return RenderOutput(
-        color=img[..., :3],
-        depth=img[..., 3],
-        alpha=img[..., K],
-        features=img[..., 4:K] if features is not None else None,
-        visible=visible,
-        weights=weights,
-    )
+    return RenderOutput.from_channels(img, features is not None, visible, weights)
 
 
 def _pixel_weights(blk, w, lay: _Layout, vis) -> PixelWeights:
