@@ -36,11 +36,11 @@ def _instances(explore):
 
 def run(ctx: StageContext) -> dict:
     from pipeline.memory.query import MemoryIndex
-    from pipeline.perception import build_encoder
+    from pipeline.perception import build_encoder, reads_ground_truth
 
     cfg = ctx.cfg.localize
     memory, vlmaps, goals_art, explore = (ctx.inputs[n] for n in ("memory", "vlmaps", "goals", "explore"))
-    gt = ctx.cfg.perception.encoder == "sim_vlm"          # only the gt-fed ablation sensor reads instances
+    gt = reads_ground_truth(encoder=ctx.cfg.perception.encoder)   # only gt-fed ablation encoders read instances
     encoder = build_encoder(ctx.cfg.perception, instances=_instances(explore) if gt else None)
     indexes = {}
     for m in cfg.methods:

@@ -12,7 +12,7 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from pipeline.camera import Intrinsics
-from pipeline.perception import build_encoder, build_segmenter, check_weights, coerce_config
+from pipeline.perception import build_encoder, build_segmenter, check_weights, coerce_config, reads_ground_truth
 from pipeline.perception.config import validate_perception
 from pipeline.perception.preview import nearest_names, render_preview, write_png
 from pipeline.perception.run import check_inputs, perceive
@@ -45,7 +45,7 @@ def run(ctx: StageContext) -> dict:
     rgb, depth, inst = _arr(fr, "rgb"), _arr(fr, "depth"), _arr(fr, "instance")
     check_inputs(rgb, depth, inst, cfg.segmenter, cfg.encoder)   # fail before loading any model
     # ground truth (instance buffer, instances table) only for the gt-fed ablation backends sim / sim_vlm
-    gt = cfg.segmenter == "sim" or cfg.encoder == "sim_vlm"
+    gt = reads_ground_truth(cfg.segmenter, cfg.encoder)
     instances = None
     if gt and (explore.path / "instances.parquet").exists():
         instances = explore.table("instances")

@@ -26,11 +26,19 @@ from pipeline.perception.masks import mask_stats, masks_table, pixel_features, r
 
 SEGMENTERS = ("sim", "classical", "sam")
 ENCODERS = ("tinyvlm", "open_clip", "sim_vlm")
+#: the ground-truth-fed ablation backends: the only ones that receive the simulator's instance buffer
+GT_SEGMENTERS = ("sim",)
+GT_ENCODERS = ("sim_vlm",)
+
+
+def reads_ground_truth(segmenter: str | None = None, encoder: str | None = None) -> bool:
+    """True when the named segmenter or encoder is one of the ground-truth-fed ablation backends."""
+    return segmenter in GT_SEGMENTERS or encoder in GT_ENCODERS
 
 __all__ = [
     "check_weights",
     "PerceptionConfig", "coerce_config", "build_encoder", "build_segmenter", "pixel_features", "mask_stats",
-    "masks_table", "table_features", "relabel", "resolve_device", "SEGMENTERS", "ENCODERS",
+    "masks_table", "table_features", "relabel", "resolve_device", "SEGMENTERS", "ENCODERS", "reads_ground_truth",
 ]
 
 

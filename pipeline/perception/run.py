@@ -33,6 +33,7 @@ import pyarrow as pa
 from tqdm import tqdm
 
 from pipeline.errors import UserError
+from pipeline.perception import reads_ground_truth
 from pipeline.perception.masks import masks_table
 
 log = logging.getLogger("pipeline.perception")
@@ -66,7 +67,7 @@ def check_inputs(rgb, depth, instance, segmenter_name: str, encoder_name: str) -
         raise UserError(f"frames.zarr/depth has shape {tuple(depth.shape)}, rgb {shape}; re-run the explore stage")
     if instance is not None and tuple(instance.shape) != (F, H, W):
         raise UserError(f"frames.zarr/instance has shape {tuple(instance.shape)}, rgb {shape}; re-run explore")
-    if instance is None and (segmenter_name == "sim" or encoder_name == "sim_vlm"):
+    if instance is None and reads_ground_truth(segmenter_name, encoder_name):
         raise UserError(f"perception.segmenter={segmenter_name} / encoder={encoder_name} need the simulator's "
                         "instance buffer, which this scene's frames lack (recorded scene); use "
                         "perception=real (sam + open_clip) or segmenter=classical with encoder=open_clip")
