@@ -9,7 +9,10 @@ missing):
 * keyframe retrieval on vs off (``recon.keyframes=false``, p2 iterations spent on the current
   frame): mean PSNR over all frames of the recording (the paper: 27.20 vs 21.15 dB).
 * cost growth: time and Gaussian count against the number of frames (the first quarter, half
-  and all of the recording) and against the render resolution (``resolution_scale`` 0.5, 1.0).
+  and all of the recording) and against the render resolution: ``recon.resolution_scale`` 0.5 and 1.0
+  of the recorded frames (demo: 80x60, 160x120) and a recording made at twice the resolution
+  (``scene.camera.resolution_scale`` x 2, 320x240; its own explore artifact, since mapping never
+  upsamples frames).
 
 Quick mode: the first 16 frames of the ``tiny`` house with ``recon=fast`` (checks that the
 script runs; numbers are not meaningful).
@@ -60,11 +63,15 @@ class PeakRSS:
         self.peak = max(self.peak, self._proc.memory_info().rss)
 
 
-def _load(scene: str, recon_overrides: list[str]):
+def _load(scene: str, recon_overrides: list[str], hi_res: bool = False):
     from pipeline.runner import compose, run_target
     from pipeline.splat.config import ReconConfig
 
     cfg = compose([f"scene={scene}", "runtime.progress=false", *recon_overrides])
+    if hi_res:
+        scale = 2 * float(cfg.scene.camera.resolution_scale)
+        cfg = compose([f"scene={scene}", "runtime.progress=false", *recon_overrides,
+                       f"scene.camera.resolution_scale={scale}"])
     explore = run_target(cfg, "explore", report=lambda s: None)["explore"]
     from omegaconf import OmegaConf
 
@@ -117,6 +124,8 @@ def main(quick: bool = False) -> str:
         growth_frames.append(_run(explore, cfg, max(1, int(round(n_total * frac)))))
     growth_frames.append(default)
     growth_res = [_run(explore, replace(cfg, resolution_scale=0.5 * cfg.resolution_scale), n_all), default]
+    if not quick:
+        growth_res.append(_run(_load(scene, prof, hi_res=True)[0], cfg))
 
     out = dict(
         scene=scene, quick=quick, torch_threads=threads,
@@ -157,7 +166,7 @@ def main(quick: bool = False) -> str:
         "| frames | mapped | resolution | time (s) | mapping (s) | Gaussians | mean PSNR (dB) |",
         "|---|---|---|---|---|---|---|",
     ]
-    for r in growth_frames + growth_res[:1]:
+    for r in growth_frames + growth_res[:1] + growth_res[2:]:
         lines.append(f"| {r['frames']} | {r['mapped']} | {r['width']}x{r['height']} | {r['seconds']} | "
                      f"{r['mapping_seconds']} | {r['n_gaussians']} | {r['mean_psnr']} |")
     return "\n".join(lines) + "\n"

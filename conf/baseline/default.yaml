@@ -13,7 +13,8 @@ distance_weighting: true
 distance_sigma_sq_m2: 0.6
 pad_m: 0.5
 query:
-  mode: threshold          # threshold (ours) | labels (VLMaps original) | contrast; see docs/evaluation.md
+  mode: labels             # threshold (ours) | labels (VLMaps original) | contrast. labels: selected by the dev-house
+                           # study conf/tune/vlmaps.yaml (47.2 vs threshold 45.0 %, 180 dev goals; docs/evaluation.md)
   vocabulary: [wall, floor, chair, door, table, picture, cabinet, cushion, window, sofa, bed, curtain,
     chest of drawers, plant, sink, stairs, ceiling, toilet, stool, towel, mirror, tv monitor, shower, column,
     bathtub, counter, fireplace, lighting, beam, railing, shelving, blinds, gym equipment, seating, board panel,

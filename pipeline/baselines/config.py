@@ -28,7 +28,7 @@ class VLMapsQueryConfig:
     cosine minus its best cosine over the vocabulary, smoothed, then peaks ``peak_spacing_m`` apart).
     """
 
-    mode: str = "threshold"
+    mode: str = "labels"              # dev-house study conf/tune/vlmaps.yaml (docs/evaluation.md)
     vocabulary: List[str] = field(default_factory=lambda: list(MP3D_VOCABULARY))
     same_label_cos: float = 0.95      # a vocabulary word this close to the goal embedding *is* the goal: dropped
     peak_spacing_m: float = 1.0       # contrast: minimum ground-plane distance between returned peaks

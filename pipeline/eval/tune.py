@@ -23,6 +23,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 from omegaconf import OmegaConf
 from tqdm import tqdm
 
@@ -97,12 +98,15 @@ def run_study(study: dict, extra: list[str], only: list[str] | None = None, prog
             cfg = runner.compose([f"scene={study['scene']}", f"scene.seed={h}", *extra, *c["overrides"],
                                   "runtime.progress=false"])
             runner.configure_threads(cfg)
-            pg = runner.run_target(cfg, "score")["score"].table("per_goal")
+            score = runner.run_target(cfg, "score")["score"]
+            pg = score.table("per_goal")
             rows = method_rows(pg, study["method"])
+            by_modality = {m: float(g["success"].mean()) for m, g in rows.groupby("modality")}
             if study["metric"] != "average":
                 rows = rows[rows["modality"] == study["metric"]]
             per_house[int(h)] = {"success": float(rows["success"].mean()) if len(rows) else float("nan"),
-                                 "n": int(len(rows))}
+                                 "n": int(len(rows)), "by_modality": by_modality,
+                                 "failures": {k: int(v) for k, v in score.attrs.get("failure_counts", {}).items()}}
             n_succ += float(rows["success"].sum())
             n_goals += len(rows)
             bar.update(1)
@@ -136,7 +140,26 @@ def markdown(study: dict, results: list[dict], chosen: dict, quick: bool, comple
         cells = [f"{100 * r['per_house'][h]['success']:.1f}" for h in houses]
         lines.append(f"| {r['name']}{mark} | `{' '.join(r['overrides']) or '-'}` | {' | '.join(cells)} | "
                      f"{100 * r['pooled']:.1f} | {r['n_goals']} |")
+    lines += ["", *breakdown_lines(study, chosen)]
     return "\n".join(lines) + "\n"
+
+
+def breakdown_lines(study: dict, r: dict) -> list[str]:
+    """Per-modality success and (LagMemo) failure reasons of one configuration, summed over the study houses."""
+    houses = [r["per_house"][h] for h in study["houses"] if h in r["per_house"]]
+    mods = sorted({m for ph in houses for m in ph.get("by_modality", {})})
+    if not mods:
+        return []
+    per_mod = ", ".join(f"{m} {100 * np.mean([ph['by_modality'].get(m, np.nan) for ph in houses]):.1f}" for m in mods)
+    out = [f"Configuration `{r['name']}` per modality (mean over houses): {per_mod}."]
+    fails: dict[str, int] = {}
+    for ph in houses:
+        for k, v in ph.get("failures", {}).items():
+            fails[k] = fails.get(k, 0) + int(v)
+    if fails and study["method"] == "lagmemo":
+        out.append("Its misses on the dev houses (pipeline/eval/failures.py): "
+                   + ", ".join(f"{k} {v}" for k, v in sorted(fails.items(), key=lambda kv: -kv[1])) + ".")
+    return out
 
 
 def main(argv: list[str]) -> int:

@@ -106,6 +106,9 @@ def test_build_grid_rejects_empty_grid():
         build_grid([], Intrinsics(4, 4, 2, 2, 1.5, 1.5), BaselineConfig(), (0, 0), (0, 5), 0.0, 3)
 
 
+THRESHOLD = VLMapsQueryConfig(mode="threshold")   # the tests below check the `threshold` rule (no vocabulary)
+
+
 def two_blob_index(cfg=None):
     """Grid 40 x 60 at 5 cm: blob A (feature a) around cell (10, 10), blob B (feature b) around (30, 45)."""
     a, b, bg = unit([1, 0, 0]), unit([0, 1, 0]), unit([0, 0, 1])
@@ -114,6 +117,7 @@ def two_blob_index(cfg=None):
     feat[27:34, 42:49] = b
     weight = np.ones((40, 60), np.float32)
     height = np.full((40, 60), 0.4, np.float32)
+    cfg = cfg if cfg is not None else THRESHOLD
     return VLMapIndex(feat, weight, height, origin_xz=(1.0, -2.0), cell_m=0.05, cfg=cfg), a, b
 
 
@@ -144,7 +148,7 @@ def test_unobserved_cells_are_never_predicted():
     feat = np.zeros((40, 60, 3), np.float32)
     feat[:] = unit([0, 0, 1])
     feat[27:34, 42:49] = b
-    idx2 = VLMapIndex(feat, w, np.zeros((40, 60), np.float32), (0.0, 0.0), 0.05)
+    idx2 = VLMapIndex(feat, w, np.zeros((40, 60), np.float32), (0.0, 0.0), 0.05, THRESHOLD)
     assert np.isnan(idx2.heat_map(b)[30, 45])
     xyz, scores = idx2.query(b, top_k=1)
     assert scores[0] < 0.5                     # only background remains
@@ -173,7 +177,7 @@ def test_query_properties_on_random_grids(seed, k):
     gz, gx, d = 20, 30, 5
     feat = rng.normal(size=(gz, gx, d)).astype(np.float32)
     weight = (rng.random((gz, gx)) > 0.2).astype(np.float32)
-    cfg = VLMapsQueryConfig(min_component_cells=1)
+    cfg = VLMapsQueryConfig(mode="threshold", min_component_cells=1)
     idx = VLMapIndex(feat, weight, np.zeros((gz, gx), np.float32), (0.0, 0.0), 0.05, cfg)
     e = rng.normal(size=d).astype(np.float32)
     xyz, scores = idx.query(e, top_k=k)

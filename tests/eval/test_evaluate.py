@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from pipeline.eval.evaluate import summarise, write_outputs
-from pipeline.eval.tune import markdown as tune_markdown, select
+from pipeline.eval.tune import breakdown_lines, markdown as tune_markdown, select
 from pipeline.runner import compose
 
 
@@ -98,6 +98,16 @@ def test_tuning_selection_ties_go_to_the_earlier_configuration():
     assert "| b (best so far) | `x=1` | 80.0 | 80.0 | 180 |" in md and "Incomplete" in md and "Quick mode" in md
     study["budget"] = 3
     assert "| b (selected) |" in tune_markdown(study, res, select(res), quick=False, complete=True)
+
+
+def test_tuning_breakdown_sums_failures_over_houses_for_lagmemo_only():
+    r = {"name": "default", "per_house": {
+        2: {"by_modality": {"object": 0.5, "text": 1.0}, "failures": {"not_in_memory": 2, "mislocated": 1}},
+        3: {"by_modality": {"object": 1.0, "text": 0.0}, "failures": {"not_in_memory": 1}}}}
+    lines = breakdown_lines({"method": "lagmemo", "houses": [2, 3]}, r)
+    assert lines[0] == "Configuration `default` per modality (mean over houses): object 75.0, text 50.0."
+    assert "not_in_memory 3, mislocated 1." in lines[1]
+    assert len(breakdown_lines({"method": "vlmaps", "houses": [2, 3]}, r)) == 1
 
 
 @pytest.mark.slow
