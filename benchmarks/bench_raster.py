@@ -96,7 +96,8 @@ def main(quick: bool = False) -> str:
     intr = Intrinsics.from_hfov(W, H, 90.0)
     cam = Camera.from_c2w(np.eye(4), intr)
     res: dict = {"resolution": [W, H], "threads": torch.get_num_threads(), "torch": torch.__version__,
-                 "machine": platform.processor() or platform.machine(), "quick": quick}
+                 "machine": platform.processor() or platform.machine(), "quick": quick,
+                 "load_average_1min_at_start": round(os.getloadavg()[0], 2)}
 
     params = _scene(intr, n_main)
     c0 = time.process_time()
@@ -182,8 +183,9 @@ def main(quick: bool = False) -> str:
     return "\n".join([
         "## Rasteriser (CPU)",
         "",
-        f"{W}x{H}, float32, {res['threads']} torch threads{' (quick mode)' if quick else ''}. Timings on a shared "
-        "machine are contended; the ratios are measured in the same run.",
+        f"{W}x{H}, float32, {res['threads']} torch threads{' (quick mode)' if quick else ''}; 1-minute load average "
+        f"{res['load_average_1min_at_start']} at the start (timings under other load are slower and less "
+        "stable; the ratios are measured in the same run).",
         "",
         "| scene | backend | forward | backward | fwd+bwd | pairs/s |",
         "|---|---|---|---|---|---|",

@@ -10,9 +10,9 @@ missing):
   frame): mean PSNR over all frames of the recording (the paper: 27.20 vs 21.15 dB).
 * cost growth: time and Gaussian count against the number of frames (the first quarter, half
   and all of the recording) and against the render resolution: ``recon.resolution_scale`` 0.5 and 1.0
-  of the recorded frames (demo: 80x60, 160x120) and a recording made at twice the resolution
-  (``scene.camera.resolution_scale`` x 2, 320x240; its own explore artifact, since mapping never
-  upsamples frames).
+  of the recorded frames (demo: 80x60, 160x120) and the same trajectory rendered again by the
+  world's sensor at twice the resolution (320x240; mapping never upsamples frames, and a new
+  exploration at 320x240 would follow another, shorter path).
 
 Quick mode: the first 16 frames of the ``tiny`` house with ``recon=fast`` (checks that the
 script runs; numbers are not meaningful).
@@ -63,22 +63,39 @@ class PeakRSS:
         self.peak = max(self.peak, self._proc.memory_info().rss)
 
 
-def _load(scene: str, recon_overrides: list[str], hi_res: bool = False):
+def _load(scene: str, recon_overrides: list[str]):
     from pipeline.runner import compose, run_target
     from pipeline.splat.config import ReconConfig
 
     cfg = compose([f"scene={scene}", "runtime.progress=false", *recon_overrides])
-    if hi_res:
-        scale = 2 * float(cfg.scene.camera.resolution_scale)
-        cfg = compose([f"scene={scene}", "runtime.progress=false", *recon_overrides,
-                       f"scene.camera.resolution_scale={scale}"])
     explore = run_target(cfg, "explore", report=lambda s: None)["explore"]
     from omegaconf import OmegaConf
 
     return explore, ReconConfig(**OmegaConf.to_container(cfg.recon, resolve=True))
 
 
-def _run(explore, cfg, n_frames: int | None = None) -> dict:
+def _replay(scene: str, explore, factor: int = 2) -> dict:
+    """The recording's own trajectory rendered again at ``factor`` x its resolution (same house, poses
+    and sensor settings): {rgb [F, H, W, 3] u8, depth [F, H, W] f16 m, c2w [F, 4, 4], ids [F], intr}."""
+    from pipeline.camera import Intrinsics
+    from pipeline.runner import compose
+    from pipeline.world.house import generate_house
+    from pipeline.world.render import Renderer
+    from stages.reconstruct import read_poses
+
+    sc = compose([f"scene={scene}"]).scene
+    intr = Intrinsics.from_dict(explore.attrs["intrinsics"]).scaled(factor)
+    ids, c2w = read_poses(explore)
+    renderer = Renderer.from_house(generate_house(sc))
+    rng = np.random.default_rng(0)
+    frames = [renderer.render(p, intr, (sc.camera.depth_min, sc.camera.depth_max), sc.camera.depth_noise_std, rng)
+              for p in c2w]
+    return dict(rgb=np.stack([f.rgb for f in frames]), depth=np.stack([f.depth.astype(np.float16) for f in frames]),
+                c2w=c2w, ids=ids, intr=intr)
+
+
+def _run(explore, cfg, n_frames: int | None = None, replay: dict | None = None) -> dict:
+    """Map the explore recording (or a ``replay`` of it, see :func:`_replay`) and measure it."""
     import torch
 
     from pipeline.camera import Intrinsics
@@ -86,11 +103,14 @@ def _run(explore, cfg, n_frames: int | None = None) -> dict:
     from stages.reconstruct import read_poses
 
     torch.manual_seed(0)
-    z = explore.zarr("frames")
-    intr = Intrinsics.from_dict(explore.attrs["intrinsics"])
-    ids, c2w = read_poses(explore)
+    if replay is None:
+        z = explore.zarr("frames")
+        intr = Intrinsics.from_dict(explore.attrs["intrinsics"])
+        ids, c2w = read_poses(explore)
+        rgb, depth = z["rgb"], z["depth"]
+    else:
+        rgb, depth, c2w, ids, intr = (replay[k] for k in ("rgb", "depth", "c2w", "ids", "intr"))
     n = len(ids) if n_frames is None else min(n_frames, len(ids))
-    rgb, depth = z["rgb"], z["depth"]
     with PeakRSS() as mem:
         t0, c0 = time.perf_counter(), time.process_time()
         frames = prepare_frames(rgb[:n], depth[:n], c2w[:n], intr, cfg, frame_ids=ids[:n])
@@ -125,7 +145,7 @@ def main(quick: bool = False) -> str:
     growth_frames.append(default)
     growth_res = [_run(explore, replace(cfg, resolution_scale=0.5 * cfg.resolution_scale), n_all), default]
     if not quick:
-        growth_res.append(_run(_load(scene, prof, hi_res=True)[0], cfg))
+        growth_res.append(_run(explore, cfg, replay=_replay(scene, explore)))
 
     out = dict(
         scene=scene, quick=quick, torch_threads=threads,

@@ -19,6 +19,8 @@ features:
   separation_rank_decay: 0.5
   max_pixels_per_mask: 256
 codebook:
+  # k1 x k2 = 96 x 10 and sizing=fixed kept by the dev-house study conf/tune/lagmemo.yaml (pooled top-5 over
+  # 180 dev goals: 96 x 10 53.9 %, k1 = 64 51.1, k1 = 128 52.2, paper 32 x 5 46.1, auto 48.9).
   k1: 96                   # paper: 32 (160 entries); 960 entries, see docs/memory.md "Codebook size"
   k2: 10                   # paper: 5
   sizing: fixed            # fixed (k1 x k2 above) | auto (from the scene; docs/evaluation.md "Codebook sizing rule")
@@ -38,7 +40,7 @@ association:
   frame_stride: 1          # association views: every perceived frame (not only the training views)
   max_views: 0             # 0 = no cap
   entry_silhouette: 0.3
-  threshold: 0.2
+  threshold: 0.2           # kept by conf/tune/lagmemo.yaml (0.3: 48.9 vs 53.9 %)
   distance: l1_mean
   min_occupancy: 2
   one_mask_per_entry: true
@@ -46,8 +48,8 @@ association:
 query:
   top_k: 5
   min_opacity: 0.1
-  nms_radius: 1.0          # 0 = the paper's plain top-k
-  location: mean
+  nms_radius: 1.0          # 0 = the paper's plain top-k; kept by conf/tune/lagmemo.yaml (0: 50.6 vs 53.9 %)
+  location: mean           # kept by conf/tune/lagmemo.yaml (mode: 53.9, a tie; ties go to the default)
   mode_cell_m: 0.5
 render_backend: auto
 seed: 0

@@ -92,7 +92,8 @@ def collect(sweep_dir: Path, artifacts_root: Path, ecfg, radius_m: float) -> tup
         long.append(both[LONG_COLUMNS])
         a = arts["explore"].attrs
         houses.append({"house": house, "run": run, "job": f.parent.name, "scene": scene,
-                       "n_rooms": a.get("n_rooms"), "floor_area_m2": a.get("floor_area_m2"), "overrides": r["overrides"]})
+                       "n_rooms": a.get("n_rooms"), "floor_area_m2": a.get("floor_area_m2"), "overrides": r["overrides"],
+                       "lagmemo_failures": dict(arts["score"].attrs.get("failure_counts", {}))})
     if not long:
         raise UserError(f"{sweep_dir}: no job wrote result.json; did the multirun run (and reach stage=score)?")
     return pd.concat(long, ignore_index=True), pd.DataFrame(houses)
@@ -160,7 +161,7 @@ def markdown(summary: dict, houses: pd.DataFrame, note: str = "") -> str:
         lines += [note, ""]
     if summary.get("machine"):
         lines += [f"Run on {summary['machine']}; {summary['seconds']:.0f} s wall for the multirun and aggregation "
-                  "(a shared machine: timings are contended).", ""]
+                  "(the launcher sets each job's threads to cores / n_jobs; other work on the machine slows it).", ""]
     lines += [f"| Method | {' | '.join(m.capitalize() for m in (*MODALITIES, 'average'))} | goals | houses |",
               "|---|" + "---:|" * 6]
     for m in summary["methods"]:
@@ -175,6 +176,10 @@ def markdown(summary: dict, houses: pd.DataFrame, note: str = "") -> str:
         mc = summary["mcnemar"]
         lines += ["", f"McNemar exact test (first run per house, {mc['n_pairs']} paired goals): {a} only "
                   f"{mc['a_only']}, {b} only {mc['b_only']}, two-sided p = {mc['p']:.3g}."]
+    fails = failure_totals(houses)
+    if fails:
+        lines += ["", "LagMemo's misses by cause (`pipeline/eval/failures.py`, first run per house): "
+                  + ", ".join(f"{k} {v}" for k, v in fails.items()) + "."]
     ph = pd.DataFrame(summary["per_house"])
     ph = ph[ph["modality"] == "average"].pivot_table(index="house", columns="method", values="success")
     meta = houses.drop_duplicates("house").set_index("house")
@@ -188,6 +193,17 @@ def markdown(summary: dict, houses: pd.DataFrame, note: str = "") -> str:
     lines += ["", "Figure: `evaluation_houses.png` next to this file (one point per house and method, pooled "
               "interval as a bar)."]
     return "\n".join(lines) + "\n"
+
+
+def failure_totals(houses: pd.DataFrame) -> dict[str, int]:
+    """LagMemo failure reasons summed over the first run of every house, most frequent first."""
+    if "lagmemo_failures" not in houses:
+        return {}
+    tot: dict[str, int] = {}
+    for f in houses.drop_duplicates("house")["lagmemo_failures"]:
+        for k, v in (f or {}).items():
+            tot[k] = tot.get(k, 0) + int(v)
+    return dict(sorted(tot.items(), key=lambda kv: -kv[1]))
 
 
 def plot_houses(summary: dict, path: Path, dpi: int = 110) -> None:

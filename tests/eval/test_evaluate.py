@@ -71,15 +71,17 @@ def test_outputs_are_written_with_counts(ecfg, tmp_path):
     long = long_table()
     s = summarise(long, ecfg)
     houses = pd.DataFrame([{"house": 1000, "run": "", "job": "0", "scene": "house_1000", "n_rooms": 6,
-                            "floor_area_m2": 170.0, "overrides": []},
+                            "floor_area_m2": 170.0, "overrides": [], "lagmemo_failures": {"ranked_too_low": 1}},
                            {"house": 1001, "run": "", "job": "1", "scene": "house_1001", "n_rooms": 8,
-                            "floor_area_m2": 230.0, "overrides": []}])
+                            "floor_area_m2": 230.0, "overrides": [],
+                            "lagmemo_failures": {"not_in_memory": 1, "ranked_too_low": 2}}])
     md = write_outputs(long, houses, s, tmp_path, {"note": "hand-made"})
     for f in ("evaluation.md", "evaluation.json", "evaluation.parquet", "evaluation_houses.png"):
         assert (tmp_path / f).stat().st_size > 0
     assert "| lagmemo | " in md and "75.0 [50.0, 100.0]" in md and "| 8 | 2 |" in md
     assert "lagmemo only 3, vlmaps only 1, two-sided p = 0.625" in md and "hand-made" in md
     assert "| 1001 | 8 | 230 | 50.0 | 50.0 | 25.0 | 25.0 |" in md
+    assert "(`pipeline/eval/failures.py`, first run per house): ranked_too_low 3, not_in_memory 1." in md
     j = json.loads((tmp_path / "evaluation.json").read_text())
     assert j["mcnemar"]["p"] == pytest.approx(0.625) and len(j["house_table"]) == 2
     back = pd.read_parquet(tmp_path / "evaluation.parquet")

@@ -124,7 +124,9 @@ def arts(tmp_path_factory):
     mp = pytest.MonkeyPatch()
     mp.setattr(pipeline.perception, "build_encoder", lambda cfg=None, instances=None: FakeEncoder())
     root = tmp_path_factory.mktemp("artifacts")
-    cfg = compose([f"paths.artifacts={root}", "runtime.progress=false", "baseline.pixel_stride=1"])
+    # the fake 4-d encoder knows only the scene's words, not VLMaps' label vocabulary: the threshold query
+    cfg = compose([f"paths.artifacts={root}", "runtime.progress=false", "baseline.pixel_stride=1",
+                   "baseline.query.mode=threshold"])
     try:
         yield run_target(cfg, "score", registry=registry(), report=lambda s: None)
     finally:

@@ -138,3 +138,18 @@ def test_retraining_a_reduced_tower_from_scratch_beats_chance(tmp_path):
                  "epochs=4", "width=16", "check_views=8"])
     assert out.stat().st_size < 2 ** 20 and card["n_houses"] == 6 and card["train_seeds"] == [100000, 100005]
     assert card["check_top1"] > 0.15                                  # chance: 1 / 60
+
+
+@pytest.mark.slow
+def test_make_train_sensor_reproduces_the_shipped_card_within_tolerance(tmp_path, card):
+    """The full `make train-sensor` (about 2 min on 2 quiet cores) against the shipped card.
+
+    Tolerance (docs/perception.md "Reproducing the weights"): check-set top-1 within 0.06 (4 of its 68
+    masks) and the final caption loss within 0.05. The bytes are not expected to match: the caption
+    bank's MiniLM embeddings changed in their last bits when the text encoder became batch-independent."""
+    out = tmp_path / "t.pt"
+    new = main(["--out", str(out), "--no-progress"])
+    assert new["n_samples"] == card["n_samples"] and new["n_instances"] == card["n_instances"]
+    assert new["steps"] == card["steps"] and new["check_masks"] == card["check_masks"]
+    assert abs(new["check_top1"] - card["check_top1"]) <= 0.06
+    assert abs(new["final_loss_text"] - card["final_loss_text"]) <= 0.05
