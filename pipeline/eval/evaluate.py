@@ -32,6 +32,7 @@ import pandas as pd
 
 from pipeline.errors import UserError
 from pipeline.eval.chance import CHANCE_METHODS, chance_per_goal
+from pipeline.eval.failures import sum_counts
 from pipeline.eval.metrics import MODALITIES
 from pipeline.eval.stats import bootstrap_pooled, discordant, mcnemar_exact
 from pipeline.world.splits import check_split, default_seeds
@@ -199,11 +200,7 @@ def failure_totals(houses: pd.DataFrame) -> dict[str, int]:
     """LagMemo failure reasons summed over the first run of every house, most frequent first."""
     if "lagmemo_failures" not in houses:
         return {}
-    tot: dict[str, int] = {}
-    for f in houses.drop_duplicates("house")["lagmemo_failures"]:
-        for k, v in (f or {}).items():
-            tot[k] = tot.get(k, 0) + int(v)
-    return dict(sorted(tot.items(), key=lambda kv: -kv[1]))
+    return sum_counts(houses.drop_duplicates("house")["lagmemo_failures"])
 
 
 def plot_houses(summary: dict, path: Path, dpi: int = 110) -> None:

@@ -23,6 +23,15 @@ import pandas as pd
 REASONS = ("not_in_memory", "ranked_too_low", "mislocated")
 
 
+def sum_counts(counts) -> dict[str, int]:
+    """Reason counts (an iterable of {reason: n} dicts, e.g. one per house) summed, most frequent first."""
+    tot: dict[str, int] = {}
+    for c in counts:
+        for k, v in (c or {}).items():
+            tot[k] = tot.get(k, 0) + int(v)
+    return dict(sorted(tot.items(), key=lambda kv: -kv[1]))
+
+
 def goal_boxes(goal, instances: pd.DataFrame | None, margin_m: float, point_radius_m: float) -> tuple[np.ndarray, np.ndarray]:
     """World boxes (min [B, 3], max [B, 3]) of a goal's ground-truth instances."""
     lo, hi = [], []

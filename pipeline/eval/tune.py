@@ -28,6 +28,7 @@ from omegaconf import OmegaConf
 from tqdm import tqdm
 
 from pipeline.errors import UserError
+from pipeline.eval.failures import sum_counts
 from pipeline.world.splits import check_split
 
 REPO = Path(__file__).resolve().parents[2]
@@ -152,13 +153,10 @@ def breakdown_lines(study: dict, r: dict) -> list[str]:
         return []
     per_mod = ", ".join(f"{m} {100 * np.mean([ph['by_modality'].get(m, np.nan) for ph in houses]):.1f}" for m in mods)
     out = [f"Configuration `{r['name']}` per modality (mean over houses): {per_mod}."]
-    fails: dict[str, int] = {}
-    for ph in houses:
-        for k, v in ph.get("failures", {}).items():
-            fails[k] = fails.get(k, 0) + int(v)
+    fails = sum_counts(ph.get("failures", {}) for ph in houses)
     if fails and study["method"] == "lagmemo":
         out.append("Its misses on the dev houses (pipeline/eval/failures.py): "
-                   + ", ".join(f"{k} {v}" for k, v in sorted(fails.items(), key=lambda kv: -kv[1])) + ".")
+                   + ", ".join(f"{k} {v}" for k, v in fails.items()) + ".")
     return out
 
 

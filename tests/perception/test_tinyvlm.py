@@ -145,8 +145,8 @@ def test_make_train_sensor_reproduces_the_shipped_card_within_tolerance(tmp_path
     """The full `make train-sensor` (about 2 min on 2 quiet cores) against the shipped card.
 
     Tolerance (docs/perception.md "Reproducing the weights"): check-set top-1 within 0.06 (4 of its 68
-    masks) and the final caption loss within 0.05. The bytes are not expected to match: the caption
-    bank's MiniLM embeddings changed in their last bits when the text encoder became batch-independent."""
+    masks) and the final caption loss within 0.05. The bytes are not expected to match (the shipped run
+    predates the batch-independent MiniLM encoding, and float reductions follow the thread schedule)."""
     out = tmp_path / "t.pt"
     new = main(["--out", str(out), "--no-progress"])
     assert new["n_samples"] == card["n_samples"] and new["n_instances"] == card["n_instances"]
