@@ -1,0 +1,1 @@
+import pipeline  # noqa: F401  (sets the OpenMP spin count before any benchmark imports torch)

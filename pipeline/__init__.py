@@ -1,3 +1,12 @@
 """LagMemo memory pipeline: language 3D Gaussian Splatting memory for multi-goal navigation."""
 
+import os
+
+# torch's OpenMP workers (libgomp) busy-wait after every parallel op for GOMP's default spin count,
+# on the cores the numba rasteriser's threads then need: on 2 cores, 150 mapping frames of the demo
+# house took 20.5-21.3 s with the default and 15.8-15.9 s with 10 000 spins (0: 22 s, torch ops
+# pay the wake-ups; docs/reconstruction.md "Threads"). libgomp reads it when torch is first
+# imported, so it is set here, before any torch import, and only if the user has not set it.
+os.environ.setdefault("GOMP_SPINCOUNT", "10000")
+
 __version__ = "0.1.0"

@@ -54,10 +54,11 @@ class ViewWeights:
     gaussian: torch.Tensor  # [M] int32 Gaussian index
     weight: torch.Tensor   # [M] float32 compositing weight T_i alpha_i
     alpha: torch.Tensor    # [H, W] float32 full silhouette (before dropping small weights)
+    indptr: torch.Tensor   # [H * W + 1] int64: the rows of pixel p are indptr[p]:indptr[p + 1] (rows grouped by pixel)
 
     @property
     def nbytes(self) -> int:
-        return sum(t.element_size() * t.numel() for t in (self.pixel, self.gaussian, self.weight, self.alpha))
+        return sum(t.element_size() * t.numel() for t in (self.pixel, self.gaussian, self.weight, self.alpha, self.indptr))
 
 
 def view_weights(gs: GaussianScene, view: View, backend: str = "auto", min_weight: float = 0.0) -> ViewWeights:
@@ -67,9 +68,22 @@ def view_weights(gs: GaussianScene, view: View, backend: str = "auto", min_weigh
     with torch.no_grad():
         out = render(gs.means, gs.rgb, gs.radius, gs.opacity, _camera(view), backend=backend, return_weights=True)
     pw = out.weights
+    alpha = out.alpha.detach().float()
+    P = pw.height * pw.width
+    if pw.pixel.device.type == "cpu":
+        from pipeline.splat.numba_backend import compact_rows
+
+        rows = compact_rows(pw.pixel, pw.gaussian, pw.weight, min_weight, P)
+        if rows is None:                                      # (the torch backend emits rows tile by tile)
+            pw = pw.sorted()
+            rows = compact_rows(pw.pixel, pw.gaussian, pw.weight, min_weight, P)
+        return ViewWeights(*rows[:3], alpha, rows[3])
+    pw = pw.sorted()
     keep = pw.weight > min_weight
-    return ViewWeights(pw.pixel[keep].to(torch.int32), pw.gaussian[keep].to(torch.int32), pw.weight[keep].float(),
-                       out.alpha.detach().float())
+    pixel = pw.pixel[keep]
+    indptr = torch.cat([torch.zeros(1, dtype=torch.int64, device=pixel.device), torch.cumsum(torch.bincount(pixel, minlength=P), 0)])
+    return ViewWeights(pixel.to(torch.int32).cpu(), pw.gaussian[keep].to(torch.int32).cpu(), pw.weight[keep].float().cpu(),
+                       alpha.cpu(), indptr.cpu())
 
 
 class WeightCache:
@@ -107,12 +121,28 @@ class WeightCache:
         return self._streamed[1]
 
     def __call__(self, view: View, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """features [N, C] -> (rendered features [H, W, C], alpha [H, W]); differentiable in features."""
+        """features [N, C] -> (rendered features [H, W, C], alpha [H, W]); differentiable in features.
+
+        On CPU the compiled kernels of :func:`pipeline.splat.numba_backend.splat_rows` (per-pixel
+        sums forward, a row-ordered scatter backward); elsewhere :meth:`splat_reference`.
+        """
         w = self.get(view)
         h, wd = w.alpha.shape
-        vals = features[w.gaussian.long()] * w.weight[:, None].to(features.dtype)          # [M, C]
-        img = torch.zeros(h * wd, features.shape[1], dtype=features.dtype).index_add(0, w.pixel.long(), vals)
+        if features.device.type == "cpu" and features.dtype in (torch.float32, torch.float64):
+            from pipeline.splat.numba_backend import splat_rows
+
+            img = splat_rows(features, w.pixel, w.gaussian, w.weight, w.indptr)              # [H * W, C]
+        else:
+            img = self.splat_reference(w, features)
         return img.view(h, wd, features.shape[1]), w.alpha
+
+    @staticmethod
+    def splat_reference(w: ViewWeights, features: torch.Tensor) -> torch.Tensor:
+        """The plain-torch splat [H * W, C]: gather, weight, ``index_add`` by pixel (autograd backward)."""
+        h, wd = w.alpha.shape
+        vals = features[w.gaussian.long().to(features.device)] * w.weight[:, None].to(features)   # [M, C]
+        out = torch.zeros(h * wd, features.shape[1], dtype=features.dtype, device=features.device)
+        return out.index_add(0, w.pixel.long().to(features.device), vals)
 
     def label_channels(self, view: View, labels: torch.Tensor, num_labels: int) -> torch.Tensor:
         """One-hot label channels [H, W, num_labels] of per-Gaussian labels [N] (-1 ignored), no [N, K] tensor."""
@@ -129,11 +159,22 @@ class WeightCache:
         """(pixel [S], label [S]) int64 pairs where label channel > ``threshold``, without the [H, W, K] image.
 
         Same numbers as ``label_channels(view, labels, num_labels).reshape(-1, K) > threshold``
-        (its nonzero pairs), but the weights are summed per (pixel, label) key, so the cost
-        follows the number of weight records, not pixels x labels.
+        (its nonzero pairs, ascending by pixel then label), but the weights are summed per (pixel,
+        label), so the cost follows the number of weight records, not pixels x labels. On CPU the
+        compiled :func:`pipeline.splat.numba_backend.label_pairs`; elsewhere :meth:`label_pairs_reference`.
         """
         w = self.get(view)
-        lab = labels.long()[w.gaussian.long()]
+        if labels.device.type == "cpu":
+            from pipeline.splat.numba_backend import label_pairs
+
+            return label_pairs(w.indptr, w.gaussian, w.weight, labels, threshold)
+        return self.label_pairs_reference(w, labels, num_labels, threshold)
+
+    @staticmethod
+    def label_pairs_reference(w: ViewWeights, labels: torch.Tensor, num_labels: int, threshold: float
+                              ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The plain-torch pairs: ``torch.unique`` over (pixel, label) keys and an ``index_add`` of the weights."""
+        lab = labels.long().cpu()[w.gaussian.long()]
         keep = lab >= 0
         key = w.pixel.long()[keep] * num_labels + lab[keep]
         uniq, inv = torch.unique(key, return_inverse=True)

@@ -1,37 +1,48 @@
-"""Compiled CPU rasteriser (numba): per-tile front-to-back compositing and the 3DGS backward.
+"""Compiled CPU rasteriser (numba): projection, tile binning, compositing and the 3DGS backward.
 
-Same semantics as the dense reference (see the :mod:`pipeline.splat.rasterize` docstring); the
-projection (``pipeline.splat.core.project_gaussians``) stays in torch autograd, O(N), and the
-kernels below replace the O(pairs) part.
+Same semantics as the dense reference (see the :mod:`pipeline.splat.rasterize` docstring). The
+whole render is one autograd function whose forward and backward are numba kernels; nothing of it
+goes through torch's autograd graph.
 
-Algorithm (the CUDA kernels of 3DGS / gsplat, written for CPU cores)
---------------------------------------------------------------------
-1. Binning (:func:`_bin_count`, :func:`_bin_fill`, serial, O(entries)): each on-screen Gaussian,
-   taken front to back, is appended to the list of every ``tile_size`` x ``tile_size`` tile its
-   footprint box (the exact ``alpha >= 1/255`` bound, ``core.footprint_extent``) overlaps, so every
-   tile list is already sorted by depth (no per-tile sort).
-2. Forward (:func:`_forward`, ``prange`` over tiles): per pixel, walk the tile list front to back,
-   ``alpha = min(0.99, o exp(-m^2/2))``, skip ``alpha < 1/255``, stop before ``T (1 - alpha) <= 1e-4``,
-   accumulate ``w = T alpha`` times every channel (colour, depth, features) and the silhouette. Per
-   pixel it keeps the final transmittance, the end of the walked part of the list and the number of
-   contributions (for ``return_weights``).
-3. Backward (:func:`_backward`, ``prange`` over tiles): per pixel, walk the list back to front from
-   that end, recovering ``T_i = T_{i+1} / (1 - alpha_i)`` and carrying the suffix sum
+Algorithm (the CUDA pipeline of 3DGS / gsplat, laid out for CPU cores)
+---------------------------------------------------------------------
+1. Projection (:func:`_project`, ``prange`` over Gaussians): camera frame, pixel centre, EWA 2D
+   covariance and conic, the ``alpha >= 1/255`` footprint, the ``visible`` flag. The visible
+   Gaussians are sorted front to back (stable, numpy) and packed by :func:`_pack`: per Gaussian its
+   parameters, channels and the pixel box ``|x - u| <= m sqrt(Sigma_xx)``, ``|y - v| <= m
+   sqrt(Sigma_yy)`` of its footprint ellipse ``m^2 = 2 ln(255 o)`` (exact per-axis bounds plus a
+   1e-4 relative margin), clipped to the image.
+2. Binning (:func:`_bin`, ``prange`` over bands of tile rows): each Gaussian,
+   taken front to back, is appended to the list of every ``tile_size`` x ``tile_size`` tile its box
+   overlaps, so every tile list is already depth-sorted (no per-tile sort). The fill also records,
+   per Gaussian, where its entries sit (for the deterministic gradient reduction).
+3. Forward (:func:`_forward`, ``prange`` over tiles): Gaussian-major within a tile. Tile-local
+   buffers hold every pixel's transmittance and accumulators; each Gaussian of the list, front to
+   back, visits only the pixels of its box inside the tile: ``alpha = min(0.99, o exp(-m^2/2))``,
+   skip ``alpha < 1/255``, a pixel stops before ``T (1 - alpha) <= 1e-4``, and the tile stops when all
+   its pixels have. Every pixel still sees its Gaussians front to back with the arithmetic of a
+   per-pixel loop, so the result equals that of a pixel-major kernel bit for bit, while the number
+   of tested (Gaussian, pixel) pairs falls from list length x 64 to the footprints' area.
+4. Backward (:func:`_backward`, ``prange`` over tiles): the same traversal back to front from each
+   pixel's last contribution, recovering ``T_i = T_{i+1} / (1 - alpha_i)`` and carrying the suffix sum
    ``S_i = sum_{j > i} w_j g_j`` (``g = dL/dw``): ``dL/dalpha_i = T_i g_i - S_i / (1 - alpha_i)``,
    chained through the clamp (inactive where ``o G >= 0.99``), the exponential and the conic to
-   ``(u, v, a, b, c, o)``. Gradients go to one slot per list *entry* (no two tiles share a slot, so
-   no atomics and no per-thread copies) and are summed per Gaussian in list order by
-   :func:`_reduce`: the result does not depend on the thread count or the scheduling.
+   ``(u, v, a, b, c, o)`` and the channels. Each list entry's gradient is summed over its pixels in
+   raster order and written once to its own slot (no atomics, no per-thread copies).
+5. Reduction and projection backward (:func:`_project_backward`, ``prange`` over Gaussians): a
+   Gaussian's entry gradients are summed in entry order, then chained through the conic, the EWA
+   covariance and the pinhole projection to ``means``, ``radius``, ``opacity``, ``rgb`` and
+   ``features``. Nothing depends on the thread count or the scheduling.
 
-All arithmetic is float64 inside the kernels whatever the input dtype (the scalar loops cost the
-same), so float32 renders match the float64 dense reference to float32 rounding. ``cache=True``
-keeps the compiled machine code in ``pipeline/splat/__pycache__`` (one signature per kernel, as
-inputs are always converted to float64 / int64), so only the very first call on a machine pays the
-compile time (measured in ``benchmarks/bench_raster.py``).
+All arithmetic is float64 inside the kernels whatever the input dtype, so float32 renders match the
+float64 dense reference to float32 rounding. ``cache=True`` keeps the compiled machine code in
+``pipeline/splat/__pycache__`` (one signature per kernel, as inputs are always converted to float64 /
+int64), so only the very first call on a machine pays the compile time (``benchmarks/bench_raster.py``).
 
 Threads: the kernels use ``min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)`` threads,
 so ``runtime.torch_threads`` (or ``OMP_NUM_THREADS``, which the joblib launcher sets per job) sizes
-both libraries and two Hydra jobs side by side do not oversubscribe the cores.
+both libraries and two Hydra jobs side by side do not oversubscribe the cores. Tiles are handed to
+the threads interleaved (:func:`_tile_order`), so a busy band of the image does not land on one thread.
 """
 
 from __future__ import annotations
@@ -44,8 +55,7 @@ import numpy as np
 import torch
 from numba import njit, prange
 
-from pipeline.splat.core import (ALPHA_MAX, ALPHA_MIN, T_MIN, Camera, PixelWeights, RenderOutput,
-                                 footprint_extent, on_screen, project_gaussians)
+from pipeline.splat.core import ALPHA_MAX, ALPHA_MIN, EPS2D, FOV_CLAMP, T_MIN, Camera, PixelWeights, RenderOutput
 
 if "NUMBA_THREADING_LAYER" not in os.environ:
     # numba's own thread pool: its OpenMP layer loads a second OpenMP runtime next to torch's, whose
@@ -54,203 +64,449 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
     # kernels at the same time (the pipeline renders from one thread).
     numba.config.THREADING_LAYER = "workqueue"
 
-DEFAULT_TILE = 8   # tile side in pixels (benchmarks/bench_raster.py tile sweep at 160x120, 1-3 px Gaussians)
+DEFAULT_TILE = 8    # tile side in pixels (benchmarks/bench_raster.py tile sweep at 160x120, 1-3 px Gaussians)
+BOX_MARGIN = 1e-4   # relative margin of the footprint boxes (covers rounding; the exact alpha test decides)
+
+# column layout of the per-Gaussian arrays
+# inputs G [N, 8] (one 64-byte row, read sequentially by _project, once per visible Gaussian by _pack):
+#   means x, y, z (world metres), radius (metres), opacity, rgb
+# packed params [n, 7]: u, v, a, b, c, opacity, m^2 cutoff; packed camera frame [n, 4]: x, y, z, radius
+# per-entry gradient [E, 6 + K], rows grouped by Gaussian (slot goff[g] + k for its k-th tile in
+#   raster order): u, v, a, b, c, opacity, then the K channels
+# input gradients [N, 8 + C]: means 3, radius, opacity, rgb 3, features C
 
 
 # ----------------------------------------------------------------------------------------------
-# kernels (float64 / int64 arrays only: one compiled signature each)
+# projection and packing
 # ----------------------------------------------------------------------------------------------
 
-@njit(cache=True)
-def _tile_box(u, v, e, H, W, t):
-    """Tile index range (tx0, tx1, ty0, ty1), inclusive, of the pixel box |x - u| <= e, |y - v| <= e."""
-    m = e * (1.0 + 1e-4) + 1e-3                       # margin against rounding at the boundary (as tiles.py)
-    x0 = min(max(np.ceil(u - m), 0.0), W - 1.0)
-    x1 = min(max(np.floor(u + m), 0.0), W - 1.0)
-    y0 = min(max(np.ceil(v - m), 0.0), H - 1.0)
-    y1 = min(max(np.floor(v + m), 0.0), H - 1.0)
-    return int(x0) // t, int(x1) // t, int(y0) // t, int(y1) // t
+@njit(inline="always", error_model="numpy")
+def _ewa(G, i, R, tv, cam):
+    """Camera frame, pixel centre and EWA 2D covariance of Gaussian ``i`` of G [N, 8] (as ``core.project_gaussians``).
+
+    Returns (x, y, z, zs, u, v, cxx, cxy, cyy); ``zs`` = z in front of the near plane, else 1 (safe divisor).
+    """
+    fx, fy, cx, cy, near = cam[0], cam[1], cam[2], cam[3], cam[6]
+    x = R[0, 0] * G[i, 0] + R[0, 1] * G[i, 1] + R[0, 2] * G[i, 2] + tv[0]
+    y = R[1, 0] * G[i, 0] + R[1, 1] * G[i, 1] + R[1, 2] * G[i, 2] + tv[1]
+    z = R[2, 0] * G[i, 0] + R[2, 1] * G[i, 1] + R[2, 2] * G[i, 2] + tv[2]
+    zs = z if z > near else 1.0
+    u = fx * x / zs + cx
+    v = fy * y / zs + cy
+    tx = min(max(x / zs, -cam[7]), cam[8])
+    ty = min(max(y / zs, -cam[9]), cam[10])
+    r2z2 = (G[i, 3] / zs) ** 2
+    cxx = r2z2 * fx * fx * (1.0 + tx * tx) + EPS2D
+    cxy = r2z2 * fx * fy * tx * ty
+    cyy = r2z2 * fy * fy * (1.0 + ty * ty) + EPS2D
+    return x, y, z, zs, u, v, cxx, cxy, cyy
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _project(G, R, tv, cam, depth, visible):
+    """Depth [N] and visibility [N] of the Gaussians G [N, 8] (x, y, z world metres, radius m, opacity, rgb).
+
+    ``cam`` = (fx, fy, cx, cy, W, H, near, lim_x-, lim_x+, lim_y-, lim_y+) with the Jacobian's
+    clamp limits on x/z and y/z; ``visible`` as :func:`pipeline.splat.core.on_screen` with the
+    extent of :func:`~pipeline.splat.core.footprint_extent`.
+    """
+    W, H, near = cam[4], cam[5], cam[6]
+    for i in prange(G.shape[0]):
+        x, y, z, zs, u, v, cxx, cxy, cyy = _ewa(G, i, R, tv, cam)
+        valid = z > near
+        lam = 0.5 * (cxx + cyy) + math.sqrt((0.5 * (cxx - cyy)) ** 2 + cxy * cxy)
+        m2 = 2.0 * math.log(max(G[i, 4], 1e-30) / ALPHA_MIN)
+        ext = math.sqrt(max(m2, 0.0) * lam) if (valid and m2 >= 0.0) else 0.0
+        depth[i] = z
+        visible[i] = valid and ext > 0.0 and u + ext >= 0.0 and u - ext <= W - 1.0 and v + ext >= 0.0 and v - ext <= H - 1.0
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _pack(G, feat, order, R, tv, cam, t, P, A, Q, BX, TB):
+    """Visible Gaussians in compositing order (``order`` [n] into the N rows of G [N, 8], feat [N, C]).
+
+    P [n, 7] (u, v, a, b, c, o, m^2 cutoff), A [n, 4 + C] channels (rgb, z, features), Q [n, 4]
+    camera-frame centre and radius (x, y, z, r), BX [n, 4] int64 pixel box (x0, x1, y0, y1),
+    inclusive, clipped to the image, and TB [n, 4] its tile box (empty: x0 > x1 or y0 > y1).
+    The cutoff ``2 ln(255 o)`` (plus a 1e-9 relative margin, so the exact test still decides every
+    borderline pixel) lets pixels outside the ellipse skip the exponential.
+    """
+    W, H = cam[4], cam[5]
+    C = feat.shape[1]
+    for j in prange(order.shape[0]):
+        i = order[j]
+        x, y, z, zs, u, v, cxx, cxy, cyy = _ewa(G, i, R, tv, cam)
+        det = cxx * cyy - cxy * cxy
+        cut = 2.0 * math.log(G[i, 4] / ALPHA_MIN) * (1.0 + 1e-9) + 1e-9
+        P[j, 0], P[j, 1], P[j, 2], P[j, 3], P[j, 4] = u, v, cyy / det, -cxy / det, cxx / det
+        P[j, 5], P[j, 6] = G[i, 4], cut
+        for c in range(3):
+            A[j, c] = G[i, 5 + c]
+        A[j, 3] = z
+        for c in range(C):
+            A[j, 4 + c] = feat[i, c]
+        Q[j, 0], Q[j, 1], Q[j, 2], Q[j, 3] = x, y, z, G[i, 3]
+        mx = math.sqrt(cut * cxx) * (1.0 + BOX_MARGIN) + 1e-3
+        my = math.sqrt(cut * cyy) * (1.0 + BOX_MARGIN) + 1e-3
+        x0, x1 = max(np.ceil(u - mx), 0.0), min(np.floor(u + mx), W - 1.0)
+        y0, y1 = max(np.ceil(v - my), 0.0), min(np.floor(v + my), H - 1.0)
+        if x0 > x1 or y0 > y1:
+            BX[j, 0], BX[j, 1], BX[j, 2], BX[j, 3] = 0, -1, 0, -1
+            TB[j, 0], TB[j, 1], TB[j, 2], TB[j, 3] = 0, -1, 0, -1
+        else:
+            BX[j, 0], BX[j, 1], BX[j, 2], BX[j, 3] = int(x0), int(x1), int(y0), int(y1)
+            TB[j, 0], TB[j, 1], TB[j, 2], TB[j, 3] = int(x0) // t, int(x1) // t, int(y0) // t, int(y1) // t
 
 
 @njit(cache=True)
-def _bin_count(uv, ext, H, W, t, TW, TH):
-    """Per-tile list offsets [TW * TH + 1] of the footprint boxes (uv [n, 2] pixels, ext [n] half-size)."""
+def _depth_order(z, visible):
+    """Indices of the ``visible`` [N] entries sorted by depth ``z`` [N], stable (ties keep index order):
+    the order of ``idx[np.argsort(z[idx], kind="stable")]`` with ``idx = np.flatnonzero(visible)``.
+
+    A counting sort into ``n`` buckets of a monotone key (equal depths share a bucket and keep their
+    index order), then a stable sort inside each bucket (insertion sort when small): O(n) for spread
+    depths, O(n log n) at worst.
+    """
+    n = 0
+    for i in range(visible.shape[0]):
+        n += visible[i]
+    out = np.empty(n, np.int64)
+    if n == 0:
+        return out
+    idx = np.empty(n, np.int64)
+    zv = np.empty(n)
+    j = 0
+    for i in range(visible.shape[0]):
+        if visible[i]:
+            idx[j], zv[j] = i, z[i]
+            j += 1
+    zmin, zmax = zv.min(), zv.max()
+    scale = (n - 1) / (zmax - zmin) if zmax > zmin else 0.0
+    key = np.empty(n, np.int64)
+    start = np.zeros(n + 1, np.int64)
+    for j in range(n):
+        key[j] = min(n - 1, int((zv[j] - zmin) * scale))
+        start[key[j] + 1] += 1
+    for b in range(n):
+        start[b + 1] += start[b]
+    pos = start[:-1].copy()
+    zs = np.empty(n)
+    for j in range(n):
+        out[pos[key[j]]] = idx[j]
+        zs[pos[key[j]]] = zv[j]
+        pos[key[j]] += 1
+    for b in range(n):
+        s, e = start[b], start[b + 1]
+        if e - s <= 32:
+            for k in range(s + 1, e):
+                cur, zc = out[k], zs[k]
+                m = k
+                while m > s and zs[m - 1] > zc:
+                    out[m], zs[m] = out[m - 1], zs[m - 1]
+                    m -= 1
+                out[m], zs[m] = cur, zc
+        else:
+            o = np.argsort(zs[s:e], kind="mergesort")
+            out[s:e] = out[s:e][o]
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# binning
+# ----------------------------------------------------------------------------------------------
+
+@njit(parallel=True, cache=True)
+def _bin(TB, TW, TH, bands):
+    """Tile lists of the tile boxes TB [n, 4] (Gaussians in compositing order), ``prange`` over
+    ``bands`` bands of tile rows (each scans every box and fills only its own rows).
+
+    Returns offsets [TW * TH + 1], lists [E] (index into the packed Gaussians; tile-major, front to
+    back within a tile), goff [n + 1], entry_of [E] and slot_of [E]: slot ``goff[g] + k`` stands for
+    Gaussian g's k-th tile in raster order, ``entry_of[slot]`` is its list position and
+    ``slot_of[position]`` the inverse (so a Gaussian's slots follow increasing list position).
+    """
+    n = TB.shape[0]
+    per_g = np.zeros(n, np.int64)
+    for g in prange(n):
+        if TB[g, 1] >= TB[g, 0]:
+            per_g[g] = (TB[g, 1] - TB[g, 0] + 1) * (TB[g, 3] - TB[g, 2] + 1)
+    goff = np.zeros(n + 1, np.int64)
+    for g in range(n):
+        goff[g + 1] = goff[g] + per_g[g]
     offsets = np.zeros(TW * TH + 1, np.int64)
-    for i in range(uv.shape[0]):
-        tx0, tx1, ty0, ty1 = _tile_box(uv[i, 0], uv[i, 1], ext[i], H, W, t)
-        for ty in range(ty0, ty1 + 1):
-            for tx in range(tx0, tx1 + 1):
-                offsets[ty * TW + tx + 1] += 1
+    for band in prange(bands):
+        r0, r1 = band * TH // bands, (band + 1) * TH // bands
+        for g in range(n):
+            for ty in range(max(TB[g, 2], r0), min(TB[g, 3] + 1, r1)):
+                for tx in range(TB[g, 0], TB[g, 1] + 1):
+                    offsets[ty * TW + tx + 1] += 1
     for k in range(TW * TH):
         offsets[k + 1] += offsets[k]
-    return offsets
+    E = offsets[-1]
+    lists, entry_of, slot_of = np.empty(E, np.int64), np.empty(E, np.int64), np.empty(E, np.int64)
+    pos = offsets[:-1].copy()
+    for band in prange(bands):
+        r0, r1 = band * TH // bands, (band + 1) * TH // bands
+        for g in range(n):
+            bw = TB[g, 1] - TB[g, 0] + 1
+            for ty in range(max(TB[g, 2], r0), min(TB[g, 3] + 1, r1)):
+                r = goff[g] + (ty - TB[g, 2]) * bw
+                for tx in range(TB[g, 0], TB[g, 1] + 1):
+                    k = ty * TW + tx
+                    lists[pos[k]] = g
+                    entry_of[r] = pos[k]
+                    slot_of[pos[k]] = r
+                    pos[k] += 1
+                    r += 1
+    return offsets, lists, goff, entry_of, slot_of
 
 
 @njit(cache=True)
-def _bin_fill(uv, ext, H, W, t, TW, offsets):
-    """Entries [E] int64 (index into uv), tile-major, front to back within a tile (uv is depth sorted)."""
-    lists = np.empty(offsets[-1], np.int64)
-    pos = offsets[:-1].copy()
-    for i in range(uv.shape[0]):
-        tx0, tx1, ty0, ty1 = _tile_box(uv[i, 0], uv[i, 1], ext[i], H, W, t)
-        for ty in range(ty0, ty1 + 1):
-            for tx in range(tx0, tx1 + 1):
-                k = ty * TW + tx
-                lists[pos[k]] = i
-                pos[k] += 1
-    return lists
+def _tile_order(TW, TH, k):
+    """Tiles interleaved over ``k`` threads: numba hands each thread a contiguous chunk of a prange,
+    so chunk ``r`` gets the tiles ``r, r + k, r + 2k, ...`` (image bands spread over every thread)."""
+    n = TW * TH
+    out = np.empty(n, np.int64)
+    j = 0
+    for r in range(k):
+        for tile in range(r, n, k):
+            out[j] = tile
+            j += 1
+    return out
 
 
-@njit(cache=True, error_model="numpy")
-def _gather(P, A, lists, s, e):
-    """Contiguous copies of the tile's Gaussians: params [e - s, 7] (the 6 of P, then the m^2 cutoff), attrs [e - s, K].
-
-    Cutoff: ``o exp(-m^2 / 2) >= 1/255`` needs ``m^2 <= 2 ln(255 o)``; pixels beyond it (plus a
-    1e-9 relative margin, so the exact test below still decides every borderline case) skip the exp.
-    """
-    Pl = np.empty((e - s, 7))
-    Al = np.empty((e - s, A.shape[1]))
-    for j in range(s, e):
-        g = lists[j]
-        for c in range(6):
-            Pl[j - s, c] = P[g, c]
-        Pl[j - s, 6] = 2.0 * math.log(P[g, 5] / ALPHA_MIN) * (1.0 + 1e-9) + 1e-9
-        for c in range(A.shape[1]):
-            Al[j - s, c] = A[g, c]
-    return Pl, Al
-
+# ----------------------------------------------------------------------------------------------
+# compositing kernels
+# ----------------------------------------------------------------------------------------------
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def _forward(P, A, offsets, lists, H, W, t, TW, out, t_final, n_end, count):
-    """Composite every tile front to back.
+def _forward(P, A, BX, offsets, lists, tiles, H, W, t, TW, out, t_final, n_end, count):
+    """Composite every tile front to back, Gaussian-major (see the module docstring).
 
-    P [n, 6] (u, v, conic a, b, c, opacity); A [n, K] channels; out [H, W, K + 1] (channels,
-    silhouette); t_final [H, W] final transmittance; n_end [H, W] end (exclusive, entry index) of
-    the walked list; count [H, W] contributions (alpha >= 1/255 before the stop).
+    out [H, W, K + 1] (channels, silhouette); t_final [H, W] final transmittance; n_end [H, W] end
+    (exclusive, list position) of the walked list; count [H, W] contributions (alpha >= 1/255 before the stop).
     """
     K = A.shape[1]
-    for tile in prange(len(offsets) - 1):
+    for it in prange(tiles.shape[0]):
+        tile = tiles[it]
         s, e = offsets[tile], offsets[tile + 1]
-        Pl, Al = _gather(P, A, lists, s, e)
-        ty, tx = tile // TW, tile % TW
-        acc = np.empty(K + 1)
-        for py in range(ty * t, min(H, ty * t + t)):
-            for px in range(tx * t, min(W, tx * t + t)):
-                acc[:] = 0.0
-                T = 1.0
-                end = s
-                cnt = 0
-                for j in range(e - s):
-                    dx = px - Pl[j, 0]
-                    dy = py - Pl[j, 1]
-                    m2 = Pl[j, 2] * dx * dx + 2.0 * Pl[j, 3] * dx * dy + Pl[j, 4] * dy * dy
-                    if m2 > Pl[j, 6]:
+        oy, ox = (tile // TW) * t, (tile % TW) * t
+        th, tw = min(H - oy, t), min(W - ox, t)
+        npix = th * tw
+        T = np.ones(npix)
+        acc = np.zeros((npix, K + 1))
+        done = np.zeros(npix, np.bool_)
+        end = np.full(npix, s)
+        cnt = np.zeros(npix, np.int64)
+        ndone = 0
+        for j in range(s, e):
+            g = lists[j]
+            u, v, a, b, c, o, cut = P[g, 0], P[g, 1], P[g, 2], P[g, 3], P[g, 4], P[g, 5], P[g, 6]
+            for py in range(max(BX[g, 2], oy), min(BX[g, 3], oy + th - 1) + 1):
+                dy = py - v
+                for px in range(max(BX[g, 0], ox), min(BX[g, 1], ox + tw - 1) + 1):
+                    q = (py - oy) * tw + (px - ox)
+                    if done[q]:
                         continue
-                    al = min(ALPHA_MAX, Pl[j, 5] * math.exp(-0.5 * m2))
+                    dx = px - u
+                    m2 = a * dx * dx + 2.0 * b * dx * dy + c * dy * dy
+                    if m2 > cut:
+                        continue
+                    al = min(ALPHA_MAX, o * math.exp(-0.5 * m2))
                     if al < ALPHA_MIN:
                         continue
-                    t_next = T * (1.0 - al)
+                    t_next = T[q] * (1.0 - al)
                     if t_next <= T_MIN:
-                        break
-                    w = T * al
+                        done[q] = True
+                        ndone += 1
+                        continue
+                    w = T[q] * al
                     for k in range(K):
-                        acc[k] += w * Al[j, k]
-                    acc[K] += w
-                    T = t_next
-                    end = s + j + 1
-                    cnt += 1
-                for k in range(K + 1):
-                    out[py, px, k] = acc[k]
-                t_final[py, px] = T
-                n_end[py, px] = end
-                count[py, px] = cnt
+                        acc[q, k] += w * A[g, k]
+                    acc[q, K] += w
+                    T[q] = t_next
+                    end[q] = j + 1
+                    cnt[q] += 1
+            if ndone == npix:
+                break
+        for q in range(npix):
+            py, px = oy + q // tw, ox + q % tw
+            for k in range(K + 1):
+                out[py, px, k] = acc[q, k]
+            t_final[py, px] = T[q]
+            n_end[py, px] = end[q]
+            count[py, px] = cnt[q]
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def _backward(P, A, offsets, lists, H, W, t, TW, grad_out, t_final, n_end, gP, gA):
-    """3DGS backward: per pixel back to front with the suffix sum; gradients into per-entry slots.
+def _backward(P, A, BX, offsets, lists, tiles, H, W, t, TW, grad_out, t_final, n_end, slot_of, gE, tile_last):
+    """3DGS backward, Gaussian-major back to front with per-pixel suffix sums.
 
-    grad_out [H, W, K + 1] dL/d(channels, silhouette); gP [E, 6] dL/d(u, v, a, b, c, o) and gA [E, K]
-    dL/d channels per list entry (zero-initialised; summed per Gaussian by :func:`_reduce`).
+    grad_out [H, W, K + 1] dL/d(channels, silhouette); gE [E, 6 + K] receives at ``slot_of[j]``, for
+    every list entry j a pixel of the tile reached, dL/d(u, v, a, b, c, o) and dL/d channels summed
+    over the entry's pixels in raster order; tile_last [TW * TH] the end of the reached entries
+    (later rows of gE are not written: occluded entries cost nothing).
     """
     K = A.shape[1]
-    for tile in prange(len(offsets) - 1):
+    for it in prange(tiles.shape[0]):
+        tile = tiles[it]
         s = offsets[tile]
-        e = offsets[tile + 1]
-        Pl, Al = _gather(P, A, lists, s, e)
-        ty, tx = tile // TW, tile % TW
-        for py in range(ty * t, min(H, ty * t + t)):
-            for px in range(tx * t, min(W, tx * t + t)):
-                T = t_final[py, px]            # transmittance after the current entry
-                S = 0.0                        # sum_{j > i} w_j dL/dw_j
-                g_sil = grad_out[py, px, K]
-                for j in range(n_end[py, px] - s - 1, -1, -1):
-                    dx = px - Pl[j, 0]
-                    dy = py - Pl[j, 1]
-                    a, b, c, o = Pl[j, 2], Pl[j, 3], Pl[j, 4], Pl[j, 5]
+        oy, ox = (tile // TW) * t, (tile % TW) * t
+        th, tw = min(H - oy, t), min(W - ox, t)
+        npix = th * tw
+        T = np.empty(npix)              # transmittance after the current entry
+        S = np.zeros(npix)              # sum_{j > i} w_j dL/dw_j
+        end = np.empty(npix, np.int64)
+        go = np.empty((npix, K + 1))
+        last = s
+        for q in range(npix):
+            py, px = oy + q // tw, ox + q % tw
+            T[q] = t_final[py, px]
+            end[q] = n_end[py, px]
+            last = max(last, end[q])
+            for k in range(K + 1):
+                go[q, k] = grad_out[py, px, k]
+        tile_last[tile] = last
+        gl = np.empty(6 + K)
+        for j in range(last - 1, s - 1, -1):
+            gl[:] = 0.0
+            g = lists[j]
+            u, v, a, b, c, o, cut = P[g, 0], P[g, 1], P[g, 2], P[g, 3], P[g, 4], P[g, 5], P[g, 6]
+            for py in range(max(BX[g, 2], oy), min(BX[g, 3], oy + th - 1) + 1):
+                dy = py - v
+                for px in range(max(BX[g, 0], ox), min(BX[g, 1], ox + tw - 1) + 1):
+                    q = (py - oy) * tw + (px - ox)
+                    if j >= end[q]:
+                        continue
+                    dx = px - u
                     m2 = a * dx * dx + 2.0 * b * dx * dy + c * dy * dy
-                    if m2 > Pl[j, 6]:
+                    if m2 > cut:
                         continue
                     G = math.exp(-0.5 * m2)
                     raw = o * G
                     al = min(ALPHA_MAX, raw)
                     if al < ALPHA_MIN:
                         continue
-                    T = T / (1.0 - al)         # transmittance before entry j
-                    w = T * al
-                    gw = g_sil
+                    Tq = T[q] / (1.0 - al)   # transmittance before entry j
+                    T[q] = Tq
+                    w = Tq * al
+                    gw = go[q, K]
                     for k in range(K):
-                        gk = grad_out[py, px, k]
-                        gw += gk * Al[j, k]
-                        gA[s + j, k] += w * gk
-                    g_al = T * gw - S / (1.0 - al)
-                    S += w * gw
-                    if raw >= ALPHA_MAX:       # clamped: constant, no gradient to the geometry
+                        gk = go[q, k]
+                        gw += gk * A[g, k]
+                        gl[6 + k] += w * gk
+                    g_al = Tq * gw - S[q] / (1.0 - al)
+                    S[q] += w * gw
+                    if raw >= ALPHA_MAX:    # clamped: constant, no gradient to the geometry
                         continue
-                    g_m2 = -0.5 * al * g_al    # d alpha / d m^2 = -alpha / 2
-                    gP[s + j, 0] -= g_m2 * 2.0 * (a * dx + b * dy)
-                    gP[s + j, 1] -= g_m2 * 2.0 * (b * dx + c * dy)
-                    gP[s + j, 2] += g_m2 * dx * dx
-                    gP[s + j, 3] += g_m2 * 2.0 * dx * dy
-                    gP[s + j, 4] += g_m2 * dy * dy
-                    gP[s + j, 5] += g_al * G
-
-
-@njit(cache=True, error_model="numpy")
-def _reduce(lists, g_entry, n):
-    """Sum per-entry gradients [E, C] into per-Gaussian [n, C], in entry order (deterministic)."""
-    out = np.zeros((n, g_entry.shape[1]))
-    for j in range(len(lists)):
-        g = lists[j]
-        for c in range(g_entry.shape[1]):
-            out[g, c] += g_entry[j, c]
-    return out
+                    g_m2 = -0.5 * al * g_al  # d alpha / d m^2 = -alpha / 2
+                    gl[0] -= g_m2 * 2.0 * (a * dx + b * dy)
+                    gl[1] -= g_m2 * 2.0 * (b * dx + c * dy)
+                    gl[2] += g_m2 * dx * dx
+                    gl[3] += g_m2 * 2.0 * dx * dy
+                    gl[4] += g_m2 * dy * dy
+                    gl[5] += g_al * G
+            r = slot_of[j]
+            for c in range(6 + K):
+                gE[r, c] = gl[c]
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def _weights(P, offsets, lists, H, W, t, TW, n_end, starts, pix, gau, wts):
+def _project_backward(gE, goff, entry_of, TB, TW, tile_last, order, Q, R, cam, grad):
+    """Sum each Gaussian's entry gradients (in list order), chain them through the projection.
+
+    gE [E, 6 + K] by slot (rows of entries past their tile's ``tile_last`` were not written and count
+    zero); TB [n, 4] tile boxes; Q [n, 4] packed camera-frame centres and radii. Writes row ``order[j]``
+    of ``grad`` [N, 8 + C] (zero-initialised; culled Gaussians keep zero): dL/d means (3), radius,
+    opacity, rgb (3), features.
+    """
+    fx, fy = cam[0], cam[1]
+    C = grad.shape[1] - 8
+    for j in prange(order.shape[0]):
+        acc = np.zeros(gE.shape[1])
+        bw = TB[j, 1] - TB[j, 0] + 1
+        for k in range(goff[j + 1] - goff[j]):
+            tile = (TB[j, 2] + k // bw) * TW + TB[j, 0] + k % bw
+            if entry_of[goff[j] + k] >= tile_last[tile]:
+                continue
+            for c in range(gE.shape[1]):
+                acc[c] += gE[goff[j] + k, c]
+        x, y, z, r = Q[j, 0], Q[j, 1], Q[j, 2], Q[j, 3]
+        xz, yz = x / z, y / z
+        tx = min(max(xz, -cam[7]), cam[8])
+        ty = min(max(yz, -cam[9]), cam[10])
+        r2z2 = (r / z) ** 2
+        cxx = r2z2 * fx * fx * (1.0 + tx * tx) + EPS2D
+        cxy = r2z2 * fx * fy * tx * ty
+        cyy = r2z2 * fy * fy * (1.0 + ty * ty) + EPS2D
+        det = cxx * cyy - cxy * cxy
+        # conic (a, b, c) = (cyy, -cxy, cxx) / det  ->  covariance
+        ga, gb, gc = acc[2], acc[3], acc[4]
+        d2 = det * det
+        g_cxx = (-ga * cyy * cyy + gb * cxy * cyy + gc * (det - cxx * cyy)) / d2
+        g_cyy = (ga * (det - cyy * cxx) + gb * cxy * cxx - gc * cxx * cxx) / d2
+        g_cxy = (2.0 * ga * cxy * cyy - gb * (det + 2.0 * cxy * cxy) + 2.0 * gc * cxx * cxy) / d2
+        # covariance -> (r^2 / z^2, tx, ty)
+        g_r2z2 = g_cxx * fx * fx * (1.0 + tx * tx) + g_cxy * fx * fy * tx * ty + g_cyy * fy * fy * (1.0 + ty * ty)
+        g_tx = r2z2 * (2.0 * g_cxx * fx * fx * tx + g_cxy * fx * fy * ty)
+        g_ty = r2z2 * (2.0 * g_cyy * fy * fy * ty + g_cxy * fx * fy * tx)
+        if xz != tx:                    # clamped: constant
+            g_tx = 0.0
+        if yz != ty:
+            g_ty = 0.0
+        gu, gv = acc[0], acc[1]
+        g_x = (gu * fx + g_tx) / z
+        g_y = (gv * fy + g_ty) / z
+        g_z = acc[9] - (gu * fx * x + g_tx * x + gv * fy * y + g_ty * y) / (z * z) - g_r2z2 * 2.0 * r2z2 / z
+        i = order[j]
+        for c in range(3):
+            grad[i, c] = R[0, c] * g_x + R[1, c] * g_y + R[2, c] * g_z
+        grad[i, 3] = g_r2z2 * 2.0 * r / (z * z)
+        grad[i, 4] = acc[5]
+        for c in range(3):
+            grad[i, 5 + c] = acc[6 + c]
+        for c in range(C):
+            grad[i, 8 + c] = acc[10 + c]
+
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _weights(P, BX, offsets, lists, tiles, H, W, t, TW, n_end, starts, pix, gau, wts):
     """Sparse weights of every pixel (rows at ``starts[v * W + u]``, front to back) after :func:`_forward`."""
-    for tile in prange(len(offsets) - 1):
+    for it in prange(tiles.shape[0]):
+        tile = tiles[it]
         s = offsets[tile]
-        ty, tx = tile // TW, tile % TW
-        for py in range(ty * t, min(H, ty * t + t)):
-            for px in range(tx * t, min(W, tx * t + t)):
-                p = py * W + px
-                r = starts[p]
-                T = 1.0
-                for j in range(s, n_end[py, px]):
-                    g = lists[j]
-                    dx = px - P[g, 0]
-                    dy = py - P[g, 1]
-                    m2 = P[g, 2] * dx * dx + 2.0 * P[g, 3] * dx * dy + P[g, 4] * dy * dy
-                    al = min(ALPHA_MAX, P[g, 5] * math.exp(-0.5 * m2))
+        oy, ox = (tile // TW) * t, (tile % TW) * t
+        th, tw = min(H - oy, t), min(W - ox, t)
+        npix = th * tw
+        T = np.ones(npix)
+        end = np.empty(npix, np.int64)
+        row = np.empty(npix, np.int64)
+        last = s
+        for q in range(npix):
+            py, px = oy + q // tw, ox + q % tw
+            end[q] = n_end[py, px]
+            row[q] = starts[py * W + px]
+            last = max(last, end[q])
+        for j in range(s, last):
+            g = lists[j]
+            u, v, a, b, c, o = P[g, 0], P[g, 1], P[g, 2], P[g, 3], P[g, 4], P[g, 5]
+            for py in range(max(BX[g, 2], oy), min(BX[g, 3], oy + th - 1) + 1):
+                dy = py - v
+                for px in range(max(BX[g, 0], ox), min(BX[g, 1], ox + tw - 1) + 1):
+                    q = (py - oy) * tw + (px - ox)
+                    if j >= end[q]:
+                        continue
+                    dx = px - u
+                    m2 = a * dx * dx + 2.0 * b * dx * dy + c * dy * dy
+                    al = min(ALPHA_MAX, o * math.exp(-0.5 * m2))
                     if al < ALPHA_MIN:
                         continue
-                    pix[r] = p
+                    r = row[q]
+                    pix[r] = py * W + px
                     gau[r] = g
-                    wts[r] = T * al
-                    T *= 1.0 - al
-                    r += 1
+                    wts[r] = T[q] * al
+                    T[q] *= 1.0 - al
+                    row[q] = r + 1
 
 
 # ----------------------------------------------------------------------------------------------
@@ -262,54 +518,77 @@ def threads() -> int:
     return max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS))
 
 
-class _Binning:
-    """Tile lists of one render (numpy, detached)."""
-
-    def __init__(self, uv: np.ndarray, ext: np.ndarray, H: int, W: int, tile: int):
-        self.H, self.W, self.t = H, W, tile
-        self.TW, self.TH = (W + tile - 1) // tile, (H + tile - 1) // tile
-        self.offsets = _bin_count(uv, ext, H, W, tile, self.TW, self.TH)   # [TW * TH + 1]
-        self.lists = _bin_fill(uv, ext, H, W, tile, self.TW, self.offsets)  # [E]
-
-    @property
-    def geometry(self):
-        return self.offsets, self.lists, self.H, self.W, self.t, self.TW
-
-
 def _np64(x: torch.Tensor) -> np.ndarray:
     return np.ascontiguousarray(x.detach().to(torch.float64).numpy())
 
 
-class _Composite(torch.autograd.Function):
-    """params [n, 6] (u, v, a, b, c, opacity), attrs [n, K] -> image [H, W, K + 1] (channels, silhouette)."""
+def _camera_consts(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(R [3, 3], t [3], cam [11]) float64 for the kernels; clamp limits as in ``core.project_gaussians``."""
+    V = _np64(camera.viewmat)
+    fx, fy, cx, cy = (float(k) for k in _np64(camera.K)[[0, 1, 0, 1], [0, 1, 2, 2]])
+    W, H = camera.width, camera.height
+    tan_x, tan_y = 0.5 * W / fx, 0.5 * H / fy
+    lims = [(cx + 0.5) / fx + (FOV_CLAMP - 1) * tan_x, (W - 0.5 - cx) / fx + (FOV_CLAMP - 1) * tan_x,
+            (cy + 0.5) / fy + (FOV_CLAMP - 1) * tan_y, (H - 0.5 - cy) / fy + (FOV_CLAMP - 1) * tan_y]
+    cam = np.array([fx, fy, cx, cy, W, H, camera.near] + lims, np.float64)
+    return np.ascontiguousarray(V[:3, :3]), np.ascontiguousarray(V[:3, 3]), cam
+
+
+class _Scene:
+    """Projection, packing and tile lists of one render (numpy, float64, detached)."""
+
+    def __init__(self, G: np.ndarray, feat: np.ndarray, camera: Camera, tile: int):
+        self.H, self.W, self.t = camera.height, camera.width, tile
+        self.TW, self.TH = (self.W + tile - 1) // tile, (self.H + tile - 1) // tile
+        self.N = G.shape[0]
+        self.R, tv, self.cam = _camera_consts(camera)
+        depth, self.visible = np.empty(self.N), np.empty(self.N, np.bool_)
+        _project(G, self.R, tv, self.cam, depth, self.visible)
+        self.order = _depth_order(depth, self.visible)                      # [n] front to back
+        n = len(self.order)
+        self.P, self.A, self.Q = np.empty((n, 7)), np.empty((n, 4 + feat.shape[1])), np.empty((n, 4))
+        self.BX, self.TB = np.empty((n, 4), np.int64), np.empty((n, 4), np.int64)
+        _pack(G, feat, self.order, self.R, tv, self.cam, tile, self.P, self.A, self.Q, self.BX, self.TB)
+        self.offsets, self.lists, self.goff, self.entry_of, self.slot_of = _bin(self.TB, self.TW, self.TH, min(threads(), self.TH))
+        self.tiles = _tile_order(self.TW, self.TH, threads())
+
+    @property
+    def geometry(self):
+        return self.offsets, self.lists, self.tiles, self.H, self.W, self.t, self.TW
+
+
+class _Render(torch.autograd.Function):
+    """(means, rgb, radius, opacity, features) -> image [H, W, K + 1] (rgb, depth, features, silhouette)."""
 
     @staticmethod
-    def forward(ctx, params, attrs, binning: _Binning):
-        P, A = _np64(params), _np64(attrs)
-        H, W = binning.H, binning.W
-        out = np.empty((H, W, A.shape[1] + 1))
-        t_final = np.empty((H, W))
-        n_end = np.empty((H, W), np.int64)
-        count = np.empty((H, W), np.int64)
+    def forward(ctx, means, rgb, radius, opacity, features, camera: Camera, tile: int):
         numba.set_num_threads(threads())
-        _forward(P, A, *binning.geometry, out, t_final, n_end, count)
-        ctx.state = (P, A, binning, t_final, n_end)
-        n_end_t, count_t = torch.from_numpy(n_end), torch.from_numpy(count)
-        ctx.mark_non_differentiable(n_end_t, count_t)
-        return torch.from_numpy(out).to(params.dtype), n_end_t, count_t
+        feat = _np64(features) if features is not None else np.empty((means.shape[0], 0))
+        G = _np64(torch.cat([means, radius[:, None], opacity[:, None], rgb], 1))   # [N, 8]
+        sc = _Scene(G, feat, camera, tile)
+        out = np.empty((sc.H, sc.W, sc.A.shape[1] + 1))
+        t_final = np.empty((sc.H, sc.W))
+        n_end = np.empty((sc.H, sc.W), np.int64)
+        count = np.empty((sc.H, sc.W), np.int64)
+        _forward(sc.P, sc.A, sc.BX, *sc.geometry, out, t_final, n_end, count)
+        ctx.state = (sc, t_final, n_end, features is not None)
+        visible, n_end_t, count_t = (torch.from_numpy(a) for a in (sc.visible, n_end, count))
+        ctx.mark_non_differentiable(visible, n_end_t, count_t)
+        return torch.from_numpy(out).to(means.dtype), visible, n_end_t, count_t, sc
 
     @staticmethod
-    def backward(ctx, grad_img, _g_end, _g_count):
-        P, A, binning, t_final, n_end = ctx.state
-        G = np.ascontiguousarray(grad_img.to(torch.float64).numpy())
-        E, n, K = len(binning.lists), P.shape[0], A.shape[1]
-        gP, gA = np.zeros((E, 6)), np.zeros((E, K))
+    def backward(ctx, grad_img, *_):
+        sc, t_final, n_end, has_feat = ctx.state
         numba.set_num_threads(threads())
-        _backward(P, A, *binning.geometry, G, t_final, n_end, gP, gA)
-        dt = grad_img.dtype
-        g_params = torch.from_numpy(_reduce(binning.lists, gP, n)).to(dt)
-        g_attrs = torch.from_numpy(_reduce(binning.lists, gA, n)).to(dt) if ctx.needs_input_grad[1] else None
-        return g_params, g_attrs, None
+        G = np.ascontiguousarray(grad_img.to(torch.float64).numpy())       # [H, W, K + 1]
+        gE = np.empty((len(sc.lists), 6 + sc.A.shape[1]))                 # [E, 6 + K] by slot
+        tile_last = np.empty(sc.TW * sc.TH, np.int64)
+        _backward(sc.P, sc.A, sc.BX, *sc.geometry, G, t_final, n_end, sc.slot_of, gE, tile_last)
+        grad = np.zeros((sc.N, 4 + sc.A.shape[1]))                          # [N, 8 + C]
+        _project_backward(gE, sc.goff, sc.entry_of, sc.TB, sc.TW, tile_last, sc.order, sc.Q, sc.R, sc.cam, grad)
+        g = torch.from_numpy(grad).to(grad_img.dtype)
+        g_feat = g[:, 8:] if has_feat else None
+        return g[:, :3], g[:, 5:8], g[:, 3], g[:, 4], g_feat, None, None
 
 
 def render_numba(means, rgb, radius, opacity, camera: Camera, features=None, return_weights=False,
@@ -318,28 +597,175 @@ def render_numba(means, rgb, radius, opacity, camera: Camera, features=None, ret
 
     ``tile_size``: square tile side in pixels (the unit of parallel work and of the Gaussian lists).
     """
-    H, W = camera.height, camera.width
-    proj = project_gaussians(means, radius, camera)
-    ext = footprint_extent(proj, opacity)
-    visible = on_screen(proj, ext, camera)
-    vis = torch.nonzero(visible).squeeze(1)
-    vis = vis.index_select(0, torch.argsort(proj.depth.detach().index_select(0, vis), stable=True))   # [n] front to back
-    # one gather each (index_select: several times faster than advanced indexing on CPU, also backward)
-    parts = [rgb, proj.depth[:, None]] + ([features] if features is not None else [])
-    attrs = torch.cat([p.to(means.dtype) for p in parts], 1).index_select(0, vis)     # [n, 4 + C]
-    params = torch.cat([proj.means2d, proj.conic, opacity.to(means.dtype)[:, None]], 1).index_select(0, vis)  # [n, 6]
-    binning = _Binning(_np64(params[:, :2]), _np64(ext.index_select(0, vis)), H, W, int(tile_size))
-    img, n_end, count = _Composite.apply(params, attrs, binning)           # [H, W, K + 1]
-    weights = _pixel_weights(params, binning, n_end, count, vis) if return_weights else None
+    dt = means.dtype
+    img, visible, n_end, count, sc = _Render.apply(means, rgb.to(dt), radius.to(dt), opacity.to(dt),
+                                                   None if features is None else features.to(dt), camera, int(tile_size))
+    weights = _pixel_weights(sc, n_end, count, dt) if return_weights else None
     return RenderOutput.from_channels(img, features is not None, visible, weights)
 
 
-def _pixel_weights(params, binning: _Binning, n_end, count, vis) -> PixelWeights:
+def _pixel_weights(sc: _Scene, n_end, count, dtype) -> PixelWeights:
     """:class:`PixelWeights` grouped by pixel (raster order), front to back within a pixel."""
     counts = count.numpy().reshape(-1)                                      # [H * W]
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
     M = int(counts.sum())
     pix, gau, wts = np.empty(M, np.int64), np.empty(M, np.int64), np.empty(M)
-    _weights(_np64(params), *binning.geometry, n_end.numpy(), starts, pix, gau, wts)
-    gauss = vis[torch.from_numpy(gau)]                                       # index into the caller's means
-    return PixelWeights(torch.from_numpy(pix), gauss, torch.from_numpy(wts).to(params.dtype), binning.H, binning.W)
+    numba.set_num_threads(threads())
+    _weights(sc.P, sc.BX, *sc.geometry, n_end.numpy(), starts, pix, gau, wts)
+    gauss = torch.from_numpy(sc.order[gau])                                 # index into the caller's means
+    return PixelWeights(torch.from_numpy(pix), gauss, torch.from_numpy(wts).to(dtype), sc.H, sc.W)
+
+
+# ----------------------------------------------------------------------------------------------
+# frozen-geometry feature splatting from cached sparse weights (memory stage)
+# ----------------------------------------------------------------------------------------------
+
+@njit(parallel=True, cache=True, error_model="numpy")
+def _splat_rows(indptr, gauss, wts, F, out):
+    """out [P, C] = per pixel p, sum over its rows r (``indptr[p]:indptr[p + 1]``) of wts[r] F[gauss[r]] (float64 sums)."""
+    C = F.shape[1]
+    for p in prange(indptr.shape[0] - 1):
+        acc = np.zeros(C)
+        for r in range(indptr[p], indptr[p + 1]):
+            w = np.float64(wts[r])
+            g = gauss[r]
+            for c in range(C):
+                acc[c] += w * F[g, c]
+        for c in range(C):
+            out[p, c] = acc[c]
+
+
+@njit(cache=True, error_model="numpy")
+def _scatter_rows(pixel, gauss, wts, G, out):
+    """out [N, C] += wts[r] G[pixel[r]] at row gauss[r], rows in order (serial: deterministic)."""
+    for r in range(pixel.shape[0]):
+        w = np.float64(wts[r])
+        p, g = pixel[r], gauss[r]
+        for c in range(G.shape[1]):
+            out[g, c] += w * G[p, c]
+
+
+class _SplatRows(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, features, pixel, gauss, weight, indptr):
+        F = np.ascontiguousarray(features.detach().numpy())
+        out = np.empty((len(indptr) - 1, F.shape[1]), F.dtype)
+        numba.set_num_threads(threads())
+        _splat_rows(indptr.numpy(), gauss.numpy(), weight.numpy(), F, out)
+        ctx.save_for_backward(pixel, gauss, weight)
+        ctx.n = features.shape[0]
+        return torch.from_numpy(out)
+
+    @staticmethod
+    def backward(ctx, grad):
+        pixel, gauss, weight = ctx.saved_tensors
+        out = np.zeros((ctx.n, grad.shape[1]))
+        _scatter_rows(pixel.numpy(), gauss.numpy(), weight.numpy(), np.ascontiguousarray(grad.numpy()), out)
+        return torch.from_numpy(out).to(grad.dtype), None, None, None, None
+
+
+def splat_rows(features: torch.Tensor, pixel: torch.Tensor, gaussian: torch.Tensor, weight: torch.Tensor,
+               indptr: torch.Tensor) -> torch.Tensor:
+    """Compiled ``F(p) = sum_r weight[r] features[gaussian[r]]`` over the rows of pixel p, differentiable in ``features``.
+
+    features [N, C] (CPU, float32/64); pixel, gaussian [M] int32 with the rows grouped by pixel in
+    increasing order; weight [M] float32; indptr [P + 1] int64 row offsets of every pixel
+    (``pixel[indptr[p]:indptr[p + 1]] == p``). Returns [P, C] in the dtype of ``features``. Sums are
+    float64 per pixel (forward) and per Gaussian in row order (backward), so the result does not
+    depend on the thread count. The reference is the ``index_add`` of
+    :meth:`pipeline.memory.render.WeightCache.splat_reference`.
+    """
+    return _SplatRows.apply(features, pixel, gaussian, weight, indptr)
+
+
+@njit(cache=True, error_model="numpy")
+def _label_pairs(indptr, gauss, wts, labels, threshold):
+    """(pixel, label) pairs whose summed weight > threshold, ascending (pixel, label); rows grouped by pixel.
+
+    Per pixel, the weights of its rows are summed per label (label < 0 ignored) in row order in
+    float32, as the reference's ``index_add`` into a float32 image does, and compared with the
+    float32 threshold.
+    """
+    M = gauss.shape[0]
+    pix, lab = np.empty(M, np.int64), np.empty(M, np.int64)
+    most = 0
+    for p in range(indptr.shape[0] - 1):
+        most = max(most, indptr[p + 1] - indptr[p])
+    ls, ws = np.empty(most, np.int64), np.empty(most, np.float32)
+    thr = np.float32(threshold)
+    n = 0
+    for p in range(indptr.shape[0] - 1):
+        m = 0
+        for r in range(indptr[p], indptr[p + 1]):
+            lb = labels[gauss[r]]
+            if lb < 0:
+                continue
+            k = 0
+            while k < m and ls[k] != lb:
+                k += 1
+            if k == m:
+                ls[m], ws[m] = lb, wts[r]
+                m += 1
+            else:
+                ws[k] += wts[r]
+        for k in range(1, m):                   # insertion sort by label (few labels per pixel)
+            lk, wk = ls[k], ws[k]
+            j = k
+            while j > 0 and ls[j - 1] > lk:
+                ls[j], ws[j] = ls[j - 1], ws[j - 1]
+                j -= 1
+            ls[j], ws[j] = lk, wk
+        for k in range(m):
+            if ws[k] > thr:
+                pix[n], lab[n] = p, ls[k]
+                n += 1
+    return pix[:n], lab[:n]
+
+
+def label_pairs(pixel_indptr: torch.Tensor, gaussian: torch.Tensor, weight: torch.Tensor, labels: torch.Tensor,
+                threshold: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """Compiled (pixel [S], label [S]) int64 pairs whose per-pixel label silhouette exceeds ``threshold``.
+
+    Rows grouped by pixel (``pixel_indptr`` [P + 1] int64 offsets), gaussian [M] int32, weight [M]
+    float32, labels [N] int (-1 = none). The reference is ``torch.unique`` over (pixel, label) keys
+    in :meth:`pipeline.memory.render.WeightCache.label_pairs_reference`.
+    """
+    pix, lab = _label_pairs(pixel_indptr.numpy(), gaussian.numpy(), weight.numpy(),
+                            np.ascontiguousarray(labels.long().numpy()), float(threshold))
+    return torch.from_numpy(pix), torch.from_numpy(lab)
+
+
+@njit(cache=True, error_model="numpy")
+def _compact_rows(pixel, gauss, wts, min_weight, P):
+    """Rows with weight > min_weight as (pixel int32, gaussian int32, weight float32, indptr [P + 1] int64).
+
+    ``pixel`` must be grouped by pixel in increasing order (checked: returns an empty indptr otherwise).
+    """
+    M = pixel.shape[0]
+    indptr = np.zeros(P + 1, np.int64)
+    for r in range(M):
+        if r > 0 and pixel[r] < pixel[r - 1]:
+            return np.empty(0, np.int32), np.empty(0, np.int32), np.empty(0, np.float32), np.empty(0, np.int64)
+        if wts[r] > min_weight:
+            indptr[pixel[r] + 1] += 1
+    for p in range(P):
+        indptr[p + 1] += indptr[p]
+    n = indptr[P]
+    pix, gau, w = np.empty(n, np.int32), np.empty(n, np.int32), np.empty(n, np.float32)
+    k = 0
+    for r in range(M):
+        if wts[r] > min_weight:
+            pix[k], gau[k], w[k] = pixel[r], gauss[r], wts[r]
+            k += 1
+    return pix, gau, w, indptr
+
+
+def compact_rows(pixel: torch.Tensor, gaussian: torch.Tensor, weight: torch.Tensor, min_weight: float, num_pixels: int):
+    """Compiled filter of sparse weight rows grouped by pixel: (pixel int32, gaussian int32, weight
+    float32 [M'], indptr int64 [P + 1]) of the rows with ``weight > min_weight``; None when the rows
+    are not grouped by increasing pixel."""
+    out = _compact_rows(pixel.numpy(), gaussian.numpy(), np.ascontiguousarray(weight.detach().numpy()),
+                        float(min_weight), int(num_pixels))
+    if len(out[3]) == 0:
+        return None
+    return tuple(torch.from_numpy(a) for a in out)

@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from pipeline.memory.render import FeatureRenderer, WeightCache
@@ -64,3 +65,39 @@ def test_label_pairs_are_the_thresholded_label_channels(two_blobs):
         got = torch.zeros_like(dense)
         got[pix, lab] = True
         assert torch.equal(got, dense) and dense.any()
+        key = pix * 6 + lab                                        # ascending (pixel, label), no duplicates
+        assert bool((key[1:] > key[:-1]).all())
+        ref_pix, ref_lab = WeightCache.label_pairs_reference(cache.weights[0], labels, 6, thr)
+        assert torch.equal(pix, ref_pix) and torch.equal(lab, ref_lab)
+
+
+@pytest.mark.parametrize("backend", ["dense", "torch", "numba"])
+def test_compiled_sparse_splat_matches_the_torch_reference(two_blobs, backend):
+    """WeightCache's compiled splat (numba, rows grouped by pixel) = the index_add reference: values and
+    gradients, for the row order of every rasteriser backend (torch emits rows tile by tile), and
+    bit-identical for 1 and 2 threads."""
+    inputs, _, _ = two_blobs
+    gs, view = inputs.gaussians, inputs.views[2]
+    cache = WeightCache(gs, [view], backend, min_weight=0.0)
+    w = cache.weights[0]
+    assert bool((w.pixel[1:] >= w.pixel[:-1]).all()) and int(w.indptr[-1]) == len(w.pixel)
+    feats = torch.randn(gs.n, 5, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    upstream = torch.randn(*w.alpha.shape, 5, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    results = []
+    n_threads = torch.get_num_threads()
+    try:
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            f = feats.clone().requires_grad_(True)
+            img, _ = cache(view, f)
+            (img * upstream).sum().backward()
+            results.append((img.detach(), f.grad))
+    finally:
+        torch.set_num_threads(n_threads)
+    f = feats.clone().requires_grad_(True)
+    ref = WeightCache.splat_reference(w, f).view(*w.alpha.shape, 5)
+    (ref * upstream).sum().backward()
+    assert float(ref.detach().abs().max()) > 0.1                                   # the blobs are in view
+    torch.testing.assert_close(results[0][0], ref.detach(), rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(results[0][1], f.grad, rtol=1e-12, atol=1e-12)
+    assert torch.equal(results[0][0], results[1][0]) and torch.equal(results[0][1], results[1][1])

@@ -374,3 +374,17 @@ def test_numba_threads_follow_torch():
         assert numba_backend.threads() == min(64, numba.config.NUMBA_NUM_THREADS)
     finally:
         torch.set_num_threads(n)
+
+
+@settings(max_examples=60, deadline=None)
+@given(z=st.lists(st.one_of(st.sampled_from([0.5, 1.0, 1.0 + 1e-12, 3.0]), st.floats(0.011, 1e4)), min_size=0, max_size=300),
+       seed=st.integers(0, 1000))
+def test_numba_depth_order_is_a_stable_argsort(z, seed):
+    """The bucket sort of the numba backend = numpy's stable argsort over the visible entries
+    (ties, clusters, spreads over six orders of magnitude, buckets above the insertion-sort size)."""
+    from pipeline.splat.numba_backend import _depth_order
+
+    z = np.array(z + [2.0] * 40 * (seed % 2))                   # sometimes one bucket with 40 ties
+    visible = np.random.default_rng(seed).random(len(z)) < 0.8
+    idx = np.flatnonzero(visible)
+    np.testing.assert_array_equal(_depth_order(z, visible), idx[np.argsort(z[idx], kind="stable")])
