@@ -42,19 +42,25 @@ def _scene(intr: Intrinsics, n: int, seed: int = 0):
     return [torch.tensor(c, dtype=torch.float32) for c in cols]
 
 
+_CPU: dict = {}   # backend -> median process CPU seconds of forward + backward in the last _time_fwd_bwd
+
+
 def _time_fwd_bwd(params, cam, backend, repeats, **kw):
-    """Median wall seconds of forward, backward over ``repeats`` runs (after one warm-up when repeats > 1)."""
-    times = []
+    """Median wall seconds of forward, backward over ``repeats`` runs (after one warm-up when repeats > 1);
+    the median CPU seconds (all threads) of the same runs go to ``_CPU[backend]``."""
+    times, cpu = [], []
     for i in range(repeats + (1 if repeats > 1 else 0)):
         ps = [p.clone().requires_grad_(True) for p in params]
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         out = render(*ps, cam, backend=backend, **kw)
         t1 = time.perf_counter()
         (out.color.sum() + out.depth.sum() + out.alpha.sum()).backward()
         t2 = time.perf_counter()
         if repeats == 1 or i > 0:
             times.append((t1 - t0, t2 - t1))
+            cpu.append(time.process_time() - c0)
     f, b = np.median(np.array(times), 0)
+    _CPU[backend] = float(np.median(cpu))
     return float(f), float(b), out
 
 
@@ -73,6 +79,13 @@ m = torch.tensor([[0.0, 0.0, 2.0]], requires_grad=True)
 out = render(m, torch.ones(1, 3), torch.tensor([0.05]), torch.tensor([0.5]), Camera.from_c2w(np.eye(4), intr),
              backend="numba", return_weights=True)
 out.alpha.sum().backward()
+# the memory stage's kernels too (sparse splat forward/backward, label pairs, row compaction)
+from pipeline.splat import numba_backend as nb
+w = out.weights
+rows = nb.compact_rows(w.pixel, w.gaussian, w.weight, 0.0, 32 * 24)
+f = torch.ones(1, 2, requires_grad=True)
+nb.splat_rows(f, *rows[:3], rows[3]).sum().backward()
+nb.label_pairs(rows[3], rows[1], rows[2], torch.zeros(1, dtype=torch.int64), 0.1)
 print(time.perf_counter() - t0)
 """
 
@@ -100,12 +113,10 @@ def main(quick: bool = False) -> str:
                  "load_average_1min_at_start": round(os.getloadavg()[0], 2)}
 
     params = _scene(intr, n_main)
-    c0 = time.process_time()
     f, b, out = _time_fwd_bwd(params, cam, "torch", reps)
-    cpu_torch = (time.process_time() - c0) / (reps + (1 if reps > 1 else 0))
-    c0 = time.process_time()
+    cpu_torch = _CPU["torch"]
     fn, bn, outn = _time_fwd_bwd(params, cam, "numba", reps)
-    cpu_numba = (time.process_time() - c0) / (reps + (1 if reps > 1 else 0))
+    cpu_numba = _CPU["numba"]
     pairs = _pairs(params, cam)
     visible = int(out.visible.sum())
     # The dense reference costs exactly N x pixels, so it is timed on a band of rows (same Gaussians,
@@ -208,7 +219,8 @@ def main(quick: bool = False) -> str:
         f"{1e3 * oh['torch']['features_s']:.0f} ms, numba {1e3 * oh['numba']['features_s']:.0f} ms; as return_weights + "
         f"splat_labels torch {1e3 * oh['torch']['weights_plus_splat_labels_s']:.0f} ms, numba "
         f"{1e3 * oh['numba']['weights_plus_splat_labels_s']:.0f} ms.",
-        f"numba first call (fresh process, import + forward + backward + weights): {fc['cold_cache_s']:.1f} s with an "
+        f"numba first call (fresh process, import + forward + backward + weights + the memory stage's sparse kernels): "
+        f"{fc['cold_cache_s']:.1f} s with an "
         f"empty kernel cache (compilation), {fc['warm_cache_s']:.1f} s with the cache filled.",
         "",
     ])

@@ -16,6 +16,10 @@ missing):
 
 Quick mode: the first 16 frames of the ``tiny`` house with ``recon=fast`` (checks that the
 script runs; numbers are not meaningful).
+
+Studies (not part of ``make bench``): ``python -m benchmarks.bench_recon study 0 1`` (32-frame
+prefixes of dev houses, ``STUDY_CONFIGS``) and ``python -m benchmarks.bench_recon study-full`` (the
+whole demo recording, ``FULL_CONFIGS``: quality per second of the mapping knobs, issue #14).
 """
 
 from __future__ import annotations
@@ -220,11 +224,34 @@ def study(seed: int, configs=STUDY_CONFIGS, n_frames: int = STUDY_FRAMES) -> lis
     return rows
 
 
+# Whole-recording trade-off points (issue #14, "spend the speed"): the demo house (dev), every frame,
+# 2 torch threads, the default against twice the iterations and against twice the mapped frames.
+FULL_CONFIGS = [(4, 4, 8, 2), (4, 8, 16, 2), (2, 4, 8, 2)]
+
+
+def study_full(configs=FULL_CONFIGS) -> list[dict]:
+    """Whole demo recording per config: wall seconds, mean PSNR / depth L1 over all frames."""
+    import torch
+
+    torch.set_num_threads(int(os.environ.get("BENCH_THREADS", "2")))
+    explore, cfg = _load("demo", [])
+    rows = []
+    for stride, p1, p2, dstride in configs:
+        c = replace(cfg, frame_stride=stride, iters_current=p1, iters_keyframes=p2, densify_pixel_stride=dstride)
+        r = _run(explore, c)
+        r.update(frame_stride=stride, iters_current=p1, iters_keyframes=p2, densify_pixel_stride=dstride)
+        print(json.dumps(r), flush=True)
+        rows.append(r)
+    return rows
+
+
 if __name__ == "__main__":
     import sys
 
     if sys.argv[1:2] == ["study"]:
         out = [r for s in sys.argv[2:] for r in study(int(s))]
         (RESULTS / "recon_study.json").write_text(json.dumps(out, indent=1))
+    elif sys.argv[1:2] == ["study-full"]:
+        (RESULTS / "recon_study_full.json").write_text(json.dumps(study_full(), indent=1))
     else:
         print(main(quick="quick" in sys.argv[1:]))

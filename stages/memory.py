@@ -11,7 +11,9 @@ from pipeline.memory.build import build_memory, validate_config, write_memory
 from pipeline.memory.data import load_inputs
 from pipeline.runner import StageContext, StageSpec
 
-SPEC = StageSpec(name="memory", version=2, inputs=("reconstruct", "perceive", "explore"), config=("memory",))
+# version 3 (issue #14): view weights from the compiled render and the compiled sparse splat (float64 sums):
+# same semantics, other rounding than version 2.
+SPEC = StageSpec(name="memory", version=3, inputs=("reconstruct", "perceive", "explore"), config=("memory",))
 
 
 def preflight(cfg) -> None:

@@ -8,7 +8,8 @@ Algorithm (the CUDA pipeline of 3DGS / gsplat, laid out for CPU cores)
 ---------------------------------------------------------------------
 1. Projection (:func:`_project`, ``prange`` over Gaussians): camera frame, pixel centre, EWA 2D
    covariance and conic, the ``alpha >= 1/255`` footprint, the ``visible`` flag. The visible
-   Gaussians are sorted front to back (stable, numpy) and packed by :func:`_pack`: per Gaussian its
+   Gaussians are sorted front to back (:func:`_depth_order`, a stable O(n) bucket sort equal to
+   ``argsort(kind="stable")``) and packed by :func:`_pack`: per Gaussian its
    parameters, channels and the pixel box ``|x - u| <= m sqrt(Sigma_xx)``, ``|y - v| <= m
    sqrt(Sigma_yy)`` of its footprint ellipse ``m^2 = 2 ln(255 o)`` (exact per-axis bounds plus a
    1e-4 relative margin), clipped to the image.
@@ -21,16 +22,17 @@ Algorithm (the CUDA pipeline of 3DGS / gsplat, laid out for CPU cores)
    back, visits only the pixels of its box inside the tile: ``alpha = min(0.99, o exp(-m^2/2))``,
    skip ``alpha < 1/255``, a pixel stops before ``T (1 - alpha) <= 1e-4``, and the tile stops when all
    its pixels have. Every pixel still sees its Gaussians front to back with the arithmetic of a
-   per-pixel loop, so the result equals that of a pixel-major kernel bit for bit, while the number
-   of tested (Gaussian, pixel) pairs falls from list length x 64 to the footprints' area.
+   per-pixel loop, while the number of tested (Gaussian, pixel) pairs falls from list length x 64
+   to the footprints' area.
 4. Backward (:func:`_backward`, ``prange`` over tiles): the same traversal back to front from each
    pixel's last contribution, recovering ``T_i = T_{i+1} / (1 - alpha_i)`` and carrying the suffix sum
    ``S_i = sum_{j > i} w_j g_j`` (``g = dL/dw``): ``dL/dalpha_i = T_i g_i - S_i / (1 - alpha_i)``,
    chained through the clamp (inactive where ``o G >= 0.99``), the exponential and the conic to
    ``(u, v, a, b, c, o)`` and the channels. Each list entry's gradient is summed over its pixels in
-   raster order and written once to its own slot (no atomics, no per-thread copies).
+   raster order and written once to its own slot (no atomics, no per-thread copies); entries that
+   no pixel of their tile reached (occluded) are skipped and never written.
 5. Reduction and projection backward (:func:`_project_backward`, ``prange`` over Gaussians): a
-   Gaussian's entry gradients are summed in entry order, then chained through the conic, the EWA
+   Gaussian's entry gradients are summed in list order, then chained through the conic, the EWA
    covariance and the pinhole projection to ``means``, ``radius``, ``opacity``, ``rgb`` and
    ``features``. Nothing depends on the thread count or the scheduling.
 
@@ -43,6 +45,10 @@ Threads: the kernels use ``min(torch.get_num_threads(), numba.config.NUMBA_NUM_T
 so ``runtime.torch_threads`` (or ``OMP_NUM_THREADS``, which the joblib launcher sets per job) sizes
 both libraries and two Hydra jobs side by side do not oversubscribe the cores. Tiles are handed to
 the threads interleaved (:func:`_tile_order`), so a busy band of the image does not land on one thread.
+
+The last section holds the memory stage's frozen-geometry kernels: :func:`splat_rows` (feature
+images from cached sparse weights grouped by pixel, and its backward), :func:`label_pairs` and
+:func:`compact_rows`; their torch references live in :mod:`pipeline.memory.render`.
 """
 
 from __future__ import annotations
