@@ -43,25 +43,43 @@ def _scene(intr: Intrinsics, n: int, seed: int = 0):
 
 
 _CPU: dict = {}   # backend -> median process CPU seconds of forward + backward in the last _time_fwd_bwd
+_BEST: dict = {}  # backend -> fastest forward + backward wall seconds in the last _time_fwd_bwd / _time_interleaved
+
+
+def _one_run(params, cam, backend, **kw):
+    ps = [p.clone().requires_grad_(True) for p in params]
+    c0, t0 = time.process_time(), time.perf_counter()
+    out = render(*ps, cam, backend=backend, **kw)
+    t1 = time.perf_counter()
+    (out.color.sum() + out.depth.sum() + out.alpha.sum()).backward()
+    t2 = time.perf_counter()
+    return t1 - t0, t2 - t1, time.process_time() - c0, out
 
 
 def _time_fwd_bwd(params, cam, backend, repeats, **kw):
     """Median wall seconds of forward, backward over ``repeats`` runs (after one warm-up when repeats > 1);
-    the median CPU seconds (all threads) of the same runs go to ``_CPU[backend]``."""
-    times, cpu = [], []
+    the median CPU seconds (all threads) of the same runs go to ``_CPU[backend]``, the fastest run to ``_BEST``."""
+    return _time_interleaved(params, cam, (backend,), repeats, **kw)[backend]
+
+
+def _time_interleaved(params, cam, backends, repeats, **kw):
+    """{backend: (median forward s, median backward s, output)} with the backends' runs interleaved
+    (one of each per repetition, after one warm-up each when repeats > 1), so that a slow spell of a
+    shared machine hits all of them alike; medians of CPU seconds to ``_CPU``, fastest fwd+bwd to ``_BEST``."""
+    runs = {b: [] for b in backends}
+    out = {}
     for i in range(repeats + (1 if repeats > 1 else 0)):
-        ps = [p.clone().requires_grad_(True) for p in params]
-        c0, t0 = time.process_time(), time.perf_counter()
-        out = render(*ps, cam, backend=backend, **kw)
-        t1 = time.perf_counter()
-        (out.color.sum() + out.depth.sum() + out.alpha.sum()).backward()
-        t2 = time.perf_counter()
-        if repeats == 1 or i > 0:
-            times.append((t1 - t0, t2 - t1))
-            cpu.append(time.process_time() - c0)
-    f, b = np.median(np.array(times), 0)
-    _CPU[backend] = float(np.median(cpu))
-    return float(f), float(b), out
+        for b in backends:
+            f, bw, cpu, out[b] = _one_run(params, cam, b, **kw)
+            if repeats == 1 or i > 0:
+                runs[b].append((f, bw, cpu))
+    res = {}
+    for b, r in runs.items():
+        r = np.array(r)
+        _CPU[b] = float(np.median(r[:, 2]))
+        _BEST[b] = float((r[:, 0] + r[:, 1]).min())
+        res[b] = (float(np.median(r[:, 0])), float(np.median(r[:, 1])), out[b])
+    return res
 
 
 def _pairs(params, cam) -> int:
@@ -105,7 +123,8 @@ def main(quick: bool = False) -> str:
     W, H = (80, 60) if quick else (160, 120)
     n_main = 5000 if quick else 20000
     n_big = 20000 if quick else 100000
-    reps = 2 if quick else 5
+    reps = 2 if quick else 15
+    sweep_reps = 2 if quick else 5
     intr = Intrinsics.from_hfov(W, H, 90.0)
     cam = Camera.from_c2w(np.eye(4), intr)
     res: dict = {"resolution": [W, H], "threads": torch.get_num_threads(), "torch": torch.__version__,
@@ -113,10 +132,10 @@ def main(quick: bool = False) -> str:
                  "load_average_1min_at_start": round(os.getloadavg()[0], 2)}
 
     params = _scene(intr, n_main)
-    f, b, out = _time_fwd_bwd(params, cam, "torch", reps)
-    cpu_torch = _CPU["torch"]
-    fn, bn, outn = _time_fwd_bwd(params, cam, "numba", reps)
-    cpu_numba = _CPU["numba"]
+    t = _time_interleaved(params, cam, ("numba", "torch"), reps)
+    (f, b, out), (fn, bn, outn) = t["torch"], t["numba"]
+    cpu_torch, cpu_numba = _CPU["torch"], _CPU["numba"]
+    best_torch, best_numba = _BEST["torch"], _BEST["numba"]
     pairs = _pairs(params, cam)
     visible = int(out.visible.sum())
     # The dense reference costs exactly N x pixels, so it is timed on a band of rows (same Gaussians,
@@ -141,25 +160,29 @@ def main(quick: bool = False) -> str:
                    "cpu_s_torch": cpu_torch, "cpu_s_numba": cpu_numba, "cpu_s_dense": cpu_dense,
                    "speedup_cpu_time": cpu_dense / cpu_torch, "speedup_numba_vs_torch_cpu_time": cpu_torch / cpu_numba,
                    "pairs_per_s": pairs / (f + b), "numba_pairs_per_s": pairs / (fn + bn),
+                   "repeats": reps, "torch_best_s": best_torch, "numba_best_s": best_numba,
+                   "speedup_numba_vs_torch_best": best_torch / best_numba, "numba_pairs_per_s_best": pairs / best_numba,
                    "max_abs_color_diff": diff(out), "numba_max_abs_diff_vs_dense": diff(outn)}
 
     big = _scene(intr, n_big, seed=1)
-    f2, b2, out2 = _time_fwd_bwd(big, cam, "torch", reps)
-    fn2, bn2, _ = _time_fwd_bwd(big, cam, "numba", reps)
+    t = _time_interleaved(big, cam, ("numba", "torch"), reps)
+    (f2, b2, out2), (fn2, bn2, _) = t["torch"], t["numba"]
     pairs2 = _pairs(big, cam)
     res["big"] = {"n": n_big, "visible": int(out2.visible.sum()), "pairs": pairs2,
                   "torch_fwd_s": f2, "torch_bwd_s": b2, "numba_fwd_s": fn2, "numba_bwd_s": bn2,
-                  "speedup_numba_vs_torch": (f2 + b2) / (fn2 + bn2), "numba_pairs_per_s": pairs2 / (fn2 + bn2)}
+                  "speedup_numba_vs_torch": (f2 + b2) / (fn2 + bn2), "numba_pairs_per_s": pairs2 / (fn2 + bn2),
+                  "torch_best_s": _BEST["torch"], "numba_best_s": _BEST["numba"],
+                  "speedup_numba_vs_torch_best": _BEST["torch"] / _BEST["numba"], "numba_pairs_per_s_best": pairs2 / _BEST["numba"]}
 
     res["tile_sweep"] = {}
     for ts in (2, 4, 8, 16):
-        ft, bt, _ = _time_fwd_bwd(params, cam, "torch", max(1, reps - 2), tile_size=ts)
+        ft, bt, _ = _time_fwd_bwd(params, cam, "torch", sweep_reps, tile_size=ts)
         res["tile_sweep"][str(ts)] = ft + bt
     res["numba_tile_sweep"] = {}
     for ts in (4, 8, 16):
         row = {}
         for name, sc in (("20k", params), ("100k", big)):
-            ft, bt, _ = _time_fwd_bwd(sc, cam, "numba", max(1, reps - 2), tile_size=ts)
+            ft, bt, _ = _time_fwd_bwd(sc, cam, "numba", sweep_reps, tile_size=ts)
             row[name] = ft + bt
         res["numba_tile_sweep"][str(ts)] = row
 
@@ -187,9 +210,9 @@ def main(quick: bool = False) -> str:
     sweep = ", ".join(f"{k}px {1e3 * v:.0f} ms" for k, v in res["tile_sweep"].items())
     nsweep = ", ".join(f"{k}px {1e3 * v['20k']:.0f} / {1e3 * v['100k']:.0f} ms" for k, v in res["numba_tile_sweep"].items())
 
-    def row(label, be, fw, bw, prs):
+    def row(label, be, fw, bw, prs, best):
         return (f"| {label} | {be} | {1e3 * fw:.0f} ms | {1e3 * bw:.0f} ms | {1e3 * (fw + bw):.0f} ms | "
-                f"{prs / (fw + bw) / 1e6:.1f} M |")
+                f"{prs / (fw + bw) / 1e6:.1f} M | {1e3 * best:.0f} ms | {prs / best / 1e6:.1f} M |")
 
     return "\n".join([
         "## Rasteriser (CPU)",
@@ -198,18 +221,21 @@ def main(quick: bool = False) -> str:
         f"{res['load_average_1min_at_start']} at the start (timings under other load are slower and less "
         "stable; the ratios are measured in the same run).",
         "",
-        "| scene | backend | forward | backward | fwd+bwd | pairs/s |",
-        "|---|---|---|---|---|---|",
-        row(f"{m['visible']} visible", "numba (compiled)", m["numba_fwd_s"], m["numba_bwd_s"], m["pairs"]),
-        row(f"{m['visible']} visible", "torch (tiled)", m["torch_fwd_s"], m["torch_bwd_s"], m["pairs"]),
+        "| scene | backend | forward | backward | fwd+bwd | pairs/s | fastest fwd+bwd | pairs/s (fastest) |",
+        "|---|---|---|---|---|---|---|---|",
+        row(f"{m['visible']} visible", "numba (compiled)", m["numba_fwd_s"], m["numba_bwd_s"], m["pairs"], m["numba_best_s"]),
+        row(f"{m['visible']} visible", "torch (tiled)", m["torch_fwd_s"], m["torch_bwd_s"], m["pairs"], m["torch_best_s"]),
         f"| {m['visible']} visible | dense reference | {m['dense_fwd_s']:.1f} s | {m['dense_bwd_s']:.1f} s | "
-        f"{m['dense_fwd_s'] + m['dense_bwd_s']:.1f} s | {m['pairs'] / (m['dense_fwd_s'] + m['dense_bwd_s']) / 1e6:.2f} M |",
-        row(f"{bg['visible']} visible", "numba (compiled)", bg["numba_fwd_s"], bg["numba_bwd_s"], bg["pairs"]),
-        row(f"{bg['visible']} visible", "torch (tiled)", bg["torch_fwd_s"], bg["torch_bwd_s"], bg["pairs"]),
+        f"{m['dense_fwd_s'] + m['dense_bwd_s']:.1f} s | {m['pairs'] / (m['dense_fwd_s'] + m['dense_bwd_s']) / 1e6:.2f} M | | |",
+        row(f"{bg['visible']} visible", "numba (compiled)", bg["numba_fwd_s"], bg["numba_bwd_s"], bg["pairs"], bg["numba_best_s"]),
+        row(f"{bg['visible']} visible", "torch (tiled)", bg["torch_fwd_s"], bg["torch_bwd_s"], bg["pairs"], bg["torch_best_s"]),
         "",
+        f"Medians of {reps} runs with numba and torch interleaved (one of each per repetition); \"fastest\" is the "
+        "quickest of those runs (a shared machine only ever adds time, so it is the better estimate of the code's own cost).",
         f"Speed-up numba vs tiled torch (forward+backward, same run): **{m['speedup_numba_vs_torch']:.1f}x** wall at "
-        f"{m['visible']} visible ({m['speedup_numba_vs_torch_cpu_time']:.1f}x CPU time), "
-        f"**{bg['speedup_numba_vs_torch']:.1f}x** at {bg['visible']} (target >= 10x, >= 20 M pairs/s).",
+        f"{m['visible']} visible ({m['speedup_numba_vs_torch_cpu_time']:.1f}x CPU time; fastest runs "
+        f"{m['speedup_numba_vs_torch_best']:.1f}x), **{bg['speedup_numba_vs_torch']:.1f}x** at {bg['visible']} "
+        f"(fastest runs {bg['speedup_numba_vs_torch_best']:.1f}x); target >= 10x, >= 20 M pairs/s.",
         f"Speed-up torch vs dense: {m['speedup']:.0f}x wall, {m['speedup_cpu_time']:.0f}x CPU time "
         f"(dense timed on {m['dense_rows_timed']} of {H} rows and scaled, its cost being linear in pixels); "
         f"{m['pairs']} contributing Gaussian-pixel pairs; max |difference to the float32 dense reference| (colour, depth, silhouette; the gaps are borderline pairs at the 1/255 cut-off, evaluated in float32 by the reference and in float64 by numba or by another float32 formula by torch, each worth up to T/255 of a channel; the 1e-5 agreement is checked in tests/splat): "

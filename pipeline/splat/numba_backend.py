@@ -9,12 +9,14 @@ Algorithm (the CUDA pipeline of 3DGS / gsplat, laid out for CPU cores)
 1. Projection (:func:`_project`, ``prange`` over Gaussians): camera frame, pixel centre, EWA 2D
    covariance and conic, the ``alpha >= 1/255`` footprint, the ``visible`` flag. The visible
    Gaussians are sorted front to back (:func:`_depth_order`, a stable O(n) bucket sort equal to
-   ``argsort(kind="stable")``) and packed by :func:`_pack`: per Gaussian its
-   parameters, channels and the pixel box ``|x - u| <= m sqrt(Sigma_xx)``, ``|y - v| <= m
-   sqrt(Sigma_yy)`` of its footprint ellipse ``m^2 = 2 ln(255 o)`` (exact per-axis bounds plus a
-   1e-4 relative margin), clipped to the image.
-2. Binning (:func:`_bin`, ``prange`` over bands of tile rows): each Gaussian,
-   taken front to back, is appended to the list of every ``tile_size`` x ``tile_size`` tile its box
+   ``argsort(kind="stable")``) and packed by :func:`_pack` (``prange`` over chunks of the depth
+   order) into one 128-byte row per Gaussian: parameters, channels and the pixel box ``|x - u| <= m
+   sqrt(Sigma_xx)``, ``|y - v| <= m sqrt(Sigma_yy)`` of its footprint ellipse ``m^2 = 2 ln(255 o)``
+   (exact per-axis bounds plus a 1e-4 relative margin), clipped to the image. Each chunk also counts
+   its entries per tile.
+2. Binning (:func:`_scan`, :func:`_fill`, ``prange`` over the same chunks): a counting sort. From
+   the per-chunk counts every chunk knows where its entries of each tile start, and appends its
+   Gaussians, front to back, to the list of every ``tile_size`` x ``tile_size`` tile their box
    overlaps, so every tile list is already depth-sorted (no per-tile sort). The fill also records,
    per Gaussian, where its entries sit (for the deterministic gradient reduction).
 3. Forward (:func:`_forward`, ``prange`` over tiles): Gaussian-major within a tile. Tile-local
@@ -29,17 +31,24 @@ Algorithm (the CUDA pipeline of 3DGS / gsplat, laid out for CPU cores)
    ``S_i = sum_{j > i} w_j g_j`` (``g = dL/dw``): ``dL/dalpha_i = T_i g_i - S_i / (1 - alpha_i)``,
    chained through the clamp (inactive where ``o G >= 0.99``), the exponential and the conic to
    ``(u, v, a, b, c, o)`` and the channels. Each list entry's gradient is summed over its pixels in
-   raster order and written once to its own slot (no atomics, no per-thread copies); entries that
+   raster order and written once to its own row (no atomics, no per-thread copies); entries that
    no pixel of their tile reached (occluded) are skipped and never written.
-5. Reduction and projection backward (:func:`_project_backward`, ``prange`` over Gaussians): a
-   Gaussian's entry gradients are summed in list order, then chained through the conic, the EWA
-   covariance and the pinhole projection to ``means``, ``radius``, ``opacity``, ``rgb`` and
-   ``features``. Nothing depends on the thread count or the scheduling.
+5. Reduction and projection backward (:func:`_project_backward`, ``prange`` over chunks of
+   Gaussians): a Gaussian's entry gradients are summed in the raster order of its tiles, then
+   chained through the conic, the EWA covariance and the pinhole projection to ``means``,
+   ``radius``, ``opacity``, ``rgb`` and ``features``. Nothing depends on the thread count or the
+   scheduling.
 
-All arithmetic is float64 inside the kernels whatever the input dtype, so float32 renders match the
-float64 dense reference to float32 rounding. ``cache=True`` keeps the compiled machine code in
-``pipeline/splat/__pycache__`` (one signature per kernel, as inputs are always converted to float64 /
-int64), so only the very first call on a machine pays the compile time (``benchmarks/bench_raster.py``).
+All arithmetic is float64 inside the kernels whatever the input dtype (float32 inputs are read and
+widened in the kernels, outputs and gradients rounded once when stored), so float32 renders match
+the float64 dense reference to float32 rounding. ``cache=True`` keeps the compiled machine code in
+``pipeline/splat/__pycache__`` (one signature per kernel and input dtype), so only the very first
+call on a machine pays the compile time (``benchmarks/bench_raster.py``).
+
+Memory layout matters more than flops on two cores: the loops whose rows arrive in an order other
+than memory order (the pack's gather of the inputs by depth, the gradient reduction's gather of a
+Gaussian's list entries) gather first in a tight loop, so that many cache misses are in flight,
+and compute on the local copy (benchmarks/RESULTS.md, raster).
 
 Threads: the kernels use ``min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS)`` threads,
 so ``runtime.torch_threads`` (or ``OMP_NUM_THREADS``, which the joblib launcher sets per job) sizes
@@ -74,12 +83,18 @@ DEFAULT_TILE = 8    # tile side in pixels (benchmarks/bench_raster.py tile sweep
 BOX_MARGIN = 1e-4   # relative margin of the footprint boxes (covers rounding; the exact alpha test decides)
 
 # column layout of the per-Gaussian arrays
-# inputs G [N, 8] (one 64-byte row, read sequentially by _project, once per visible Gaussian by _pack):
-#   means x, y, z (world metres), radius (metres), opacity, rgb
-# packed params [n, 7]: u, v, a, b, c, opacity, m^2 cutoff; packed camera frame [n, 4]: x, y, z, radius
+# packed rows P [n, 16] float64, in compositing order (one 128-byte row: everything a tile kernel reads
+#   of a list entry comes in one adjacent pair of cache lines):
+#   0 u, 1 v, 2 a, 3 b, 4 c (conic), 5 opacity, 6 m^2 cutoff, 7-10 channels r, g, b, z,
+#   11-14 pixel box x0, x1, y0, y1 (inclusive, clipped; empty: x0 > x1), 15 unused
+# feature channels F [n, C] (read only for contributing pairs); camera frame Q [n, 4]: x, y, z, radius;
+#   tile boxes TB [n, 4] int64
 # per-entry gradient [E, 6 + K], rows grouped by Gaussian (slot goff[g] + k for its k-th tile in
-#   raster order): u, v, a, b, c, opacity, then the K channels
-# input gradients [N, 8 + C]: means 3, radius, opacity, rgb 3, features C
+#   raster order): u, v, a, b, c, opacity, then the K = 4 + C channels
+# input gradients [N, 8 + C] (input dtype): means 3, radius, opacity, rgb 3, features C
+PU, PV, PA, PB, PC, PO, PCUT, PCH, PBOX = 0, 1, 2, 3, 4, 5, 6, 7, 11
+PACK_COLS = 16
+PACK_CHUNK = 2048   # Gaussians per packing chunk (the unit of the parallel pack and tile-list fill)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -87,21 +102,22 @@ BOX_MARGIN = 1e-4   # relative margin of the footprint boxes (covers rounding; t
 # ----------------------------------------------------------------------------------------------
 
 @njit(inline="always", error_model="numpy")
-def _ewa(G, i, R, tv, cam):
-    """Camera frame, pixel centre and EWA 2D covariance of Gaussian ``i`` of G [N, 8] (as ``core.project_gaussians``).
+def _ewa(mx, my, mz, r, R, tv, cam):
+    """Camera frame, pixel centre and EWA 2D covariance of a Gaussian at world ``(mx, my, mz)`` with
+    radius ``r`` (float64 scalars; as ``core.project_gaussians``).
 
     Returns (x, y, z, zs, u, v, cxx, cxy, cyy); ``zs`` = z in front of the near plane, else 1 (safe divisor).
     """
     fx, fy, cx, cy, near = cam[0], cam[1], cam[2], cam[3], cam[6]
-    x = R[0, 0] * G[i, 0] + R[0, 1] * G[i, 1] + R[0, 2] * G[i, 2] + tv[0]
-    y = R[1, 0] * G[i, 0] + R[1, 1] * G[i, 1] + R[1, 2] * G[i, 2] + tv[1]
-    z = R[2, 0] * G[i, 0] + R[2, 1] * G[i, 1] + R[2, 2] * G[i, 2] + tv[2]
+    x = R[0, 0] * mx + R[0, 1] * my + R[0, 2] * mz + tv[0]
+    y = R[1, 0] * mx + R[1, 1] * my + R[1, 2] * mz + tv[1]
+    z = R[2, 0] * mx + R[2, 1] * my + R[2, 2] * mz + tv[2]
     zs = z if z > near else 1.0
     u = fx * x / zs + cx
     v = fy * y / zs + cy
     tx = min(max(x / zs, -cam[7]), cam[8])
     ty = min(max(y / zs, -cam[9]), cam[10])
-    r2z2 = (G[i, 3] / zs) ** 2
+    r2z2 = (r / zs) ** 2
     cxx = r2z2 * fx * fx * (1.0 + tx * tx) + EPS2D
     cxy = r2z2 * fx * fy * tx * ty
     cyy = r2z2 * fy * fy * (1.0 + ty * ty) + EPS2D
@@ -109,59 +125,78 @@ def _ewa(G, i, R, tv, cam):
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def _project(G, R, tv, cam, depth, visible):
-    """Depth [N] and visibility [N] of the Gaussians G [N, 8] (x, y, z world metres, radius m, opacity, rgb).
+def _project(means, radius, opacity, R, tv, cam, depth, visible):
+    """Depth [N] and visibility [N] of the Gaussians (means [N, 3] world metres, radius [N] m, opacity [N]).
 
     ``cam`` = (fx, fy, cx, cy, W, H, near, lim_x-, lim_x+, lim_y-, lim_y+) with the Jacobian's
     clamp limits on x/z and y/z; ``visible`` as :func:`pipeline.splat.core.on_screen` with the
     extent of :func:`~pipeline.splat.core.footprint_extent`.
     """
     W, H, near = cam[4], cam[5], cam[6]
-    for i in prange(G.shape[0]):
-        x, y, z, zs, u, v, cxx, cxy, cyy = _ewa(G, i, R, tv, cam)
+    for i in prange(means.shape[0]):
+        x, y, z, zs, u, v, cxx, cxy, cyy = _ewa(np.float64(means[i, 0]), np.float64(means[i, 1]),
+                                                np.float64(means[i, 2]), np.float64(radius[i]), R, tv, cam)
         valid = z > near
         lam = 0.5 * (cxx + cyy) + math.sqrt((0.5 * (cxx - cyy)) ** 2 + cxy * cxy)
-        m2 = 2.0 * math.log(max(G[i, 4], 1e-30) / ALPHA_MIN)
+        m2 = 2.0 * math.log(max(np.float64(opacity[i]), 1e-30) / ALPHA_MIN)
         ext = math.sqrt(max(m2, 0.0) * lam) if (valid and m2 >= 0.0) else 0.0
         depth[i] = z
         visible[i] = valid and ext > 0.0 and u + ext >= 0.0 and u - ext <= W - 1.0 and v + ext >= 0.0 and v - ext <= H - 1.0
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def _pack(G, feat, order, R, tv, cam, t, P, A, Q, BX, TB):
-    """Visible Gaussians in compositing order (``order`` [n] into the N rows of G [N, 8], feat [N, C]).
+def _pack(means, radius, opacity, rgb, feat, order, R, tv, cam, t, TW, P, F, Q, TB, counts):
+    """Visible Gaussians in compositing order (``order`` [n] into the N input rows).
 
-    P [n, 7] (u, v, a, b, c, o, m^2 cutoff), A [n, 4 + C] channels (rgb, z, features), Q [n, 4]
-    camera-frame centre and radius (x, y, z, r), BX [n, 4] int64 pixel box (x0, x1, y0, y1),
-    inclusive, clipped to the image, and TB [n, 4] its tile box (empty: x0 > x1 or y0 > y1).
-    The cutoff ``2 ln(255 o)`` (plus a 1e-9 relative margin, so the exact test still decides every
-    borderline pixel) lets pixels outside the ellipse skip the exponential.
+    Fills P [n, 16] (see the column layout above), F [n, C] features, Q [n, 4] camera-frame centre
+    and radius (x, y, z, r), TB [n, 4] tile box (empty: x0 > x1 or y0 > y1) and ``counts``
+    [chunks, tiles], the number of tile-list entries of every chunk of ``PACK_CHUNK`` Gaussians. The
+    pixel box is ``|x - u| <= m sqrt(Sigma_xx)``, ``|y - v| <= m sqrt(Sigma_yy)`` with the cutoff
+    ``m^2 = 2 ln(255 o)`` (plus a 1e-9 relative margin, so the exact test still decides every borderline
+    pixel), widened by ``BOX_MARGIN`` and clipped to the image; the cutoff lets pixels outside the
+    ellipse skip the exponential.
+
+    Each chunk first gathers its input rows in a tight loop (many cache misses in flight: the rows
+    are in memory order, not depth order), then computes on the local copy.
     """
     W, H = cam[4], cam[5]
+    n = order.shape[0]
     C = feat.shape[1]
-    for j in prange(order.shape[0]):
-        i = order[j]
-        x, y, z, zs, u, v, cxx, cxy, cyy = _ewa(G, i, R, tv, cam)
-        det = cxx * cyy - cxy * cxy
-        cut = 2.0 * math.log(G[i, 4] / ALPHA_MIN) * (1.0 + 1e-9) + 1e-9
-        P[j, 0], P[j, 1], P[j, 2], P[j, 3], P[j, 4] = u, v, cyy / det, -cxy / det, cxx / det
-        P[j, 5], P[j, 6] = G[i, 4], cut
-        for c in range(3):
-            A[j, c] = G[i, 5 + c]
-        A[j, 3] = z
-        for c in range(C):
-            A[j, 4 + c] = feat[i, c]
-        Q[j, 0], Q[j, 1], Q[j, 2], Q[j, 3] = x, y, z, G[i, 3]
-        mx = math.sqrt(cut * cxx) * (1.0 + BOX_MARGIN) + 1e-3
-        my = math.sqrt(cut * cyy) * (1.0 + BOX_MARGIN) + 1e-3
-        x0, x1 = max(np.ceil(u - mx), 0.0), min(np.floor(u + mx), W - 1.0)
-        y0, y1 = max(np.ceil(v - my), 0.0), min(np.floor(v + my), H - 1.0)
-        if x0 > x1 or y0 > y1:
-            BX[j, 0], BX[j, 1], BX[j, 2], BX[j, 3] = 0, -1, 0, -1
-            TB[j, 0], TB[j, 1], TB[j, 2], TB[j, 3] = 0, -1, 0, -1
-        else:
-            BX[j, 0], BX[j, 1], BX[j, 2], BX[j, 3] = int(x0), int(x1), int(y0), int(y1)
-            TB[j, 0], TB[j, 1], TB[j, 2], TB[j, 3] = int(x0) // t, int(x1) // t, int(y0) // t, int(y1) // t
+    for ch in prange(counts.shape[0]):
+        j0, j1 = ch * PACK_CHUNK, min(n, (ch + 1) * PACK_CHUNK)
+        raw = np.empty((j1 - j0, 8))
+        for j in range(j0, j1):
+            i = order[j]
+            raw[j - j0, 0], raw[j - j0, 1], raw[j - j0, 2] = means[i, 0], means[i, 1], means[i, 2]
+            raw[j - j0, 3], raw[j - j0, 4] = radius[i], opacity[i]
+            raw[j - j0, 5], raw[j - j0, 6], raw[j - j0, 7] = rgb[i, 0], rgb[i, 1], rgb[i, 2]
+            for c in range(C):
+                F[j, c] = feat[i, c]
+        for j in range(j0, j1):
+            g = raw[j - j0]
+            o = g[4]
+            x, y, z, zs, u, v, cxx, cxy, cyy = _ewa(g[0], g[1], g[2], g[3], R, tv, cam)
+            det = cxx * cyy - cxy * cxy
+            cut = 2.0 * math.log(o / ALPHA_MIN) * (1.0 + 1e-9) + 1e-9
+            P[j, PU], P[j, PV], P[j, PA], P[j, PB], P[j, PC] = u, v, cyy / det, -cxy / det, cxx / det
+            P[j, PO], P[j, PCUT] = o, cut
+            P[j, PCH], P[j, PCH + 1], P[j, PCH + 2], P[j, PCH + 3] = g[5], g[6], g[7], z
+            P[j, 15] = 0.0
+            Q[j, 0], Q[j, 1], Q[j, 2], Q[j, 3] = x, y, z, g[3]
+            mx = math.sqrt(cut * cxx) * (1.0 + BOX_MARGIN) + 1e-3
+            my = math.sqrt(cut * cyy) * (1.0 + BOX_MARGIN) + 1e-3
+            x0, x1 = max(np.ceil(u - mx), 0.0), min(np.floor(u + mx), W - 1.0)
+            y0, y1 = max(np.ceil(v - my), 0.0), min(np.floor(v + my), H - 1.0)
+            if x0 > x1 or y0 > y1:
+                P[j, PBOX], P[j, PBOX + 1], P[j, PBOX + 2], P[j, PBOX + 3] = 0.0, -1.0, 0.0, -1.0
+                TB[j, 0], TB[j, 1], TB[j, 2], TB[j, 3] = 0, -1, 0, -1
+            else:
+                P[j, PBOX], P[j, PBOX + 1], P[j, PBOX + 2], P[j, PBOX + 3] = x0, x1, y0, y1
+                tx0, tx1, ty0, ty1 = int(x0) // t, int(x1) // t, int(y0) // t, int(y1) // t
+                TB[j, 0], TB[j, 1], TB[j, 2], TB[j, 3] = tx0, tx1, ty0, ty1
+                for ty in range(ty0, ty1 + 1):
+                    for tx in range(tx0, tx1 + 1):
+                        counts[ch, ty * TW + tx] += 1
 
 
 @njit(cache=True)
@@ -221,50 +256,56 @@ def _depth_order(z, visible):
 # binning
 # ----------------------------------------------------------------------------------------------
 
-@njit(parallel=True, cache=True)
-def _bin(TB, TW, TH, bands):
-    """Tile lists of the tile boxes TB [n, 4] (Gaussians in compositing order), ``prange`` over
-    ``bands`` bands of tile rows (each scans every box and fills only its own rows).
+@njit(cache=True)
+def _scan(TB, counts):
+    """Offsets of the tile lists and of every chunk's part of them, from the per-chunk counts [chunks, tiles].
 
-    Returns offsets [TW * TH + 1], lists [E] (index into the packed Gaussians; tile-major, front to
-    back within a tile), goff [n + 1], entry_of [E] and slot_of [E]: slot ``goff[g] + k`` stands for
-    Gaussian g's k-th tile in raster order, ``entry_of[slot]`` is its list position and
-    ``slot_of[position]`` the inverse (so a Gaussian's slots follow increasing list position).
+    Returns offsets [tiles + 1] (tile-major lists), start [chunks, tiles] (where chunk ``ch`` writes
+    its first entry of each tile: chunks are consecutive runs of the depth order, so filling them in
+    parallel keeps every list front to back) and goff [n + 1] (first slot of every Gaussian).
     """
+    nch, ntiles = counts.shape
+    offsets = np.zeros(ntiles + 1, np.int64)
+    start = np.empty((nch, ntiles), np.int64)
+    for k in range(ntiles):
+        s = 0
+        for ch in range(nch):
+            start[ch, k] = s
+            s += counts[ch, k]
+        offsets[k + 1] = offsets[k] + s
+    for ch in range(nch):
+        for k in range(ntiles):
+            start[ch, k] += offsets[k]
     n = TB.shape[0]
-    per_g = np.zeros(n, np.int64)
-    for g in prange(n):
-        if TB[g, 1] >= TB[g, 0]:
-            per_g[g] = (TB[g, 1] - TB[g, 0] + 1) * (TB[g, 3] - TB[g, 2] + 1)
     goff = np.zeros(n + 1, np.int64)
     for g in range(n):
-        goff[g + 1] = goff[g] + per_g[g]
-    offsets = np.zeros(TW * TH + 1, np.int64)
-    for band in prange(bands):
-        r0, r1 = band * TH // bands, (band + 1) * TH // bands
-        for g in range(n):
-            for ty in range(max(TB[g, 2], r0), min(TB[g, 3] + 1, r1)):
-                for tx in range(TB[g, 0], TB[g, 1] + 1):
-                    offsets[ty * TW + tx + 1] += 1
-    for k in range(TW * TH):
-        offsets[k + 1] += offsets[k]
-    E = offsets[-1]
-    lists, entry_of, slot_of = np.empty(E, np.int64), np.empty(E, np.int64), np.empty(E, np.int64)
-    pos = offsets[:-1].copy()
-    for band in prange(bands):
-        r0, r1 = band * TH // bands, (band + 1) * TH // bands
-        for g in range(n):
-            bw = TB[g, 1] - TB[g, 0] + 1
-            for ty in range(max(TB[g, 2], r0), min(TB[g, 3] + 1, r1)):
-                r = goff[g] + (ty - TB[g, 2]) * bw
+        per_g = (TB[g, 1] - TB[g, 0] + 1) * (TB[g, 3] - TB[g, 2] + 1) if TB[g, 1] >= TB[g, 0] else 0
+        goff[g + 1] = goff[g] + per_g
+    return offsets, start, goff
+
+
+@njit(parallel=True, cache=True)
+def _fill(TB, TW, start, goff, lists, entry_of):
+    """Tile lists [E] (index into the packed Gaussians; tile-major, front to back within a tile) from
+    the tile boxes TB [n, 4], ``prange`` over the packing chunks (each appends its Gaussians, in order,
+    from its ``start`` [chunks, tiles] positions).
+
+    Slot ``goff[g] + k`` stands for Gaussian g's k-th tile in raster order and ``entry_of[slot]`` is
+    its list position (the gradient reduction sums a Gaussian's entries in slot order).
+    """
+    n = TB.shape[0]
+    for ch in prange(start.shape[0]):
+        pos = start[ch].copy()
+        for g in range(ch * PACK_CHUNK, min(n, (ch + 1) * PACK_CHUNK)):
+            r = goff[g]
+            for ty in range(TB[g, 2], TB[g, 3] + 1):
                 for tx in range(TB[g, 0], TB[g, 1] + 1):
                     k = ty * TW + tx
-                    lists[pos[k]] = g
-                    entry_of[r] = pos[k]
-                    slot_of[pos[k]] = r
-                    pos[k] += 1
+                    p = pos[k]
+                    lists[p] = g
+                    entry_of[r] = p
+                    pos[k] = p + 1
                     r += 1
-    return offsets, lists, goff, entry_of, slot_of
 
 
 @njit(cache=True)
@@ -286,13 +327,15 @@ def _tile_order(TW, TH, k):
 # ----------------------------------------------------------------------------------------------
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def _forward(P, A, BX, offsets, lists, tiles, H, W, t, TW, out, t_final, n_end, count):
+def _forward(P, F, offsets, lists, tiles, H, W, t, TW, out, t_final, n_end, count):
     """Composite every tile front to back, Gaussian-major (see the module docstring).
 
-    out [H, W, K + 1] (channels, silhouette); t_final [H, W] final transmittance; n_end [H, W] end
-    (exclusive, list position) of the walked list; count [H, W] contributions (alpha >= 1/255 before the stop).
+    out [H, W, K + 1] (channels rgb, z, features, then the silhouette); t_final [H, W] final
+    transmittance; n_end [H, W] end (exclusive, list position) of the walked list; count [H, W]
+    contributions (alpha >= 1/255 before the stop).
     """
-    K = A.shape[1]
+    C = F.shape[1]
+    K = 4 + C
     for it in prange(tiles.shape[0]):
         tile = tiles[it]
         s, e = offsets[tile], offsets[tile + 1]
@@ -307,10 +350,12 @@ def _forward(P, A, BX, offsets, lists, tiles, H, W, t, TW, out, t_final, n_end, 
         ndone = 0
         for j in range(s, e):
             g = lists[j]
-            u, v, a, b, c, o, cut = P[g, 0], P[g, 1], P[g, 2], P[g, 3], P[g, 4], P[g, 5], P[g, 6]
-            for py in range(max(BX[g, 2], oy), min(BX[g, 3], oy + th - 1) + 1):
+            u, v, a, b, c, o, cut = P[g, PU], P[g, PV], P[g, PA], P[g, PB], P[g, PC], P[g, PO], P[g, PCUT]
+            x0, x1 = max(int(P[g, PBOX]), ox), min(int(P[g, PBOX + 1]), ox + tw - 1)
+            y0, y1 = max(int(P[g, PBOX + 2]), oy), min(int(P[g, PBOX + 3]), oy + th - 1)
+            for py in range(y0, y1 + 1):
                 dy = py - v
-                for px in range(max(BX[g, 0], ox), min(BX[g, 1], ox + tw - 1) + 1):
+                for px in range(x0, x1 + 1):
                     q = (py - oy) * tw + (px - ox)
                     if done[q]:
                         continue
@@ -327,8 +372,10 @@ def _forward(P, A, BX, offsets, lists, tiles, H, W, t, TW, out, t_final, n_end, 
                         ndone += 1
                         continue
                     w = T[q] * al
-                    for k in range(K):
-                        acc[q, k] += w * A[g, k]
+                    for k in range(4):
+                        acc[q, k] += w * P[g, PCH + k]
+                    for k in range(C):
+                        acc[q, 4 + k] += w * F[g, k]
                     acc[q, K] += w
                     T[q] = t_next
                     end[q] = j + 1
@@ -345,15 +392,16 @@ def _forward(P, A, BX, offsets, lists, tiles, H, W, t, TW, out, t_final, n_end, 
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def _backward(P, A, BX, offsets, lists, tiles, H, W, t, TW, grad_out, t_final, n_end, slot_of, gE, tile_last):
+def _backward(P, F, offsets, lists, tiles, H, W, t, TW, grad_out, t_final, n_end, gE, tile_last):
     """3DGS backward, Gaussian-major back to front with per-pixel suffix sums.
 
-    grad_out [H, W, K + 1] dL/d(channels, silhouette); gE [E, 6 + K] receives at ``slot_of[j]``, for
-    every list entry j a pixel of the tile reached, dL/d(u, v, a, b, c, o) and dL/d channels summed
-    over the entry's pixels in raster order; tile_last [TW * TH] the end of the reached entries
-    (later rows of gE are not written: occluded entries cost nothing).
+    grad_out [H, W, K + 1] dL/d(channels, silhouette); gE [E, 6 + K] receives in row j, for every
+    list entry j a pixel of the tile reached, dL/d(u, v, a, b, c, o) and dL/d channels summed over the
+    entry's pixels in raster order; tile_last [TW * TH] the end of the reached entries (later rows of
+    gE are not written: occluded entries cost nothing).
     """
-    K = A.shape[1]
+    C = F.shape[1]
+    K = 4 + C
     for it in prange(tiles.shape[0]):
         tile = tiles[it]
         s = offsets[tile]
@@ -377,10 +425,12 @@ def _backward(P, A, BX, offsets, lists, tiles, H, W, t, TW, grad_out, t_final, n
         for j in range(last - 1, s - 1, -1):
             gl[:] = 0.0
             g = lists[j]
-            u, v, a, b, c, o, cut = P[g, 0], P[g, 1], P[g, 2], P[g, 3], P[g, 4], P[g, 5], P[g, 6]
-            for py in range(max(BX[g, 2], oy), min(BX[g, 3], oy + th - 1) + 1):
+            u, v, a, b, c, o, cut = P[g, PU], P[g, PV], P[g, PA], P[g, PB], P[g, PC], P[g, PO], P[g, PCUT]
+            x0, x1 = max(int(P[g, PBOX]), ox), min(int(P[g, PBOX + 1]), ox + tw - 1)
+            y0, y1 = max(int(P[g, PBOX + 2]), oy), min(int(P[g, PBOX + 3]), oy + th - 1)
+            for py in range(y0, y1 + 1):
                 dy = py - v
-                for px in range(max(BX[g, 0], ox), min(BX[g, 1], ox + tw - 1) + 1):
+                for px in range(x0, x1 + 1):
                     q = (py - oy) * tw + (px - ox)
                     if j >= end[q]:
                         continue
@@ -397,10 +447,14 @@ def _backward(P, A, BX, offsets, lists, tiles, H, W, t, TW, grad_out, t_final, n
                     T[q] = Tq
                     w = Tq * al
                     gw = go[q, K]
-                    for k in range(K):
+                    for k in range(4):
                         gk = go[q, k]
-                        gw += gk * A[g, k]
+                        gw += gk * P[g, PCH + k]
                         gl[6 + k] += w * gk
+                    for k in range(C):
+                        gk = go[q, 4 + k]
+                        gw += gk * F[g, k]
+                        gl[10 + k] += w * gk
                     g_al = Tq * gw - S[q] / (1.0 - al)
                     S[q] += w * gw
                     if raw >= ALPHA_MAX:    # clamped: constant, no gradient to the geometry
@@ -412,71 +466,85 @@ def _backward(P, A, BX, offsets, lists, tiles, H, W, t, TW, grad_out, t_final, n
                     gl[3] += g_m2 * 2.0 * dx * dy
                     gl[4] += g_m2 * dy * dy
                     gl[5] += g_al * G
-            r = slot_of[j]
             for c in range(6 + K):
-                gE[r, c] = gl[c]
+                gE[j, c] = gl[c]
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def _project_backward(gE, goff, entry_of, TB, TW, tile_last, order, Q, R, cam, grad):
     """Sum each Gaussian's entry gradients (in list order), chain them through the projection.
 
-    gE [E, 6 + K] by slot (rows of entries past their tile's ``tile_last`` were not written and count
-    zero); TB [n, 4] tile boxes; Q [n, 4] packed camera-frame centres and radii. Writes row ``order[j]``
-    of ``grad`` [N, 8 + C] (zero-initialised; culled Gaussians keep zero): dL/d means (3), radius,
-    opacity, rgb (3), features.
+    gE [E, 6 + K] by list position (rows of entries past their tile's ``tile_last`` were not written
+    and count zero); ``entry_of`` [E] the list position of every slot; TB [n, 4] tile boxes; Q [n, 4]
+    packed camera-frame centres and radii. Writes row ``order[j]`` of ``grad`` [N, 8 + C]
+    (zero-initialised; culled Gaussians keep zero): dL/d means (3), radius, opacity, rgb (3), features.
+    Chunks of ``PACK_CHUNK`` Gaussians first gather and sum their entry rows in a tight loop (rows
+    sit in tile order, so the loads are scattered), then run the projection chain on the sums, then
+    scatter the results to ``grad``.
     """
     fx, fy = cam[0], cam[1]
     C = grad.shape[1] - 8
-    for j in prange(order.shape[0]):
-        acc = np.zeros(gE.shape[1])
-        bw = TB[j, 1] - TB[j, 0] + 1
-        for k in range(goff[j + 1] - goff[j]):
-            tile = (TB[j, 2] + k // bw) * TW + TB[j, 0] + k % bw
-            if entry_of[goff[j] + k] >= tile_last[tile]:
-                continue
-            for c in range(gE.shape[1]):
-                acc[c] += gE[goff[j] + k, c]
-        x, y, z, r = Q[j, 0], Q[j, 1], Q[j, 2], Q[j, 3]
-        xz, yz = x / z, y / z
-        tx = min(max(xz, -cam[7]), cam[8])
-        ty = min(max(yz, -cam[9]), cam[10])
-        r2z2 = (r / z) ** 2
-        cxx = r2z2 * fx * fx * (1.0 + tx * tx) + EPS2D
-        cxy = r2z2 * fx * fy * tx * ty
-        cyy = r2z2 * fy * fy * (1.0 + ty * ty) + EPS2D
-        det = cxx * cyy - cxy * cxy
-        # conic (a, b, c) = (cyy, -cxy, cxx) / det  ->  covariance
-        ga, gb, gc = acc[2], acc[3], acc[4]
-        d2 = det * det
-        g_cxx = (-ga * cyy * cyy + gb * cxy * cyy + gc * (det - cxx * cyy)) / d2
-        g_cyy = (ga * (det - cyy * cxx) + gb * cxy * cxx - gc * cxx * cxx) / d2
-        g_cxy = (2.0 * ga * cxy * cyy - gb * (det + 2.0 * cxy * cxy) + 2.0 * gc * cxx * cxy) / d2
-        # covariance -> (r^2 / z^2, tx, ty)
-        g_r2z2 = g_cxx * fx * fx * (1.0 + tx * tx) + g_cxy * fx * fy * tx * ty + g_cyy * fy * fy * (1.0 + ty * ty)
-        g_tx = r2z2 * (2.0 * g_cxx * fx * fx * tx + g_cxy * fx * fy * ty)
-        g_ty = r2z2 * (2.0 * g_cyy * fy * fy * ty + g_cxy * fx * fy * tx)
-        if xz != tx:                    # clamped: constant
-            g_tx = 0.0
-        if yz != ty:
-            g_ty = 0.0
-        gu, gv = acc[0], acc[1]
-        g_x = (gu * fx + g_tx) / z
-        g_y = (gv * fy + g_ty) / z
-        g_z = acc[9] - (gu * fx * x + g_tx * x + gv * fy * y + g_ty * y) / (z * z) - g_r2z2 * 2.0 * r2z2 / z
-        i = order[j]
-        for c in range(3):
-            grad[i, c] = R[0, c] * g_x + R[1, c] * g_y + R[2, c] * g_z
-        grad[i, 3] = g_r2z2 * 2.0 * r / (z * z)
-        grad[i, 4] = acc[5]
-        for c in range(3):
-            grad[i, 5 + c] = acc[6 + c]
-        for c in range(C):
-            grad[i, 8 + c] = acc[10 + c]
+    n, D = order.shape[0], gE.shape[1]
+    for ch in prange((n + PACK_CHUNK - 1) // PACK_CHUNK):
+        j0, j1 = ch * PACK_CHUNK, min(n, (ch + 1) * PACK_CHUNK)
+        sums = np.zeros((j1 - j0, D))
+        rows = np.empty((j1 - j0, 8 + C))
+        for j in range(j0, j1):
+            sl = goff[j]
+            for ky in range(TB[j, 2], TB[j, 3] + 1):
+                for kx in range(TB[j, 0], TB[j, 1] + 1):
+                    e = entry_of[sl]
+                    sl += 1
+                    if e >= tile_last[ky * TW + kx]:
+                        continue
+                    for c in range(D):
+                        sums[j - j0, c] += gE[e, c]
+        for j in range(j0, j1):
+            acc = sums[j - j0]
+            x, y, z, r = Q[j, 0], Q[j, 1], Q[j, 2], Q[j, 3]
+            xz, yz = x / z, y / z
+            tx = min(max(xz, -cam[7]), cam[8])
+            ty = min(max(yz, -cam[9]), cam[10])
+            r2z2 = (r / z) ** 2
+            cxx = r2z2 * fx * fx * (1.0 + tx * tx) + EPS2D
+            cxy = r2z2 * fx * fy * tx * ty
+            cyy = r2z2 * fy * fy * (1.0 + ty * ty) + EPS2D
+            det = cxx * cyy - cxy * cxy
+            # conic (a, b, c) = (cyy, -cxy, cxx) / det  ->  covariance
+            ga, gb, gc = acc[2], acc[3], acc[4]
+            d2 = det * det
+            g_cxx = (-ga * cyy * cyy + gb * cxy * cyy + gc * (det - cxx * cyy)) / d2
+            g_cyy = (ga * (det - cyy * cxx) + gb * cxy * cxx - gc * cxx * cxx) / d2
+            g_cxy = (2.0 * ga * cxy * cyy - gb * (det + 2.0 * cxy * cxy) + 2.0 * gc * cxx * cxy) / d2
+            # covariance -> (r^2 / z^2, tx, ty)
+            g_r2z2 = g_cxx * fx * fx * (1.0 + tx * tx) + g_cxy * fx * fy * tx * ty + g_cyy * fy * fy * (1.0 + ty * ty)
+            g_tx = r2z2 * (2.0 * g_cxx * fx * fx * tx + g_cxy * fx * fy * ty)
+            g_ty = r2z2 * (2.0 * g_cyy * fy * fy * ty + g_cxy * fx * fy * tx)
+            if xz != tx:                    # clamped: constant
+                g_tx = 0.0
+            if yz != ty:
+                g_ty = 0.0
+            gu, gv = acc[0], acc[1]
+            g_x = (gu * fx + g_tx) / z
+            g_y = (gv * fy + g_ty) / z
+            g_z = acc[9] - (gu * fx * x + g_tx * x + gv * fy * y + g_ty * y) / (z * z) - g_r2z2 * 2.0 * r2z2 / z
+            out = rows[j - j0]
+            for c in range(3):
+                out[c] = R[0, c] * g_x + R[1, c] * g_y + R[2, c] * g_z
+            out[3] = g_r2z2 * 2.0 * r / (z * z)
+            out[4] = acc[5]
+            for c in range(3):
+                out[5 + c] = acc[6 + c]
+            for c in range(C):
+                out[8 + c] = acc[10 + c]
+        for j in range(j0, j1):         # scatter to the callers' rows (memory order) in a tight loop
+            i = order[j]
+            for c in range(8 + C):
+                grad[i, c] = rows[j - j0, c]
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
-def _weights(P, BX, offsets, lists, tiles, H, W, t, TW, n_end, starts, pix, gau, wts):
+def _weights(P, offsets, lists, tiles, H, W, t, TW, n_end, starts, pix, gau, wts):
     """Sparse weights of every pixel (rows at ``starts[v * W + u]``, front to back) after :func:`_forward`."""
     for it in prange(tiles.shape[0]):
         tile = tiles[it]
@@ -495,10 +563,12 @@ def _weights(P, BX, offsets, lists, tiles, H, W, t, TW, n_end, starts, pix, gau,
             last = max(last, end[q])
         for j in range(s, last):
             g = lists[j]
-            u, v, a, b, c, o = P[g, 0], P[g, 1], P[g, 2], P[g, 3], P[g, 4], P[g, 5]
-            for py in range(max(BX[g, 2], oy), min(BX[g, 3], oy + th - 1) + 1):
+            u, v, a, b, c, o = P[g, PU], P[g, PV], P[g, PA], P[g, PB], P[g, PC], P[g, PO]
+            x0, x1 = max(int(P[g, PBOX]), ox), min(int(P[g, PBOX + 1]), ox + tw - 1)
+            y0, y1 = max(int(P[g, PBOX + 2]), oy), min(int(P[g, PBOX + 3]), oy + th - 1)
+            for py in range(y0, y1 + 1):
                 dy = py - v
-                for px in range(max(BX[g, 0], ox), min(BX[g, 1], ox + tw - 1) + 1):
+                for px in range(x0, x1 + 1):
                     q = (py - oy) * tw + (px - ox)
                     if j >= end[q]:
                         continue
@@ -524,6 +594,11 @@ def threads() -> int:
     return max(1, min(torch.get_num_threads(), numba.config.NUMBA_NUM_THREADS))
 
 
+def _np(x: torch.Tensor) -> np.ndarray:
+    """Contiguous numpy view (or copy) of a detached CPU tensor, dtype kept (the kernels read float32 or float64)."""
+    return np.ascontiguousarray(x.detach().numpy())
+
+
 def _np64(x: torch.Tensor) -> np.ndarray:
     return np.ascontiguousarray(x.detach().to(torch.float64).numpy())
 
@@ -541,21 +616,26 @@ def _camera_consts(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 class _Scene:
-    """Projection, packing and tile lists of one render (numpy, float64, detached)."""
+    """Projection, packing and tile lists of one render (numpy, detached; packed arrays float64)."""
 
-    def __init__(self, G: np.ndarray, feat: np.ndarray, camera: Camera, tile: int):
+    def __init__(self, means, radius, opacity, rgb, feat, camera: Camera, tile: int):
         self.H, self.W, self.t = camera.height, camera.width, tile
         self.TW, self.TH = (self.W + tile - 1) // tile, (self.H + tile - 1) // tile
-        self.N = G.shape[0]
+        self.N = means.shape[0]
         self.R, tv, self.cam = _camera_consts(camera)
         depth, self.visible = np.empty(self.N), np.empty(self.N, np.bool_)
-        _project(G, self.R, tv, self.cam, depth, self.visible)
+        _project(means, radius, opacity, self.R, tv, self.cam, depth, self.visible)
         self.order = _depth_order(depth, self.visible)                      # [n] front to back
         n = len(self.order)
-        self.P, self.A, self.Q = np.empty((n, 7)), np.empty((n, 4 + feat.shape[1])), np.empty((n, 4))
-        self.BX, self.TB = np.empty((n, 4), np.int64), np.empty((n, 4), np.int64)
-        _pack(G, feat, self.order, self.R, tv, self.cam, tile, self.P, self.A, self.Q, self.BX, self.TB)
-        self.offsets, self.lists, self.goff, self.entry_of, self.slot_of = _bin(self.TB, self.TW, self.TH, min(threads(), self.TH))
+        self.P, self.F, self.Q = np.empty((n, PACK_COLS)), np.empty((n, feat.shape[1])), np.empty((n, 4))
+        self.TB = np.empty((n, 4), np.int64)
+        counts = np.zeros(((n + PACK_CHUNK - 1) // PACK_CHUNK, self.TW * self.TH), np.int64)
+        _pack(means, radius, opacity, rgb, feat, self.order, self.R, tv, self.cam, tile, self.TW,
+              self.P, self.F, self.Q, self.TB, counts)
+        self.offsets, start, self.goff = _scan(self.TB, counts)
+        E = int(self.offsets[-1])
+        self.lists, self.entry_of = np.empty(E, np.int64), np.empty(E, np.int64)
+        _fill(self.TB, self.TW, start, self.goff, self.lists, self.entry_of)
         self.tiles = _tile_order(self.TW, self.TH, threads())
 
     @property
@@ -569,30 +649,30 @@ class _Render(torch.autograd.Function):
     @staticmethod
     def forward(ctx, means, rgb, radius, opacity, features, camera: Camera, tile: int):
         numba.set_num_threads(threads())
-        feat = _np64(features) if features is not None else np.empty((means.shape[0], 0))
-        G = _np64(torch.cat([means, radius[:, None], opacity[:, None], rgb], 1))   # [N, 8]
-        sc = _Scene(G, feat, camera, tile)
-        out = np.empty((sc.H, sc.W, sc.A.shape[1] + 1))
+        feat = _np(features) if features is not None else np.empty((means.shape[0], 0), _np(means).dtype)
+        sc = _Scene(_np(means), _np(radius), _np(opacity), _np(rgb), feat, camera, tile)
+        K = 4 + sc.F.shape[1]
+        out = np.empty((sc.H, sc.W, K + 1), feat.dtype)
         t_final = np.empty((sc.H, sc.W))
         n_end = np.empty((sc.H, sc.W), np.int64)
         count = np.empty((sc.H, sc.W), np.int64)
-        _forward(sc.P, sc.A, sc.BX, *sc.geometry, out, t_final, n_end, count)
+        _forward(sc.P, sc.F, *sc.geometry, out, t_final, n_end, count)
         ctx.state = (sc, t_final, n_end, features is not None)
         visible, n_end_t, count_t = (torch.from_numpy(a) for a in (sc.visible, n_end, count))
         ctx.mark_non_differentiable(visible, n_end_t, count_t)
-        return torch.from_numpy(out).to(means.dtype), visible, n_end_t, count_t, sc
+        return torch.from_numpy(out), visible, n_end_t, count_t, sc
 
     @staticmethod
     def backward(ctx, grad_img, *_):
         sc, t_final, n_end, has_feat = ctx.state
         numba.set_num_threads(threads())
-        G = np.ascontiguousarray(grad_img.to(torch.float64).numpy())       # [H, W, K + 1]
-        gE = np.empty((len(sc.lists), 6 + sc.A.shape[1]))                 # [E, 6 + K] by slot
+        K = 4 + sc.F.shape[1]
+        gE = np.empty((len(sc.lists), 6 + K))                               # [E, 6 + K] by list position
         tile_last = np.empty(sc.TW * sc.TH, np.int64)
-        _backward(sc.P, sc.A, sc.BX, *sc.geometry, G, t_final, n_end, sc.slot_of, gE, tile_last)
-        grad = np.zeros((sc.N, 4 + sc.A.shape[1]))                          # [N, 8 + C]
+        _backward(sc.P, sc.F, *sc.geometry, _np(grad_img), t_final, n_end, gE, tile_last)
+        grad = np.zeros((sc.N, 4 + K), _np(grad_img).dtype)                 # [N, 8 + C]
         _project_backward(gE, sc.goff, sc.entry_of, sc.TB, sc.TW, tile_last, sc.order, sc.Q, sc.R, sc.cam, grad)
-        g = torch.from_numpy(grad).to(grad_img.dtype)
+        g = torch.from_numpy(grad)
         g_feat = g[:, 8:] if has_feat else None
         return g[:, :3], g[:, 5:8], g[:, 3], g[:, 4], g_feat, None, None
 
@@ -617,7 +697,7 @@ def _pixel_weights(sc: _Scene, n_end, count, dtype) -> PixelWeights:
     M = int(counts.sum())
     pix, gau, wts = np.empty(M, np.int64), np.empty(M, np.int64), np.empty(M)
     numba.set_num_threads(threads())
-    _weights(sc.P, sc.BX, *sc.geometry, n_end.numpy(), starts, pix, gau, wts)
+    _weights(sc.P, *sc.geometry, n_end.numpy(), starts, pix, gau, wts)
     gauss = torch.from_numpy(sc.order[gau])                                 # index into the caller's means
     return PixelWeights(torch.from_numpy(pix), gauss, torch.from_numpy(wts).to(dtype), sc.H, sc.W)
 

@@ -125,6 +125,52 @@ def test_all_cpu_backends_agree_float32():
             torch.testing.assert_close(gb, ga, rtol=1e-4, atol=1e-5 * float(ga.abs().max()), msg=backend)
 
 
+def test_numba_many_packing_chunks_match_dense():
+    """More visible Gaussians than several packing chunks (the parallel pack, tile-list fill and
+    gradient reduction split the depth order into chunks): values, gradients and weights equal dense."""
+    from pipeline.splat.numba_backend import PACK_CHUNK
+
+    cam = _camera(36, 27)
+    params = _scene(int(2.6 * PACK_CHUNK), 7, rad=(0.01, 0.05), C=2)
+    ref, gref = _render_with_grads(params, cam, "dense")
+    assert int(ref.visible.sum()) > 2 * PACK_CHUNK
+    for tile in (4, 8):
+        out, gout = _render_with_grads(params, cam, "numba", tile_size=tile)
+        _assert_same(ref, gref, out, gout, rtol=1e-9, atol=1e-10, grtol=1e-7, gatol=1e-9)
+    with torch.no_grad():
+        wd = render(*params[:4], cam, backend="dense", return_weights=True).weights
+        wn = render(*params[:4], cam, backend="numba", return_weights=True).weights
+    key = lambda w: (w.pixel * len(params[0]) + w.gaussian).argsort()  # noqa: E731
+    kd, kn = key(wd), key(wn)
+    assert torch.equal(wd.pixel[kd], wn.pixel[kn]) and torch.equal(wd.gaussian[kd], wn.gaussian[kn])
+    torch.testing.assert_close(wn.weight[kn], wd.weight[kd], rtol=1e-9, atol=1e-12)
+
+
+def test_numba_tile_lists_are_complete_and_front_to_back():
+    """The counting-sort tile lists equal a direct construction: per tile, every packed Gaussian whose
+    tile box covers it, in compositing order; entry_of maps each Gaussian's slots (tiles in raster order)."""
+    from pipeline.splat import numba_backend as nb
+
+    cam = _camera(50, 38, dtype=torch.float32)
+    m, rgb, r, o = _scene(3 * nb.PACK_CHUNK + 123, 5, dtype=torch.float32, rad=(0.01, 0.3))
+    sc = nb._Scene(*(x.numpy() for x in (m, r, o, rgb)), np.empty((len(m), 0), np.float32), cam, 8)
+    n = len(sc.order)
+    assert n > 3 * nb.PACK_CHUNK
+    expect = [[] for _ in range(sc.TW * sc.TH)]
+    slots = []
+    for g in range(n):
+        x0, x1, y0, y1 = sc.TB[g]
+        for ty in range(y0, y1 + 1):
+            for tx in range(x0, x1 + 1):
+                slots.append((ty * sc.TW + tx, len(expect[ty * sc.TW + tx])))
+                expect[ty * sc.TW + tx].append(g)
+    got = [list(sc.lists[sc.offsets[k]:sc.offsets[k + 1]]) for k in range(sc.TW * sc.TH)]
+    assert got == expect
+    assert list(sc.entry_of) == [int(sc.offsets[k]) + i for k, i in slots]
+    assert list(sc.goff[1:] - sc.goff[:-1]) == [max(0, (b[1] - b[0] + 1) * (b[3] - b[2] + 1)) if b[1] >= b[0] else 0
+                                                  for b in sc.TB]
+
+
 @pytest.mark.parametrize("backend", ["torch", "numba"])
 @pytest.mark.parametrize("tile", [4, 8])
 def test_single_gaussian_on_tile_borders(backend, tile):
