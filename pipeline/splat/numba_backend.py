@@ -326,6 +326,13 @@ def _tile_order(TW, TH, k):
 # compositing kernels
 # ----------------------------------------------------------------------------------------------
 
+@njit(inline="always")
+def _box_in_tile(P, g, ox, oy, tw, th):
+    """Pixel box (x0, x1, y0, y1), inclusive, of packed Gaussian g inside the tile at (ox, oy) of size tw x th."""
+    return (max(int(P[g, PBOX]), ox), min(int(P[g, PBOX + 1]), ox + tw - 1),
+            max(int(P[g, PBOX + 2]), oy), min(int(P[g, PBOX + 3]), oy + th - 1))
+
+
 @njit(parallel=True, cache=True, error_model="numpy")
 def _forward(P, F, offsets, lists, tiles, H, W, t, TW, out, t_final, n_end, count):
     """Composite every tile front to back, Gaussian-major (see the module docstring).
@@ -351,8 +358,7 @@ def _forward(P, F, offsets, lists, tiles, H, W, t, TW, out, t_final, n_end, coun
         for j in range(s, e):
             g = lists[j]
             u, v, a, b, c, o, cut = P[g, PU], P[g, PV], P[g, PA], P[g, PB], P[g, PC], P[g, PO], P[g, PCUT]
-            x0, x1 = max(int(P[g, PBOX]), ox), min(int(P[g, PBOX + 1]), ox + tw - 1)
-            y0, y1 = max(int(P[g, PBOX + 2]), oy), min(int(P[g, PBOX + 3]), oy + th - 1)
+            x0, x1, y0, y1 = _box_in_tile(P, g, ox, oy, tw, th)
             for py in range(y0, y1 + 1):
                 dy = py - v
                 for px in range(x0, x1 + 1):
@@ -426,8 +432,7 @@ def _backward(P, F, offsets, lists, tiles, H, W, t, TW, grad_out, t_final, n_end
             gl[:] = 0.0
             g = lists[j]
             u, v, a, b, c, o, cut = P[g, PU], P[g, PV], P[g, PA], P[g, PB], P[g, PC], P[g, PO], P[g, PCUT]
-            x0, x1 = max(int(P[g, PBOX]), ox), min(int(P[g, PBOX + 1]), ox + tw - 1)
-            y0, y1 = max(int(P[g, PBOX + 2]), oy), min(int(P[g, PBOX + 3]), oy + th - 1)
+            x0, x1, y0, y1 = _box_in_tile(P, g, ox, oy, tw, th)
             for py in range(y0, y1 + 1):
                 dy = py - v
                 for px in range(x0, x1 + 1):
@@ -564,8 +569,7 @@ def _weights(P, offsets, lists, tiles, H, W, t, TW, n_end, starts, pix, gau, wts
         for j in range(s, last):
             g = lists[j]
             u, v, a, b, c, o = P[g, PU], P[g, PV], P[g, PA], P[g, PB], P[g, PC], P[g, PO]
-            x0, x1 = max(int(P[g, PBOX]), ox), min(int(P[g, PBOX + 1]), ox + tw - 1)
-            y0, y1 = max(int(P[g, PBOX + 2]), oy), min(int(P[g, PBOX + 3]), oy + th - 1)
+            x0, x1, y0, y1 = _box_in_tile(P, g, ox, oy, tw, th)
             for py in range(y0, y1 + 1):
                 dy = py - v
                 for px in range(x0, x1 + 1):
