@@ -673,8 +673,9 @@ class _Render(torch.autograd.Function):
         K = 4 + sc.F.shape[1]
         gE = np.empty((len(sc.lists), 6 + K))                               # [E, 6 + K] by list position
         tile_last = np.empty(sc.TW * sc.TH, np.int64)
-        _backward(sc.P, sc.F, *sc.geometry, _np(grad_img), t_final, n_end, gE, tile_last)
-        grad = np.zeros((sc.N, 4 + K), _np(grad_img).dtype)                 # [N, 8 + C]
+        go = _np(grad_img)                                                  # [H, W, K + 1]
+        _backward(sc.P, sc.F, *sc.geometry, go, t_final, n_end, gE, tile_last)
+        grad = np.zeros((sc.N, 4 + K), go.dtype)                            # [N, 8 + C], input dtype
         _project_backward(gE, sc.goff, sc.entry_of, sc.TB, sc.TW, tile_last, sc.order, sc.Q, sc.R, sc.cam, grad)
         g = torch.from_numpy(grad)
         g_feat = g[:, 8:] if has_feat else None
