@@ -28,10 +28,13 @@ def _print_status(rows: list[dict], leftovers: list[dict]) -> None:
     for r in rows:
         f = lambda v: "-" if v is None else v  # noqa: E731
         print(f"{r['stage']:<12} {r['key']:<17} {str(r['cached']):<7} {f(r['size_mb']):>8} {f(r['wall_s']):>8} {f(r['peak_rss_mb']):>8}")
+    for r in rows:
+        if r.get("problem"):
+            print(f"damaged {r['stage']} {r['key']}: {r['problem']} (the next run, or `make clean`, moves it aside)")
     if not leftovers:
         return
     what = {"writing": "being written", "tmp": "leftover tmp dir", "corrupt": "damaged (moved aside)",
-            "incomplete": "incomplete (no manifest)"}
+            "incomplete": "incomplete (no manifest)", "damaged": "damaged (bad manifest)"}
     print(f"\n{'kind':<22} {'size MB':>8}  path")
     for r in leftovers:
         who = f"  (pid {r.get('pid', '?')} on {r.get('host', '?')} since {r.get('start_time', '?')})" \
@@ -66,11 +69,19 @@ def _run(cfg: DictConfig) -> None:
     if cfg.command == "clean":
         from pipeline.store import Store
 
-        removed = Store(resolve_path(cfg.paths.artifacts)).clean(
-            scene=None if cfg.scene.name == "all" else str(cfg.scene.name), unreferenced=bool(cfg.clean.unreferenced))
-        for p in removed:
-            print(f"removed {p}")
-        print(f"{len(removed)} director{'y' if len(removed) == 1 else 'ies'} removed")
+        from pipeline.runner import store_for
+
+        dry = bool(cfg.clean.get("dry_run", False))
+        verb = "would remove" if dry else "removing"
+
+        def say(row: dict) -> None:  # printed before the directory is removed
+            why = f" ({row['problem']})" if row.get("problem") else ""
+            print(f"{verb} {row['kind']:<12} {row['size_bytes'] / 1e6:8.2f} MB  {row['path']}{why}", flush=True)
+
+        removed = store_for(cfg).clean(scene=None if cfg.scene.name == "all" else str(cfg.scene.name),
+                                       unreferenced=bool(cfg.clean.unreferenced), report=say, dry_run=dry)
+        n = f"{len(removed)} director{'y' if len(removed) == 1 else 'ies'}"
+        print(f"{n} would be removed (clean.dry_run=true: nothing was removed)" if dry else f"{n} removed")
         return
     if cfg.command != "run":
         raise UserError(f"unknown command {cfg.command!r}; use run, status or clean")

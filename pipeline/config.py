@@ -72,6 +72,7 @@ class PathsConfig:
 @dataclass
 class CleanConfig:
     unreferenced: bool = False  # also remove complete artifacts the latest run does not use
+    dry_run: bool = False       # list what would be removed, remove nothing
 
 
 @dataclass

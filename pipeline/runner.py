@@ -330,9 +330,11 @@ def run_target(cfg: DictConfig, stage: str | None = None, registry: Mapping[str,
     report = report or log.info
     scene = str(cfg.scene.name)
     store = store_for(cfg)
-    configure_determinism(cfg)
     if store.root.exists() and not store.root.is_dir():
         raise UserError(f"paths.artifacts={store.root} is a file, not a folder; point it at a folder")
+    store.scene_dir(scene)  # a one-line UserError for an unsafe scene.name, before any work
+    check_config_values(cfg)
+    configure_determinism(cfg)
     order = upstream_order(registry, target)
     for n in order:
         if registry[n].preflight is not None:
@@ -350,6 +352,26 @@ def run_target(cfg: DictConfig, stage: str | None = None, registry: Mapping[str,
     except OSError as e:
         log.warning("could not update %s (%s); the run itself is complete", store.latest_path(scene), e.strerror or e)
     return arts
+
+
+def check_config_values(cfg: DictConfig) -> None:
+    """One-line UserError for a NaN anywhere in the config (no setting means "not a number")."""
+    def walk(node: Any, path: str) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(v, f"{path}.{k}" if path else str(k))
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                walk(v, f"{path}[{i}]")
+        elif isinstance(node, float) and node != node:
+            raise UserError(f"{path}=nan is not a number; give a finite value")
+
+    groups = {k: cfg[k] for k in cfg if k not in ("hydra",)} if OmegaConf.is_config(cfg) else dict(cfg)
+    try:
+        plain = {k: OmegaConf.to_container(v, resolve=True) if OmegaConf.is_config(v) else v for k, v in groups.items()}
+    except Exception:  # an interpolation that does not resolve: left to the stage that reads it
+        return
+    walk(plain, "")
 
 
 def _run_order(store: Store, registry: Mapping[str, Stage], order: list[str], cfg: DictConfig, scene: str,
@@ -399,16 +421,19 @@ def _try_acquire(lock) -> bool:
 
 
 def status(cfg: DictConfig, registry: Mapping[str, Stage] | None = None) -> tuple[list[dict], list[dict]]:
-    """(per stage of the scene's graph: key, cached, size, wall time; leftovers of the scene: damaged
-    artifacts moved aside, tmp dirs of killed runs, writes in progress with their pid and host)."""
+    """(per stage of the scene's graph: key, cached (True, False or "damaged"), size, wall time; leftovers
+    of the scene: damaged artifacts moved aside, tmp dirs of killed runs, writes in progress with their
+    pid and host). Read-only: a damaged artifact is reported, not moved aside (runs and ``clean`` do that)."""
     registry = registry if registry is not None else load_registry()
     target = cfg.stage
     store = store_for(cfg)
     scene = str(cfg.scene.name)
+    if scene != "all":
+        store.scene_dir(scene)  # a one-line UserError for an unsafe scene.name
     rows = []
     for n, key in compute_keys(registry, cfg, target).items():
-        art = store.get(scene, n, key)
-        rows.append({"stage": n, "key": key, "cached": art is not None,
+        art, problem = store.check(scene, n, key) if scene != "all" else (None, None)  # changes nothing
+        rows.append({"stage": n, "key": key, "cached": "damaged" if problem else art is not None, "problem": problem,
                      "size_mb": round(art.manifest.get("size_bytes", 0) / 1e6, 2) if art else None,
                      "wall_s": art.manifest.get("wall_seconds") if art else None,
                      "peak_rss_mb": round(art.manifest.get("peak_rss_bytes", 0) / 1e6) if art else None})

@@ -30,13 +30,14 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
 import shutil
 import socket
 import time
 import uuid
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import pandas as pd
@@ -63,6 +64,31 @@ REQUIRED_FIELDS = ("manifest_version", "key", "stage", "version", "end_time", "f
 VERIFY_MODES = ("small", "full")
 #: zarr codecs of every written array: zstd (zarr's default level) then a crc32c checksum per chunk
 CODECS = dict(compressors=[ZstdCodec(level=0, checksum=False), Crc32cCodec()])
+
+#: scene, stage and key names: each names one folder under the root, so no '/', '.', '..' or spaces
+NAME_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,127}")
+#: the names the store itself creates inside a stage folder (the only ones ``clean`` removes):
+#: ``<key>`` (16 hex digits, :func:`pipeline.runner.compute_key`), ``<key>.tmp-<12 hex>`` and
+#: ``<key>.corrupt-<UTC time>``
+KEY_RE = re.compile(r"[0-9a-f]{16}")
+TMP_RE = re.compile(r"([0-9a-f]{16})\.tmp-[0-9a-f]{12}")
+CORRUPT_RE = re.compile(r"([0-9a-f]{16})\.corrupt-\d{8}T\d{6}\.\d{6}Z")
+
+
+def check_name(value: Any, what: str) -> str:
+    """``value`` if it is a safe folder name (:data:`NAME_RE`), else a one-line UserError naming ``what``."""
+    if not isinstance(value, str) or not NAME_RE.fullmatch(value):
+        raise UserError(f"{what}={value!r} is not a valid name: use 1-128 letters, digits, '_' or '-', starting "
+                        f"with a letter or digit (it names a folder under the artifact root)")
+    return value
+
+
+def confined(base: Path, path: Path, what: str = "path") -> Path:
+    """``path`` if it resolves (symlinks followed) inside ``base``, else a one-line UserError."""
+    rb, rp = Path(base).resolve(), Path(path).resolve()
+    if rp != rb and rb not in rp.parents:
+        raise UserError(f"{what} {path} resolves to {rp}, outside {rb}; refusing to read or write there")
+    return path
 
 
 def file_hash(path: Path, block: int = 1 << 22) -> str:
@@ -97,6 +123,10 @@ def dir_size(path: Path) -> int:
     return sum(f.stat().st_size for f in Path(path).rglob("*") if f.is_file())
 
 
+class DamagedArtifact(UserError):
+    """A file read through the :class:`Artifact` API differs from what its manifest says."""
+
+
 class Artifact:
     """A complete, read-only stage output."""
 
@@ -105,8 +135,13 @@ class Artifact:
         mpath = self.path / MANIFEST
         try:
             self.manifest: dict = json.loads(mpath.read_text())
-        except (OSError, json.JSONDecodeError) as e:
+        except (OSError, ValueError) as e:  # ValueError: JSONDecodeError, bad UTF-8
             raise UserError(f"artifact {self.path} is unreadable ({e.__class__.__name__}); remove it or run `python -m pipeline clean`") from e
+        if not isinstance(self.manifest, dict):
+            raise UserError(f"artifact {self.path} is unreadable (its manifest is a JSON {type(self.manifest).__name__}, "
+                            f"not an object); remove it or run `python -m pipeline clean`")
+        #: files whose manifest hash has been checked on this object (see :meth:`_verified`)
+        self._hashed: set[str] = set()
         self.key: str = self.manifest.get("key", self.path.name)
         self.stage: str = self.manifest.get("stage", self.path.parent.name)
 
@@ -125,6 +160,8 @@ class Artifact:
         if m["manifest_version"] != MANIFEST_VERSION or not isinstance(m["files"], dict):
             return f"{self.path / MANIFEST}: manifest version {m['manifest_version']} (expected {MANIFEST_VERSION})"
         for rel, info in sorted(m["files"].items()):
+            if not isinstance(rel, str) or rel.startswith("/") or ".." in rel.split("/"):
+                return f"{self.path / MANIFEST}: lists {rel!r}, a path outside the artifact"
             p = self.path / rel
             try:
                 size = p.stat().st_size
@@ -134,7 +171,38 @@ class Artifact:
                 return f"{p}: {size} bytes, the manifest says {info.get('size') if isinstance(info, dict) else info}"
             if (mode == "full" or size <= small_bytes) and file_hash(p) != info.get("xxh3"):
                 return f"{p}: content hash differs from the manifest"
+        return self._unlisted(m["files"])
+
+    def _unlisted(self, files: dict) -> str | None:
+        """One line for the first entry under the artifact that the manifest does not list (a planted
+        zarr chunk where a fill value belongs, a stray file, a symlink), else None."""
+        listed = set(files) | {MANIFEST}
+        for dirpath, dirnames, filenames in os.walk(self.path):
+            d = Path(dirpath)
+            for n in sorted(dirnames):
+                if (d / n).is_symlink():
+                    return f"{d / n}: a symlink the manifest does not list"
+            for n in sorted(filenames):
+                rel = (d / n).relative_to(self.path).as_posix()
+                if rel not in listed:
+                    return f"{d / n}: a file the manifest does not list"
         return None
+
+    def _verified(self, p: Path) -> Path:
+        """``p`` (inside the artifact) after checking its size and xxh3 hash against the manifest, once per
+        object: files read through :meth:`arrow` and :meth:`file` (tables, PLY, PNG, ...) are hashed whatever
+        their size. A mismatch raises :class:`DamagedArtifact` (inside a stage the runner then verifies the
+        input fully, moves it aside and recomputes it)."""
+        rel = p.relative_to(self.path).as_posix()
+        if rel in self._hashed:
+            return p
+        info = self.manifest.get("files", {}).get(rel)
+        if not isinstance(info, dict):
+            raise DamagedArtifact(f"{p}: not listed in the artifact's manifest; rerun to recompute the artifact")
+        if p.stat().st_size != info.get("size") or file_hash(p) != info.get("xxh3"):
+            raise DamagedArtifact(f"{p}: content differs from the manifest (damaged); rerun to recompute the artifact")
+        self._hashed.add(rel)
+        return p
 
     @property
     def attrs(self) -> dict:
@@ -150,7 +218,7 @@ class Artifact:
         return self.manifest.get("summary", {})
 
     def _existing(self, name: str) -> Path:
-        p = self.path / name
+        p = confined(self.path, self.path / name, f"artifact file {name!r}:")
         if not p.exists():
             raise UserError(f"artifact {self.path} has no {name}: it is truncated or from another version; remove it and rerun")
         return p
@@ -166,6 +234,7 @@ class Artifact:
     def arrow(self, name: str) -> pa.Table:
         """``<name>.parquet`` as a pyarrow Table."""
         p = self._existing(f"{name}.parquet")
+        self._verified(p)
         try:
             return pq.read_table(p, page_checksum_verification=True)
         except Exception as e:
@@ -176,8 +245,8 @@ class Artifact:
         return self.arrow(name).to_pandas()
 
     def file(self, name: str) -> Path:
-        """Path of any other file in the artifact."""
-        return self._existing(name)
+        """Path of any other file in the artifact (PLY, PNG, Markdown), its hash checked (:meth:`_verified`)."""
+        return self._verified(self._existing(name))
 
     def __repr__(self) -> str:
         return f"Artifact({self.stage}/{self.key} at {self.path})"
@@ -203,7 +272,7 @@ class ArtifactWriter:
         Default chunking: one chunk per leading index for arrays of rank >= 3
         (frames), one chunk otherwise.
         """
-        p = self.path / f"{name}.zarr"
+        p = confined(self.path, self.path / f"{name}.zarr", f"artifact file {name!r}:")
         g = zarr.open_group(_HashingStore(p, self.hashes, p.name), mode="w")
         for k, a in arrays.items():
             a = np.asarray(a)
@@ -219,7 +288,7 @@ class ArtifactWriter:
         """Write ``<name>.parquet`` (zstd, a CRC per page that :meth:`Artifact.arrow` verifies)."""
         if isinstance(table, pd.DataFrame):
             table = pa.Table.from_pandas(table, preserve_index=False)
-        p = self.path / f"{name}.parquet"
+        p = confined(self.path, self.path / f"{name}.parquet", f"artifact file {name!r}:")
         sink = pa.BufferOutputStream()
         pq.write_table(table, sink, compression="zstd", write_page_checksum=True)
         buf = sink.getvalue()
@@ -229,7 +298,7 @@ class ArtifactWriter:
 
     def file(self, name: str) -> Path:
         """Path inside the artifact for any other file (PNG, PLY, Markdown)."""
-        p = self.path / name
+        p = confined(self.path, self.path / name, f"artifact file {name!r}:")
         p.parent.mkdir(parents=True, exist_ok=True)
         return p
 
@@ -261,8 +330,33 @@ class Store:
         self.root = Path(root)
         self.verify, self.small_bytes = verify, int(small_bytes)
 
+    def scene_dir(self, scene: str) -> Path:
+        """``<root>/<scene>``; a one-line UserError for a name outside :data:`NAME_RE` or a folder that
+        resolves outside the root (e.g. a symlink)."""
+        return confined(self.root, self.root / check_name(scene, "scene.name"), "scene folder")
+
     def stage_dir(self, scene: str, stage: str) -> Path:
-        return self.root / scene / stage
+        return confined(self.root, self.scene_dir(scene) / check_name(stage, "stage"), "stage folder")
+
+    def key_dir(self, scene: str, stage: str, key: str) -> Path:
+        return confined(self.root, self.stage_dir(scene, stage) / check_name(key, "key"), "artifact folder")
+
+    def check(self, scene: str, stage: str, key: str, verify: str | None = None) -> tuple[Artifact | None, str | None]:
+        """(the intact artifact, None), (None, one line naming its problem) or (None, None) when there is
+        no directory under the key's name. Changes nothing (``status`` uses it)."""
+        if not key:
+            return None, None
+        p = self.key_dir(scene, stage, key)
+        if not p.is_dir():
+            return None, None
+        try:
+            art = Artifact(p)
+            problem = art.problem(verify or self.verify, self.small_bytes)
+        except UserError as e:  # unreadable manifest
+            return None, f"{p / MANIFEST}: {e}"
+        except OSError as e:  # an unreadable file below the artifact
+            return None, f"{p}: {e.strerror or e}"
+        return (art, None) if problem is None else (None, problem)
 
     def get(self, scene: str, stage: str, key: str, verify: str | None = None) -> Artifact | None:
         """The complete, intact artifact for ``key``, or None.
@@ -270,18 +364,10 @@ class Store:
         A directory under the key's name that is incomplete or damaged is moved aside
         (:meth:`quarantine`) and None is returned, so the caller recomputes it.
         """
-        p = self.stage_dir(scene, stage) / key
-        if not p.is_dir():
-            return None
-        try:
-            art = Artifact(p)
-            problem = art.problem(verify or self.verify, self.small_bytes)
-        except UserError as e:  # unreadable manifest
-            art, problem = None, f"{p / MANIFEST}: {e}"
-        if problem is None:
-            return art
-        self.quarantine(p, problem)
-        return None
+        art, problem = self.check(scene, stage, key, verify)
+        if problem is not None:
+            self.quarantine(self.key_dir(scene, stage, key), problem)
+        return art
 
     def quarantine(self, path: Path, problem: str) -> Path | None:
         """Move a damaged artifact aside as ``<key>.corrupt-<UTC time>`` and log one line.
@@ -304,11 +390,11 @@ class Store:
     def lock(self, scene: str, stage: str, key: str, timeout: float = -1) -> FileLock:
         d = self.stage_dir(scene, stage)
         d.mkdir(parents=True, exist_ok=True)
-        return FileLock(str(d / f"{key}.lock"), timeout=timeout)
+        return FileLock(str(d / f"{check_name(key, 'key')}.lock"), timeout=timeout)
 
     def begin(self, scene: str, stage: str, key: str) -> ArtifactWriter:
         """Start writing ``key``; the caller holds its lock, so older tmp dirs of this key are garbage."""
-        final = self.stage_dir(scene, stage) / key
+        final = self.key_dir(scene, stage, key)
         for old in final.parent.glob(f"{key}.tmp-*"):
             shutil.rmtree(old, ignore_errors=True)
         return ArtifactWriter(final)
@@ -361,18 +447,25 @@ class Store:
         d = self.stage_dir(scene, stage)
         if not d.is_dir():
             return []
-        arts = [Artifact(p) for p in d.iterdir() if p.is_dir() and "." not in p.name and (p / MANIFEST).is_file()]
-        return sorted(arts, key=lambda a: a.manifest.get("end_time", ""))
+        arts = []
+        for p in d.iterdir():
+            if p.is_dir() and NAME_RE.fullmatch(p.name) and (p / MANIFEST).is_file():
+                try:
+                    arts.append(Artifact(p))
+                except UserError:  # unreadable manifest: a leftover (see leftovers), not an artifact
+                    continue
+        return sorted(arts, key=lambda a: str(a.manifest.get("end_time", "")))
 
     def latest_path(self, scene: str) -> Path:
-        return self.root / scene / "latest.json"
+        return self.scene_dir(scene) / "latest.json"
 
     def read_latest(self, scene: str) -> dict[str, str]:
         p = self.latest_path(scene)
         try:
-            return json.loads(p.read_text()).get("keys", {})
-        except (OSError, json.JSONDecodeError):
+            keys = json.loads(p.read_text()).get("keys", {})
+        except (OSError, ValueError, AttributeError):  # unreadable, not JSON, not an object
             return {}
+        return keys if isinstance(keys, dict) else {}
 
     def write_latest(self, scene: str, keys: dict[str, str]) -> None:
         p = self.latest_path(scene)
@@ -386,79 +479,123 @@ class Store:
             tmp.unlink(missing_ok=True)
 
     def _scenes(self, scene: str | None) -> list[str]:
+        """The given scene (its name checked), or every scene folder under the root: names of
+        :data:`NAME_RE` only, so ``_hydra`` and anything foreign is never walked."""
         if scene:
-            return [scene]
+            return [check_name(scene, "scene.name")]
         if self.root.is_dir():
-            return sorted(p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith("_"))
+            return sorted(p.name for p in self.root.iterdir()
+                          if p.is_dir() and not p.is_symlink() and NAME_RE.fullmatch(p.name))
         return []
 
-    def leftovers(self, scene: str | None = None) -> list[dict]:
-        """Everything under the scene(s) that is not a complete artifact, one dict per directory.
+    def _stage_dirs(self, sc: str) -> list[Path]:
+        base = self.scene_dir(sc)
+        if not base.is_dir():
+            return []
+        return sorted(p for p in base.iterdir() if p.is_dir() and not p.is_symlink() and NAME_RE.fullmatch(p.name))
+
+    def leftovers(self, scene: str | None = None, verify: bool = False) -> list[dict]:
+        """Everything under the scene(s) that the store created and that is not a complete artifact,
+        one dict per directory. Only the store's own names are considered (:data:`KEY_RE`,
+        :data:`TMP_RE`, :data:`CORRUPT_RE`); any other file or folder is foreign and never listed.
 
         ``kind``: ``writing`` (a tmp dir whose key lock a live process holds; ``pid``, ``host``,
         ``start_time`` of the writer), ``tmp`` (a tmp dir nobody writes: left by a killed run),
-        ``corrupt`` (a damaged artifact moved aside) or ``incomplete`` (a key directory without
-        a manifest).
+        ``corrupt`` (a damaged artifact moved aside), ``incomplete`` (a key directory without a
+        manifest) or ``damaged`` (a key directory whose manifest is unreadable or not a JSON object,
+        or with ``verify`` one that fails :meth:`Artifact.problem`; ``problem`` says why). Changes
+        nothing: a lock file that does not exist is not created.
         """
         rows: list[dict] = []
         for sc in self._scenes(scene):
-            base = self.root / sc
-            if not base.is_dir():
-                continue
-            for sd in sorted(p for p in base.iterdir() if p.is_dir()):
+            for sd in self._stage_dirs(sc):
                 for p in sorted(sd.iterdir()):
-                    if not p.is_dir():
+                    if not p.is_dir() or p.is_symlink():
                         continue
-                    row = {"scene": sc, "stage": sd.name, "path": p, "size_bytes": dir_size(p)}
-                    if ".tmp-" in p.name:
-                        key = p.name.split(".tmp-")[0]
-                        try:
-                            with FileLock(str(sd / f"{key}.lock"), timeout=0):
-                                row["kind"] = "tmp"
-                        except Timeout:  # a live writer holds it
-                            row["kind"] = "writing"
+                    row = {"scene": sc, "stage": sd.name, "path": p}
+                    if m := TMP_RE.fullmatch(p.name):
+                        lock = sd / f"{m.group(1)}.lock"
+                        row["kind"] = "tmp"
+                        if lock.exists():
                             try:
-                                row.update(json.loads((p / WRITER_INFO).read_text()))
-                            except (OSError, json.JSONDecodeError):
+                                with FileLock(str(lock), timeout=0):
+                                    pass
+                            except Timeout:  # a live writer holds it
+                                row["kind"] = "writing"
+                                try:
+                                    info = json.loads((p / WRITER_INFO).read_text())
+                                    row.update(info if isinstance(info, dict) else {})
+                                except (OSError, ValueError):
+                                    pass
+                            except OSError:  # read-only store: cannot take the lock to find out
                                 pass
-                        except OSError:  # read-only store: cannot take the lock to find out
-                            row["kind"] = "tmp"
-                    elif ".corrupt-" in p.name:
+                    elif CORRUPT_RE.fullmatch(p.name):
                         row["kind"] = "corrupt"
-                    elif not (p / MANIFEST).is_file():
-                        row["kind"] = "incomplete"
+                    elif KEY_RE.fullmatch(p.name):
+                        if not (p / MANIFEST).is_file():
+                            row["kind"] = "incomplete"
+                        else:
+                            try:
+                                problem = Artifact(p).problem(self.verify, self.small_bytes) if verify else None
+                            except UserError as e:
+                                problem = str(e)
+                            except OSError as e:
+                                problem = f"{p}: {e.strerror or e}"
+                            if problem is None:
+                                continue
+                            row.update(kind="damaged", problem=problem)
                     else:
-                        continue
+                        continue  # not a name the store creates: leave it alone
+                    row["size_bytes"] = dir_size(p)
                     rows.append(row)
         return rows
 
-    def clean(self, scene: str | None = None, unreferenced: bool = False) -> list[Path]:
-        """Remove tmp directories no live writer holds, damaged artifacts moved aside, key directories
-        without a manifest, and optionally complete artifacts that ``latest.json`` does not reference.
-        Returns the removed paths."""
+    def removable(self, scene: str | None = None, unreferenced: bool = False) -> list[dict]:
+        """What :meth:`clean` would remove (the dry run): :meth:`leftovers` (verified) but live writes,
+        plus with ``unreferenced`` the complete artifacts ``latest.json`` does not reference (kind
+        ``unreferenced``)."""
+        rows = [r for r in self.leftovers(scene, verify=True) if r["kind"] != "writing"]
+        if unreferenced:
+            seen = {r["path"] for r in rows}
+            for sc in self._scenes(scene):
+                latest = self.read_latest(sc)
+                for sd in self._stage_dirs(sc):
+                    for p in sorted(sd.iterdir()):
+                        if (p.is_dir() and not p.is_symlink() and KEY_RE.fullmatch(p.name) and p not in seen
+                                and (p / MANIFEST).is_file() and latest.get(sd.name) != p.name):
+                            rows.append({"scene": sc, "stage": sd.name, "path": p, "kind": "unreferenced",
+                                         "size_bytes": dir_size(p)})
+        return rows
+
+    def clean(self, scene: str | None = None, unreferenced: bool = False,
+              report: Callable[[dict], None] | None = None, dry_run: bool = False) -> list[Path]:
+        """Remove what :meth:`removable` lists: tmp directories no live writer holds, damaged artifacts
+        (moved aside or not), key directories without a manifest, and optionally complete artifacts
+        that ``latest.json`` does not reference. Nothing else: only the store's own names, only inside
+        the root. ``report(row)`` is called for each directory before it is removed; ``dry_run``
+        removes nothing. Returns the removed (or, dry, the removable) paths."""
         removed: list[Path] = []
-        for row in self.leftovers(scene):
-            if row["kind"] == "writing":
+        for row in self.removable(scene, unreferenced):
+            p = confined(self.root, row["path"], "folder to remove")
+            if dry_run:
+                if report:
+                    report(row)
+                removed.append(p)
                 continue
-            key = row["path"].name.split(".")[0]
             if row["kind"] == "tmp":  # re-check under the lock: a writer may have started since
+                key = TMP_RE.fullmatch(p.name).group(1)
                 try:
-                    with FileLock(str(row["path"].parent / f"{key}.lock"), timeout=0):
-                        shutil.rmtree(row["path"], ignore_errors=True)
+                    with FileLock(str(p.parent / f"{key}.lock"), timeout=0):
+                        if report:
+                            report(row)
+                        shutil.rmtree(p, ignore_errors=True)
                 except Timeout:
                     continue
             else:
-                shutil.rmtree(row["path"], ignore_errors=True)
-            removed.append(row["path"])
-        if unreferenced:
-            for sc in self._scenes(scene):
-                latest = self.read_latest(sc)
-                base = self.root / sc
-                for sd in (p for p in (base.iterdir() if base.is_dir() else []) if p.is_dir()):
-                    for p in sorted(sd.iterdir()):
-                        if p.is_dir() and "." not in p.name and latest.get(sd.name) != p.name:
-                            shutil.rmtree(p, ignore_errors=True)
-                            removed.append(p)
+                if report:
+                    report(row)
+                shutil.rmtree(p, ignore_errors=True)
+            removed.append(p)
         return removed
 
 

@@ -165,8 +165,8 @@ def test_truncated_artifact_is_a_clear_error(tmp_path):
 
     arts = run_target(make_cfg(str(tmp_path)), registry=REGISTRY, report=lambda m: None)
     (arts["c"].path / "result.parquet").write_bytes(b"PAR1garbage")
-    with pytest.raises(UserError, match="not a readable parquet"):
-        arts["c"].table("result")
+    with pytest.raises(UserError, match="result.parquet: content differs from the manifest"):
+        arts["c"].table("result")  # hashed on read whatever its size
     (arts["a"].path / "manifest.json").write_text("{trunc")
     assert Store(tmp_path).get("toy", "a", arts["a"].key) is None  # moved aside, so the runner recomputes it
     assert [p.name.split(".corrupt-")[0] for p in (tmp_path / "toy" / "a").glob("*.corrupt-*")] == [arts["a"].key]

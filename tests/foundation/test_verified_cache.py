@@ -155,14 +155,15 @@ def test_status_lists_damaged_leftover_and_in_progress(cached):
     try:
         writer = store.begin("toy", "c", "f" * 16)
         rows, left = status(make_cfg(str(root), **{"a.n": 5000}), registry=REGISTRY)
-        assert [r["cached"] for r in rows] == [False, True, True]  # a is damaged
+        assert [r["cached"] for r in rows] == ["damaged", True, True]  # a is damaged ...
+        assert "missing" in rows[0]["problem"] and arts["a"].path.is_dir()  # ... and status left it in place
         kinds = {r["kind"]: r for r in left}
-        assert set(kinds) == {"corrupt", "tmp", "writing"}
+        assert set(kinds) == {"tmp", "writing"}
         assert kinds["tmp"]["path"] == leftover and kinds["tmp"]["size_bytes"] == 100
         w = kinds["writing"]
         assert w["path"] == writer.path and w["pid"] > 0 and w["host"] and w["start_time"]
         removed = store.clean("toy")
-        assert set(removed) == {leftover, kinds["corrupt"]["path"]}  # the live writer is left alone
+        assert set(removed) == {leftover, arts["a"].path}  # clean verifies; the live writer is left alone
         assert writer.path.is_dir()
     finally:
         lock.release()
