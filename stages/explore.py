@@ -64,7 +64,7 @@ def run(ctx: StageContext) -> dict:
         cam = scene.camera
         rec = read_recording(layout, camera_intrinsics(cam, scaled=False), cam.resolution_scale,
                              (cam.depth_min, cam.depth_max), scene.pose_order, scene.upright_tol_deg,
-                             progress=ctx.progress)
+                             progress=ctx.progress, depth_scale=scene.get("depth_scale"))
         out = recording_outputs(rec, scene, ex)
         out["attrs"].update(pose_order=rec.pose_order, pose_lines_ignored=rec.poses_ignored)
     else:

@@ -21,7 +21,8 @@ from pipeline.world.house import generate_house
 from pipeline.world.render import camera_intrinsics
 from pipeline.world.tables import goals_table
 
-SPEC = StageSpec(name="goals", version=3, inputs=(), config=("scene",))
+# the recording's depth unit does not change the goals
+SPEC = StageSpec(name="goals", version=3, inputs=(), config=("scene",), ignore=("scene.depth_scale",))
 
 
 def preflight(cfg) -> None:

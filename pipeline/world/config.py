@@ -6,7 +6,7 @@ All lengths are metres, all angles degrees. YAML defaults live in ``conf/scene/*
 """
 
 from dataclasses import dataclass, field
-from typing import List
+from typing import List, Optional
 
 
 @dataclass
@@ -84,6 +84,10 @@ class SceneConfig:
     full_id: str = ""               # e.g. 00853-5cdEh9F2hJL
     sequence: str = "0"             # recording sequence folder under the scene
     queries_dir: str = "${paths.shared}/goat-core/queries"
+    # GOAT-Core depth .npy files: metres per stored unit. null: float depth is read as metres and
+    # integer depth (e.g. uint16 millimetres, as many RGB-D recorders write it) is refused; set it
+    # (0.001 for millimetres) to multiply every depth value by it, integer or float
+    depth_scale: Optional[float] = None
     frame_stride: int = 1           # GOAT-Core recordings: keep every n-th frame
     max_frames: int = 0             # GOAT-Core recordings: keep at most this many (0 = all)
     # local_pos.txt quaternion order: auto | wxyz (Habitat globalpose, the real files) | xyzw.
@@ -133,8 +137,17 @@ def _check(checks: list[tuple[bool, str]], where: str) -> None:
             raise UserError(f"{msg} (set it in {where} or on the command line)")
 
 
+def _finite(node, prefix: str, names: tuple[str, ...], where: str) -> None:
+    """One-line UserError for a NaN / inf among the float fields ``names`` (checked before any comparison)."""
+    import math
+
+    _check([(math.isfinite(float(node[n])), f"{prefix}.{n}={node[n]} must be a finite number") for n in names], where)
+
+
 def validate_camera(cam, prefix: str) -> None:
     """One-line UserError for a camera the renderer / reader cannot use (sizes in pixels, depths in metres)."""
+    _finite(cam, prefix, ("fx", "fy", "cx", "cy", "hfov_deg", "height_m", "resolution_scale", "depth_min", "depth_max",
+                          "depth_noise_std"), "conf/scene/*.yaml")
     scale = float(cam.resolution_scale)
     _check([
         (int(cam.width) >= 1 and int(cam.height) >= 1, f"{prefix}.width/height must be >= 1 pixel, got {cam.width}x{cam.height}"),
@@ -153,8 +166,22 @@ def validate_camera(cam, prefix: str) -> None:
 
 def validate_scene(scene) -> None:
     """One-line UserError for scene values no stage can use (before any stage runs)."""
+    import re
+
+    safe = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,127}")  # names folders: no '/', '..' or spaces
+    scale = scene.get("depth_scale")
+    _finite(scene, "scene", ("area_m2",), "conf/scene/*.yaml")
     _check([
         (scene.kind in ("procedural", "goat_core"), f"scene.kind={scene.kind!r} is not known; use 'procedural' or 'goat_core'"),
+        (int(scene.seed) >= 0, f"scene.seed={scene.seed} must be >= 0 (house seeds: dev 0-999, test 1000-1999, "
+                               f"train 100000-199999)"),
+        (not scene.full_id or bool(safe.fullmatch(str(scene.full_id))),
+         f"scene.full_id={scene.full_id!r} must be an HM3D id such as 00853-5cdEh9F2hJL (letters, digits, '_', '-')"),
+        (bool(safe.fullmatch(str(scene.sequence))),
+         f"scene.sequence={scene.sequence!r} must be a folder name (letters, digits, '_', '-')"),
+        (scale is None or (float(scale) == float(scale) and 0 < float(scale) < float("inf")),
+         f"scene.depth_scale={scale} must be a positive number of metres per depth unit (0.001 for millimetres) "
+         f"or null"),
         (int(scene.frame_stride) >= 1, f"scene.frame_stride={scene.frame_stride} must be >= 1"),
         (int(scene.max_frames) >= 0, f"scene.max_frames={scene.max_frames} must be >= 0 (0 = all)"),
         (scene.kind != "procedural" or int(scene.n_rooms) >= 1, f"scene.n_rooms={scene.n_rooms} must be >= 1"),
@@ -168,6 +195,7 @@ def validate_explore(ex) -> None:
     """One-line UserError for exploration values the agent cannot use (step counts, lengths, angles)."""
     _check([
         (int(ex.max_steps) >= 1, f"explore.max_steps={ex.max_steps} must be >= 1"),
+        (int(ex.seed) >= 0, f"explore.seed={ex.seed} must be >= 0"),
         (float(ex.forward_m) > 0, f"explore.forward_m={ex.forward_m} must be > 0"),
         (float(ex.turn_deg) > 0, f"explore.turn_deg={ex.turn_deg} must be > 0"),
         (float(ex.cell_m) > 0, f"explore.cell_m={ex.cell_m} must be > 0"),

@@ -14,12 +14,15 @@ as a GOAT-Core scene.
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.camera import Intrinsics
+from pipeline.errors import UserError
+from pipeline.store import confined
 from pipeline.world.goat_core import scene_hash, short_id, write_queries, write_recording
 from pipeline.world.tables import c2w_from_trajectory
 
@@ -28,22 +31,33 @@ def export_scene_id(scene) -> str:
     return str(scene.full_id) if scene.full_id else f"00000-{scene.name}s{int(scene.seed)}"
 
 
+#: a scene id names folders under ``out`` (``dataset/<short>``, ``queries/<hash>``): no '/', '..' or spaces
+SCENE_ID_RE = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,127}")
+
+
 def export_artifacts(explore, goals, out: str | Path, scene_id: str) -> dict:
-    """Write the GOAT-Core layout from an explore and a goals :class:`pipeline.store.Artifact`."""
+    """Write the GOAT-Core layout from an explore and a goals :class:`pipeline.store.Artifact`.
+
+    Every folder written is confined to ``out`` (a scene id or category that would lead outside it
+    is a one-line UserError before anything is written)."""
     out = Path(out)
+    if not SCENE_ID_RE.fullmatch(str(scene_id)):
+        raise UserError(f"export scene id {scene_id!r} (scene.full_id, or 00000-<scene.name>s<seed>) is not a valid "
+                        f"folder name: use letters, digits, '_' or '-'")
+    rec_dir = confined(out, out / "dataset" / short_id(scene_id).lower(), "export folder")
+    q_dir = confined(out, out / "queries" / scene_hash(scene_id), "export folder")
     fr = explore.zarr("frames")
     rgb, depth = np.asarray(fr["rgb"]), np.asarray(fr["depth"]).astype(np.float32)
     c2w = c2w_from_trajectory(explore.arrow("trajectory"))
-    rec = write_recording(out / "dataset" / short_id(scene_id).lower(), rgb, depth, c2w)
+    rec = write_recording(rec_dir, rgb, depth, c2w)
     rows = goals.arrow("goals").to_pylist()
     gi = goals.zarr("goal_images")
     images = np.asarray(gi["rgb"]) if "rgb" in gi and gi["rgb"].shape[0] else None
-    q = write_queries(out / "queries" / scene_hash(scene_id), rows, images)
+    q = write_queries(q_dir, rows, images)
     return {"recording": rec, "queries": q, "intrinsics": Intrinsics.from_dict(explore.attrs["intrinsics"])}
 
 
 def main(argv: list[str] | None = None) -> int:
-    from pipeline.errors import UserError
     from pipeline.runner import compose, run_target
 
     argv = list(sys.argv[1:] if argv is None else argv)

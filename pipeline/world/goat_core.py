@@ -258,14 +258,44 @@ def read_poses(path: str | Path, order: str = "auto", upright_tol_deg: float = 4
                     used, ignored)
 
 
+def read_depth(path: Path, depth_scale: float | None = None) -> np.ndarray:
+    """One depth frame ``.npy`` -> float32 metres (shape as stored). Never unpickles (``allow_pickle=False``).
+
+    The unit rule: with ``depth_scale`` (metres per stored unit, ``scene.depth_scale``) every value is
+    multiplied by it; without it float depth is taken as metres and integer depth (uint16 millimetres,
+    as many RGB-D recorders write it) is refused, since reading it as metres would be silently wrong.
+    One-line UserError for a ``.npz`` archive, an object or non-numeric array, or an unreadable file.
+    """
+    try:
+        d = np.load(path, allow_pickle=False)
+    except (ValueError, TypeError, OSError, EOFError) as e:
+        raise UserError(f"{path}: not a readable .npy depth array ({' '.join(str(e).split())})") from None
+    if not isinstance(d, np.ndarray):  # np.load returns an NpzFile for a .npz archive, whatever the name
+        if hasattr(d, "close"):
+            d.close()
+        raise UserError(f"{path}: a .npz archive saved under a .npy name; save each depth frame with np.save "
+                        f"(one [H, W] float array of metres per file)")
+    if d.dtype.kind in "iu":
+        if depth_scale is None:
+            raise UserError(f"{path}: integer depth ({d.dtype}); set scene.depth_scale to the metres per unit "
+                            f"(0.001 for millimetres) or store float metres")
+    elif d.dtype.kind != "f":
+        raise UserError(f"{path}: depth of dtype {d.dtype}; expected float metres (or integer units with "
+                        f"scene.depth_scale)")
+    d = d.astype(np.float32)
+    return d * np.float32(depth_scale) if depth_scale is not None else d
+
+
 def read_recording(source: RecordingLayout | str | Path, intr_full: Intrinsics, scale: float = 1.0,
                    depth_range: tuple[float, float] = (0.0, np.inf), pose_order: str = "auto",
-                   upright_tol_deg: float = 45.0, progress: bool = True) -> Recording:
+                   upright_tol_deg: float = 45.0, progress: bool = True,
+                   depth_scale: float | None = None) -> Recording:
     """Read a recording: a :class:`RecordingLayout` (its kept frames) or a recording folder (every frame).
 
     Frame i pairs with pose line i (see the module docstring). Images must match ``intr_full``'s
     size; frames are resized by ``scale`` (RGB area-averaged, depth nearest); depth outside
-    ``depth_range`` (metres) becomes 0.
+    ``depth_range`` (metres) becomes 0. Depth units (:func:`read_depth`): ``depth_scale`` metres per
+    stored unit (``scene.depth_scale``); None reads float depth as metres and refuses integer depth.
     """
     layout = source if isinstance(source, RecordingLayout) else recording_layout(source)
     n_frames = len(layout.rgb)
@@ -290,10 +320,7 @@ def read_recording(source: RecordingLayout | str | Path, intr_full: Intrinsics, 
         if img is None:
             raise UserError(f"{rgb_file}: not a readable PNG image")
         img = img[..., ::-1]
-        try:
-            d = np.load(depth_file).astype(np.float32)
-        except (ValueError, TypeError, OSError, EOFError) as e:
-            raise UserError(f"{depth_file}: not a readable .npy depth array ({e})") from None
+        d = read_depth(depth_file, depth_scale)
         if d.ndim == 3 and d.shape[-1] == 1:
             d = d[..., 0]                                             # [H, W, 1] -> [H, W]
         if img.shape[:2] != size or d.shape != size:
@@ -450,8 +477,14 @@ def write_queries(folder: str | Path, goals: list[dict], images: np.ndarray | No
     ``0_goal_0.png`` from ``images[image_index]`` when available.
     """
     folder = Path(folder)
-    for g in goals:
+    dirs = []
+    for g in goals:  # every folder is checked before any is written
         d = folder / str(int(g["episode"])) / f"{int(g['subtask']):02d}{g['category']}"
+        if "/" in str(g["category"]) or "\\" in str(g["category"]) or d.resolve().parent != (folder / str(int(g["episode"]))).resolve():
+            raise UserError(f"goal {g.get('goal_id', '?')}: category {g['category']!r} cannot name a query folder "
+                            f"inside {folder} (no '/' or '\\')")
+        dirs.append(d)
+    for g, d in zip(goals, dirs):
         d.mkdir(parents=True, exist_ok=True)
         pos = np.asarray([list(p) for p in g["positions"]], np.float64).reshape(-1, 3)
         (d / "pos.txt").write_text("".join(f"[{x!r}, {y!r}, {z!r}]\n" for x, y, z in pos.tolist()))
