@@ -18,9 +18,28 @@ def main() -> None:
     argv = sys.argv[1:]
     if argv and argv[0] in COMMANDS:
         sys.argv = [sys.argv[0], *argv[1:], f"command={argv[0]}"]
+    preflight_overrides(sys.argv[1:])
     from pipeline.cli import app
 
     app()
+
+
+def preflight_overrides(argv: list[str]) -> None:
+    """Every bad override is one line and exit 2 before Hydra composes or creates anything
+    (:mod:`pipeline.overrides`); a single run is also composed once to catch the rest."""
+    from pipeline.errors import UserError
+    from pipeline.overrides import check_overrides, override_args, trial_compose
+
+    args, multirun, info = override_args(argv)
+    if info:
+        return
+    try:
+        check_overrides(args)
+        if not multirun:
+            trial_compose(args)
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
 
 
 if __name__ == "__main__":
