@@ -132,7 +132,7 @@ def check_override(arg: str) -> None:
             return
         for v in _values(ov):
             if str(v) not in options:
-                raise UserError(f"{key}={v}: no such option in conf/{key}/; choose one of {', '.join(options)}"
+                raise UserError(f"{key}={v}: there is no conf/{key}/{v}.yaml; choose one of {', '.join(options)}"
                                 f"{_nearest(str(v), options)}")
         return
     if "/" in key:

@@ -481,7 +481,7 @@ class Store:
     def _scenes(self, scene: str | None) -> list[str]:
         """The given scene (its name checked), or every scene folder under the root: names of
         :data:`NAME_RE` only, so ``_hydra`` and anything foreign is never walked."""
-        if scene:
+        if scene is not None:
             return [check_name(scene, "scene.name")]
         if self.root.is_dir():
             return sorted(p.name for p in self.root.iterdir()
@@ -536,7 +536,8 @@ class Store:
                             row["kind"] = "incomplete"
                         else:
                             try:
-                                problem = Artifact(p).problem(self.verify, self.small_bytes) if verify else None
+                                art = Artifact(p)  # an unreadable or non-object manifest raises
+                                problem = art.problem(self.verify, self.small_bytes) if verify else None
                             except UserError as e:
                                 problem = str(e)
                             except OSError as e:
