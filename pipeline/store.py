@@ -20,9 +20,17 @@ through :class:`_HashingStore`, parquet through an in-memory buffer; other
 files at commit). :meth:`Store.get` checks every size always and the hashes
 of files up to ``small_bytes`` (``verify="small"``) or of all files
 (``verify="full"``); zarr chunks also carry a crc32c checksum, so a damaged
-chunk fails on read whatever the mode. A damaged or incomplete artifact is
-moved aside as ``<key>.corrupt-<UTC time>`` and reported as missing, so the
-runner recomputes it.
+chunk fails on read whatever the mode. Any file under an artifact that the
+manifest does not list is damage too (a planted chunk where zarr expects a fill
+value), and :meth:`Artifact.arrow` / :meth:`Artifact.file` hash the file they
+open whatever its size. A damaged or incomplete artifact is moved aside as
+``<key>.corrupt-<UTC time>`` and reported as missing, so the runner recomputes
+it; :meth:`Store.check` (``status``) reports without moving.
+
+Confinement: scene, stage and key names match :data:`NAME_RE` and every path is
+checked to resolve inside the root (:func:`confined`); :meth:`Store.clean`
+removes only the names the store creates (:data:`KEY_RE`, :data:`TMP_RE`,
+:data:`CORRUPT_RE`).
 """
 
 from __future__ import annotations
