@@ -68,6 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(outs[-1].split("=", 1)[1]).expanduser().resolve()
     overrides = [a for a in argv if not a.startswith("out=")]
     try:
+        from pipeline.overrides import check_overrides
+
+        check_overrides(overrides)  # one line for an unknown key, group option or bad value
         cfg = compose(overrides)
         arts = run_target(cfg, "explore")
         arts.update(run_target(cfg, "goals"))
