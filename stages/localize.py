@@ -12,7 +12,7 @@ from pipeline.eval.config import validate_localize
 from pipeline.eval.localize import encode_goals, lagmemo_method_name, query_methods
 from pipeline.runner import StageContext, StageSpec
 
-SPEC = StageSpec(name="localize", version=1, inputs=("memory", "vlmaps", "goals", "explore"),
+SPEC = StageSpec(name="localize", version=2, inputs=("memory", "vlmaps", "goals", "explore"),
                  config=("localize", "perception"))
 
 

@@ -11,7 +11,7 @@ class LocalizeConfig:
     top_k: int = 5
     # "lagmemo" = the memory input (named from its attrs: lagmemo, lagmemo-no-keyframes, ...); "vlmaps" = the grid.
     methods: list = field(default_factory=lambda: ["lagmemo", "vlmaps"])
-    object_template: str = "{}"       # text given to encode_text for an object goal ({} = category)
+    object_template: str = "{}"       # text given to encode_text for an object goal ({} = the goal's query words, never its category)
 
 
 @dataclass

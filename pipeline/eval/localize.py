@@ -18,11 +18,22 @@ from pipeline.errors import UserError
 PRED_COLUMNS = ["method", "goal_id", "rank", "x", "y", "z", "score"]
 
 
+# The columns of goals.parquet a user gives a method: what they would type (query) or show (the goal
+# picture, by its image_index). Ground-truth columns (category, positions, instance_ids, split, note)
+# are for scoring only and never reach an encoder (tests/eval/test_query_inputs.py).
+USER_COLUMNS = ("goal_id", "episode", "subtask", "modality", "query", "image_index", "scorable")
+
+
+def user_goals(goals: pd.DataFrame) -> pd.DataFrame:
+    """The goals table cut to :data:`USER_COLUMNS` (the columns present), the only view encoding sees."""
+    return goals[[c for c in USER_COLUMNS if c in goals.columns]].copy()
+
+
 def goal_text(goal, object_template: str = "{}") -> str:
-    """The text encoded for an object goal (template on the category) or a text goal (its description)."""
+    """The text encoded for an object goal (``object_template`` on its query words, e.g. "sofa" for a
+    couch of the synonym split) or a text goal (its description). Never the catalogue category."""
     if goal["modality"] == "object":
-        cat = goal.get("category") or goal["query"]
-        return object_template.format(cat)
+        return object_template.format(str(goal["query"]))
     return str(goal["query"])
 
 
@@ -37,13 +48,17 @@ class EncodedGoals:
 
 def encode_goals(goals: pd.DataFrame, goal_images, encoder, object_template: str = "{}",
                  progress: bool = False) -> EncodedGoals:
-    """Encode each scorable goal: object/text via ``encoder.encode_text``, image via ``encoder.encode_image``
-    on ``goal_images["rgb"][image_index]`` with its depth buffer and, unless the encoder has
-    ``reads_instance_buffer = False`` (tinyvlm, open_clip), its instance buffer (None when absent)."""
+    """Encode each scorable goal from what a user gives (:func:`user_goals`): object/text goals via
+    ``encoder.encode_text`` of :func:`goal_text`; image goals via ``encoder.encode_image`` of the RGB
+    picture ``goal_images["rgb"][image_index]`` alone (``depth=None``: GOAT-Core goal pictures are RGB
+    only, so the goal view's rendered depth is never read). Only encoders that declare
+    ``reads_instance_buffer = True`` (the ground-truth-fed ``sim_vlm`` ablation) get the picture's
+    instance buffer; tinyvlm and open_clip do not. The goal's label text (``query`` of an image goal,
+    GOAT-Core's label.txt) is not used for image goals."""
     from tqdm import tqdm
 
     scorable = goals["scorable"].astype(bool).to_numpy() if "scorable" in goals else np.ones(len(goals), bool)
-    g = goals[scorable]
+    g = user_goals(goals)[scorable]
     ids, mods, embs, ms = [], [], [], []
     for _, goal in tqdm(g.iterrows(), total=len(g), desc="localize: encode", disable=not progress):
         t0 = time.perf_counter()
@@ -54,12 +69,10 @@ def encode_goals(goals: pd.DataFrame, goal_images, encoder, object_template: str
             if goal_images is None or i < 0 or i >= goal_images["rgb"].shape[0]:
                 raise UserError(f"goal {goal['goal_id']}: image_index {i} not in goal_images.zarr; rerun the goals stage")
             # the goal image's instance buffer only reaches encoders that declare they read it (sim_vlm)
-            reads = getattr(encoder, "reads_instance_buffer", True)
+            reads = bool(getattr(encoder, "reads_instance_buffer", False))
             inst = goal_images["instance"][i] if reads and "instance" in goal_images else None
-            depth = goal_images["depth"][i] if "depth" in goal_images else None
             e = np.asarray(encoder.encode_image(np.asarray(goal_images["rgb"][i]),
-                                                instance=None if inst is None else np.asarray(inst),
-                                                depth=None if depth is None else np.asarray(depth, np.float32)),
+                                                instance=None if inst is None else np.asarray(inst), depth=None),
                            dtype=np.float32).reshape(-1)
         else:
             raise UserError(f"goal {goal['goal_id']}: unknown modality {goal['modality']!r} (expected object/text/image)")

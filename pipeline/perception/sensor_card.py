@@ -232,7 +232,7 @@ def main(argv: list[str] | None = None) -> dict:
                                progress=bool(cfg.runtime.progress))
             gf = np.stack([enc.encode_image(np.asarray(gi["rgb"][int(i)]),
                                             instance=np.asarray(gi["instance"][int(i)]) if reads else None,
-                                            depth=np.asarray(gi["depth"][int(i)], np.float32))
+                                            depth=None)            # goal pictures are RGB only
                            for i in img["image_index"]]) if len(img) else np.zeros((0, enc.dim), np.float32)
             tg = np.array([int(list(t)[0]) for t in img["instance_ids"]], np.int64)
             parts[e].append(house_metrics(obs, instances, T, cats, gf, tg, np.random.default_rng(seed)))

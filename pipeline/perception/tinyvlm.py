@@ -15,8 +15,13 @@ Input of one mask (the same for training and inference, :func:`prepare_masks`):
   flag, log metric width and height (image fraction x depth, a proxy proportional to metres
   for a fixed field of view).
 
-An image goal is the whole image as one mask (open_clip: the whole image padded square).
-Nothing here reads an instance buffer: ``instance`` arguments exist only for the common
+An image goal is the whole image as one mask (open_clip: the whole image padded square), from
+its RGB alone: GOAT-Core goal pictures carry no depth, so :meth:`TinyVLMEncoder.encode_image`
+never reads one. Its geometry numbers are then the documented RGB-only substitute: the four
+box numbers and fill of the whole image (0, 0, 0, 0, 1) and neutral depth numbers (log depth 0,
+valid-depth flag 0, metric sizes 0), the values a mask without valid depth gets. Training renders
+its goal-view samples the same way (``train_tinyvlm.render_samples``), so the tower sees image
+goals in training as it sees them at query time. Nothing here reads an instance buffer: ``instance`` arguments exist only for the common
 encoder interface and are ignored.
 """
 
@@ -221,8 +226,8 @@ class TinyVLMEncoder:
         return embed(self.model, crops, geom, self.cfg.batch_size)
 
     def encode_image(self, rgb: np.ndarray, instance=None, depth=None) -> np.ndarray:
-        """[384] float32: the whole goal image (pixels and depth only; ``instance`` is ignored)."""
+        """[384] float32: the whole goal image from its RGB alone (``instance`` and ``depth`` exist for the
+        common interface and are ignored: the geometry numbers are the RGB-only substitute, module doc)."""
         rgb = np.asarray(rgb, np.uint8)
-        d = None if depth is None else np.asarray(depth, np.float32)
-        crops, geom = prepare_image(rgb, d, self.size)
+        crops, geom = prepare_image(rgb, None, self.size)
         return embed(self.model, crops, geom)[0]

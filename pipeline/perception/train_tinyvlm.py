@@ -11,7 +11,7 @@ parameters. Per house, ``views_per_house`` views from random navigable positions
 pitch drawn from ``pitch_deg``) give one sample per ground-truth instance mask of at least
 ``min_px`` pixels (the masked crop of ``tinyvlm.prepare_masks``); ``goal_views_per_house``
 goal-style views of random targets (``pipeline.world.goals.find_viewpoint``) give one
-whole-image sample each, labelled with the target. Every sample carries its instance
+whole-image sample each from its RGB alone (no depth, as image goals at query time), labelled with the target. Every sample carries its instance
 identity (house seed, instance id) and its caption fields (category, colour, material, room).
 
 Loss, per batch of ``batch_instances`` x ``batch_views`` samples (P instances, K views each):
@@ -114,7 +114,8 @@ def render_samples(seed: int, tc: TinyVLMTrainConfig, views: int, goal_views: in
         view = find_viewpoint(house, renderer, nav, targets[int(t)], scene, rng)
         if view is not None:
             fr = view[1]
-            add(*prepare_image(fr.rgb, fr.depth, tc.crop_size), [targets[int(t)].instance_id], True)
+            # RGB only, as image goals are encoded at query time (tinyvlm module doc)
+            add(*prepare_image(fr.rgb, None, tc.crop_size), [targets[int(t)].instance_id], True)
     n = len(out["gid"])
     return {"crops": np.concatenate(out["crops"]) if n else np.zeros((0, tc.crop_size, tc.crop_size, 4), np.uint8),
             "geom": np.concatenate(out["geom"]) if n else np.zeros((0, 9), np.float32),

@@ -83,8 +83,10 @@ class FakeEncoder:
         table = {"chair": [1, 0, 0], "a red sofa near the window": [0, 1, 0]}
         return np.array([table[t] for t in texts], np.float32)
 
+    reads_instance_buffer = True         # as the gt-fed sim_vlm ablation: gets the instance buffer, never depth
+
     def encode_image(self, rgb, instance=None, depth=None):
-        assert instance is not None and depth is not None
+        assert instance is not None and depth is None
         return np.array([0, 0, 2.0], np.float32) if rgb.mean() > 100 else np.array([1.0, 0, 0], np.float32)
 
 
