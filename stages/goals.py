@@ -21,7 +21,7 @@ from pipeline.world.house import generate_house
 from pipeline.world.render import camera_intrinsics
 from pipeline.world.tables import goals_table
 
-SPEC = StageSpec(name="goals", version=3, inputs=(), config=("scene",))
+SPEC = StageSpec(name="goals", version=4, inputs=(), config=("scene",))
 
 
 def preflight(cfg) -> None:

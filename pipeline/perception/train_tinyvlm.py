@@ -13,6 +13,10 @@ pitch drawn from ``pitch_deg``) give one sample per ground-truth instance mask o
 goal-style views of random targets (``pipeline.world.goals.find_viewpoint``) give one
 whole-image sample each from its RGB alone (no depth, as image goals at query time), labelled with the target. Every sample carries its instance
 identity (house seed, instance id) and its caption fields (category, colour, material, room).
+Held-out vocabulary (issue #22): a caption never names a category of the catalogue's ``unseen``
+split; such instances stay in the data (instance loss, and as images) but their captions say
+``unseen_word`` ("object") instead (:func:`caption_fields`). The dev/test text goals are written in
+another family (``pipeline.world.goals.TEXT_TEMPLATES``, attribute synonyms, relation phrasings).
 
 Loss, per batch of ``batch_instances`` x ``batch_views`` samples (P instances, K views each):
 
@@ -130,15 +134,26 @@ def build_dataset(seeds: list[int], tc: TinyVLMTrainConfig, views: int, goal_vie
             "fields": [f for p in parts for f in p["fields"]]}
 
 
+def caption_fields(fields: tuple, unseen_word: str) -> tuple:
+    """A sample's caption fields with an ``unseen``-split category replaced by ``unseen_word``: the
+    held-out categories are never named in a training caption (their objects still appear, unnamed)."""
+    from pipeline.world.catalogue import split_of
+
+    return ((unseen_word,) + tuple(fields[1:])) if split_of(fields[0]) == "unseen" else tuple(fields)
+
+
 def caption(template: str, fields: tuple) -> str:
     cat, colour, material, room = fields
     return " ".join(template.format(category=cat, colour=colour, material=material, room=room).split())
 
 
-def caption_bank(fields: list[tuple], tc: TinyVLMTrainConfig, text) -> tuple[list[torch.Tensor], np.ndarray, int]:
-    """Per template: text embeddings [N_t, 384] of its captions (data + hard negatives); targets [N, T]."""
+def bank_fields(fields: list[tuple], tc: TinyVLMTrainConfig, text) -> tuple[list[tuple], list[tuple], list[tuple]]:
+    """(samples' caption fields, their distinct values, every field tuple of the caption bank): unseen
+    categories renamed (:func:`caption_fields`), plus hard negatives (the same fields with the
+    ``hard_negative_categories`` text-nearest other categories, and the same category in two other colours)."""
     from pipeline.world.catalogue import COLOURS
 
+    fields = [caption_fields(f, tc.unseen_word) for f in fields]
     uniq = sorted(set(fields))
     cats = sorted({f[0] for f in uniq})
     ce = text.encode_text(cats)
@@ -154,7 +169,18 @@ def caption_bank(fields: list[tuple], tc: TinyVLMTrainConfig, text) -> tuple[lis
         if f[1]:
             for col in rng.choice([c for c in colours if c != f[1]], 2, replace=False):
                 negs.add((f[0], str(col)) + f[2:])
-    allf = sorted(set(uniq) | negs)
+    return fields, uniq, sorted(set(uniq) | negs)
+
+
+def caption_strings(fields: list[tuple], tc: TinyVLMTrainConfig, text) -> list[list[str]]:
+    """Per template, every caption string of the bank (what training ever shows the text tower)."""
+    _, _, allf = bank_fields(fields, tc, text)
+    return [sorted({caption(tpl, f) for f in allf}) for tpl in tc.templates]
+
+
+def caption_bank(fields: list[tuple], tc: TinyVLMTrainConfig, text) -> tuple[list[torch.Tensor], np.ndarray, int]:
+    """Per template: text embeddings [N_t, 384] of its captions (data + hard negatives); targets [N, T]."""
+    fields, uniq, allf = bank_fields(fields, tc, text)
     banks, targets = [], np.zeros((len(fields), len(tc.templates)), np.int64)
     n_texts = 0
     for t, tpl in enumerate(tc.templates):
@@ -216,7 +242,7 @@ def train(data: dict, tc: TinyVLMTrainConfig, progress: bool = True) -> tuple[Im
     gen = torch.Generator().manual_seed(int(tc.seed))
     rng = np.random.default_rng(int(tc.seed))
     text = MiniLMTextEncoder()
-    banks, targets, n_texts = caption_bank(data["fields"], tc, text)
+    banks, targets, n_texts = caption_bank(data["fields"], tc, text)   # unseen categories renamed there
     model = ImageTower(tc.width, text.dim)
     scale = torch.nn.Parameter(torch.tensor(np.log(1 / 0.07), dtype=torch.float32))
     opt = torch.optim.AdamW(list(model.parameters()) + [scale], lr=tc.lr, weight_decay=tc.weight_decay)

@@ -6,7 +6,9 @@ proportion to ``modality_weights`` (object, text, image) and balanced over the w
 * object: a category name (the synonym for categories of the ``synonym`` split); success near
   any instance of it, so the ground truth lists every instance of the category;
 * text: one instance described by size, colour, material, a relation (on / next to another
-  object) and its room; ground truth: every instance matching that description (normally one);
+  object) and its room, written in the evaluation family held out from the sensor's training
+  captions (:data:`TEXT_TEMPLATES`, attribute synonyms, relation phrasings; docs/world.md);
+  ground truth: every instance matching that description (normally one);
 * image: (query = the category name, as GOAT-Core's label.txt) a view of one instance rendered with the goal camera (``scene.goals.camera``) from a
   navigable viewpoint 1-2.5 m from the instance (ground plane), looking at its centre; the
   target covers at least ``image_min_pixels_frac`` of the picture. Ground truth: that instance.
@@ -44,13 +46,55 @@ def _reachable(house: House, nav: np.ndarray, inst: Instance) -> bool:
     return bool(nav[sl].any())
 
 
-def describe(inst: Instance, house: House, near_m: float) -> str:
-    """Human text of one instance: size, colour, material, relation, room."""
+# --- the evaluation (dev/test) text-goal family, held out from tinyvlm's training captions ---------
+# The sensor's captions (pipeline/perception/config.py TinyVLMTrainConfig.templates) use the catalogue's
+# colour and material words, no size word, no relation, and five fixed templates. Text goals are written
+# with none of those: other templates, a synonym for every attribute word and relation phrasings no
+# caption uses (tests/perception/test_heldout_vocabulary.py checks both families against each other).
+TEXT_TEMPLATES: tuple[str, ...] = (
+    "find the {size} {colour} {name} made of {material}{rel}, located in the {room}",
+    "the {room} has a {size} {material} {name} coloured {colour}{rel}",
+    "I am looking for a {size} {name}, {colour} and {material}{rel}, inside the {room}",
+    "go to the {size} {colour} {material} {name}{rel} within the {room}",
+)
+COLOUR_WORDS: dict[str, str] = {
+    "red": "crimson", "blue": "azure", "green": "emerald", "yellow": "mustard", "white": "snowy",
+    "black": "ebony", "grey": "slate", "brown": "chestnut", "beige": "sandy", "orange": "tangerine",
+    "pink": "rose", "purple": "violet", "teal": "turquoise", "navy": "indigo", "cream": "ivory",
+    "dark brown": "walnut", "light brown": "tan", "silver": "chrome",
+}
+MATERIAL_WORDS: dict[str, str] = {
+    "wooden": "timber", "leather": "hide", "fabric": "cloth", "velvet": "plush", "metal": "steel",
+    "plastic": "acrylic", "ceramic": "porcelain", "glass": "crystal", "marble": "stone", "wicker": "rattan",
+    "woollen": "knitted", "painted": "lacquered",
+}
+SIZE_WORDS: dict[str, str] = {"small": "little", "large": "big", "": ""}
+RELATION_PHRASES: dict[str, tuple[str, ...]] = {
+    "on": ("resting on the {other}", "on top of the {other}"),
+    "next to": ("beside the {other}", "close to the {other}"),
+}
+
+
+def _word(table: dict[str, str], word: str, what: str) -> str:
+    if word not in table:
+        raise UserError(f"goal text: no held-out synonym for the {what} {word!r}; add it to "
+                        f"pipeline/world/goals.py {what.upper()}_WORDS")
+    return table[word]
+
+
+def describe(inst: Instance, house: House, near_m: float, phrasing_seed: int = 0) -> str:
+    """Human text of one instance in the evaluation family (:data:`TEXT_TEMPLATES`): size, colour and
+    material by their held-out synonyms, a relation (on / next to another object) and its room.
+    The template and relation phrasing are drawn from a generator keyed by (``phrasing_seed``,
+    instance id), so one instance always reads the same and the goal draws' random stream is untouched."""
     name = cat.query_name(inst.category)
-    words = " ".join(w for w in (inst.size, inst.colour, inst.material, name) if w)
+    rng = np.random.default_rng([int(phrasing_seed), 22, int(inst.instance_id)])
+    tpl = TEXT_TEMPLATES[int(rng.integers(len(TEXT_TEMPLATES)))]
+    rel_i = int(rng.integers(2))
     rel = ""
     if inst.support_id >= 0:
-        rel = f" on the {cat.query_name(house.instances[inst.support_id].category)}"
+        other = cat.query_name(house.instances[inst.support_id].category)
+        rel = " " + RELATION_PHRASES["on"][rel_i].format(other=other)
     else:
         best, best_d = None, near_m
         c = inst.center
@@ -64,8 +108,10 @@ def describe(inst: Instance, house: House, near_m: float) -> str:
             if d < best_d:
                 best, best_d = o, d
         if best is not None:
-            rel = f" next to the {cat.query_name(best.category)}"
-    return f"the {words}{rel} in the {inst.room}"
+            rel = " " + RELATION_PHRASES["next to"][rel_i].format(other=cat.query_name(best.category))
+    text = tpl.format(size=_word(SIZE_WORDS, inst.size, "size"), colour=_word(COLOUR_WORDS, inst.colour, "colour"),
+                      material=_word(MATERIAL_WORDS, inst.material, "material"), name=name, rel=rel, room=inst.room)
+    return " ".join(text.split()).replace(" ,", ",")
 
 
 def _modality_plan(cfg, rng: np.random.Generator) -> list[list[str]]:
@@ -173,7 +219,7 @@ def generate_goals(house: House, scene: SceneConfig, progress: bool = True) -> t
                     allow_dup = not fresh
                     inst = (fresh or pool)[int(rng.integers(len(fresh or pool)))]
                     if mod == "text":
-                        text = describe(inst, house, g.near_m)
+                        text = describe(inst, house, g.near_m, int(scene.seed) + int(g.seed_offset))
                         same = [o for o in by_cat[inst.category] if o.colour == inst.colour and
                                 o.material == inst.material and o.size == inst.size and o.room == inst.room]
                         ids = [o.instance_id for o in same]

@@ -5,6 +5,7 @@ import pytest
 
 from pipeline.camera import project
 from pipeline.world import catalogue as cat
+from pipeline.world import goals as G
 from pipeline.world.goals import generate_goals
 from pipeline.world.house import generate_house
 from pipeline.world.render import camera_intrinsics
@@ -49,7 +50,9 @@ def test_ground_truth_matches_instances(tiny_goals):
         if r["modality"] == "text":
             assert len(r["query"].split()) > 3
             i0 = inst[r["instance_ids"][0]]
-            assert i0.colour in r["query"] and i0.room in r["query"]
+            # the held-out evaluation family: attribute synonyms (docs/world.md), never the catalogue word
+            assert G.COLOUR_WORDS[i0.colour] in r["query"] and i0.room in r["query"]
+            assert G.MATERIAL_WORDS[i0.material] in r["query"]
         assert r["split"] == cat.split_of(r["category"])
 
 
@@ -151,3 +154,18 @@ def test_repeats_only_when_the_pool_is_exhausted(tiny_goals):
     assert first_dup == len(objs) or distinct >= min(n_categories, first_dup)
     # text goals are per instance: in the tiny house there are enough instances for 20 distinct ones
     assert not any(r["note"] == "duplicate" for r in rows if r["modality"] == "text")
+
+
+def test_text_goals_are_written_in_the_goal_family(tiny_goals):
+    import re
+
+    sc, house, rows, imgs = tiny_goals
+    pats = []
+    for t in G.TEXT_TEMPLATES:
+        p = re.escape(t)
+        for k, v in [("size", ".*"), ("colour", ".+"), ("material", ".+"), ("name", ".+"), ("rel", ".*"), ("room", ".+")]:
+            p = p.replace(re.escape("{" + k + "}"), v)
+        pats.append(re.compile("^" + p.replace(r"\ ", " ?") + "$"))
+    texts = [r["query"] for r in rows if r["modality"] == "text"]
+    assert texts and all(any(p.match(q) for p in pats) for q in texts), texts
+    assert len({next(i for i, p in enumerate(pats) if p.match(q)) for q in texts}) >= 2   # several templates used
