@@ -11,13 +11,21 @@ plot:
 evaluate:                # `make evaluate` (pipeline/eval/evaluate.py); docs/evaluation.md "Evaluation over test houses"
   scene: eval_house      # size (5-9 rooms) and layout drawn from each seed, demo quality settings
   split: test            # pipeline/world/splits.py: test = 1000-1999, reporting only
-  n_houses: 13           # issue #15 power estimate: a 5-point gap at alpha 0.05, 80 % power
+  n_houses: 26           # = houses_for_power(power): a 5-point gap, 80 % power, per-house sd 8.7 (issue #22)
   seeds: []              # explicit seeds instead of the first n_houses of the split
-  sweep: []              # extra multirun overrides, e.g. ["memory.seed=0,1"]
+  sweep: ["memory.seed=0,1"]   # two codebook seeds per house, averaged per goal (seed variance reported)
   launcher: local_parallel   # conf/hydra/launcher: local_parallel (joblib) | cluster (SLURM, unchanged)
   methods: [lagmemo, vlmaps]
   n_boot: 10000
   ci: 0.95
   boot_seed: 0
+  perm_exact_max: 20     # sign-flip permutation test over house gaps: exact up to 20 houses, Monte Carlo beyond
+  perm_n_mc: 100000
+  perm_seed: 0
+  power:                 # pipeline/eval/stats.py houses_for_power (paired t over house gaps)
+    sd: 0.087            # per-house sd of the LagMemo - VLMaps gap on 13 test houses
+    delta: 0.05
+    alpha: 0.05
+    power: 0.8
   chance_points: 5
   layout_iters: 50

@@ -11,13 +11,20 @@ position within ``radius_m``):
 * ``chance-layout``: one fixed, goal-independent layout of k points per house, computed from the
   navigable map alone (k-means of the navigable cell centres: the k points that cover the floor best
   in the mean-squared sense). No goal is looked at, so it is legitimate on test houses.
+* ``chance-room``: k uniform navigable points inside the rooms of the type the query names
+  ("... in the kitchen"), when it names one (:func:`room_type_named`; the longest room-type word
+  found wins), otherwise anywhere (= ``chance-random``; image goals always: their label is not read). It knows the house's room layout (the
+  explore map's ``rooms`` attrs: type and rectangle) and reads the query words only, the way a
+  user who can read a floor plan would guess. Exact probability as for ``chance-random``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-CHANCE_METHODS = ("chance-random", "chance-layout")
+from pipeline.world.catalogue import ROOM_TYPES
+
+CHANCE_METHODS = ("chance-random", "chance-room", "chance-layout")
 
 
 def navigable_xz(navigable: np.ndarray, origin_xz, cell_m: float) -> np.ndarray:
@@ -71,11 +78,33 @@ def layout_success(layout_xz: np.ndarray, gt: np.ndarray, radius_m: float) -> bo
     return bool((d2 <= radius_m ** 2).any())
 
 
+def room_type_named(query: str, room_types=ROOM_TYPES) -> str:
+    """The room type a query names ("" when none): the longest of ``room_types`` found as whole words."""
+    import re
+
+    q = " ".join(str(query).lower().split())
+    found = [t for t in room_types if re.search(rf"\b{re.escape(t)}\b", q)]
+    return max(found, key=len) if found else ""
+
+
+def cells_in_rooms(cells_xz: np.ndarray, rooms, room_type: str) -> np.ndarray:
+    """The navigable cells [C', 2] inside the rectangles of every room of ``room_type``
+    (``rooms``: [{type, rect_xz: [x0, z0, x1, z1]}], the explore map attrs)."""
+    inside = np.zeros(len(cells_xz), bool)
+    for r in rooms or []:
+        if str(r.get("type", "")) == room_type:
+            x0, z0, x1, z1 = (float(v) for v in r["rect_xz"])
+            inside |= ((cells_xz[:, 0] >= min(x0, x1)) & (cells_xz[:, 0] <= max(x0, x1))
+                       & (cells_xz[:, 1] >= min(z0, z1)) & (cells_xz[:, 1] <= max(z0, z1)))
+    return cells_xz[inside]
+
+
 def chance_per_goal(goals, navigable: np.ndarray, origin_xz, cell_m: float, radius_m: float, k: int,
-                    layout_iters: int = 50) -> list[dict]:
-    """Rows {method, goal_id, modality, success} of both chance baselines for every scorable goal
-    (``goals``: DataFrame with goal_id, modality, positions, scorable). ``success`` is a probability
-    for ``chance-random`` and 0/1 for ``chance-layout``."""
+                    layout_iters: int = 50, rooms=None) -> list[dict]:
+    """Rows {method, goal_id, modality, success} of the chance baselines for every scorable goal
+    (``goals``: DataFrame with goal_id, modality, query, positions, scorable). ``success`` is a
+    probability for ``chance-random`` / ``chance-room`` and 0/1 for ``chance-layout``. ``rooms``
+    (the explore map's room list) enables ``chance-room``."""
     cells = navigable_xz(navigable, origin_xz, cell_m)
     layout = coverage_layout(cells, k, layout_iters)
     g = goals[goals["scorable"].astype(bool)] if "scorable" in goals else goals
@@ -86,4 +115,9 @@ def chance_per_goal(goals, navigable: np.ndarray, origin_xz, cell_m: float, radi
                      "success": random_points_success(cells, gt, radius_m, k)})
         rows.append({"method": "chance-layout", "goal_id": goal["goal_id"], "modality": goal["modality"],
                      "success": float(layout_success(layout, gt, radius_m))})
+        if rooms is not None:
+            rt = room_type_named(goal.get("query", "")) if goal["modality"] != "image" else ""
+            rc = cells_in_rooms(cells, rooms, rt) if rt else cells
+            rows.append({"method": "chance-room", "goal_id": goal["goal_id"], "modality": goal["modality"],
+                         "success": random_points_success(rc if len(rc) else cells, gt, radius_m, k)})
     return rows

@@ -30,6 +30,17 @@ class PlotConfig:
 
 
 @dataclass
+class PowerConfig:
+    """Sizing of the evaluation (``pipeline.eval.stats.houses_for_power``): houses for ``power`` to detect an
+    average gap of ``delta`` at level ``alpha`` (two-sided paired t over house gaps), per-house sd ``sd``."""
+
+    sd: float = 0.087                  # per-house sd of the LagMemo - VLMaps gap, measured on 13 test houses (issue #22)
+    delta: float = 0.05                # a 5-point average gap
+    alpha: float = 0.05
+    power: float = 0.8
+
+
+@dataclass
 class EvaluationConfig:
     """`make evaluate` (``python -m pipeline.eval.evaluate``): many houses, chance baselines, paired statistics.
 
@@ -37,14 +48,20 @@ class EvaluationConfig:
 
     scene: str = "eval_house"          # scene config of every house (size and layout drawn from the seed)
     split: str = "test"                # houses: the first n_houses seeds of this split (pipeline/world/splits.py)
-    n_houses: int = 13                 # issue #15: >= 13 test houses (a 5-point gap at 80 % power)
+    # houses_for_power(power.sd, power.delta, power.alpha, power.power) = 26 (tests check the two agree)
+    n_houses: int = 26
     seeds: List[int] = field(default_factory=list)  # explicit house seeds instead (must lie in `split`)
-    sweep: List[str] = field(default_factory=list)  # extra multirun overrides, e.g. ["memory.seed=0,1"]
+    # extra multirun overrides; two codebook seeds per house, averaged per goal in the headline
+    sweep: List[str] = field(default_factory=lambda: ["memory.seed=0,1"])
     launcher: str = "local_parallel"   # hydra/launcher of the multirun (cluster = SLURM via submitit)
     methods: List[str] = field(default_factory=lambda: ["lagmemo", "vlmaps"])  # paired difference A - B
     n_boot: int = 10000                # bootstrap resamples of the houses
     ci: float = 0.95
     boot_seed: int = 0
+    perm_exact_max: int = 20           # sign-flip test: exact enumeration up to this many houses ...
+    perm_n_mc: int = 100000            # ... Monte Carlo sign vectors beyond
+    perm_seed: int = 0
+    power: PowerConfig = field(default_factory=PowerConfig)
     chance_points: int = 5             # points of both chance baselines (= top_k)
     layout_iters: int = 50             # Lloyd iterations of the fixed layout (k-means of the navigable cells)
 

@@ -11,9 +11,13 @@ there instead of ``benchmarks/results`` (and leaves RESULTS.md alone); ``note=TE
 
 Aggregation (:func:`collect`, :func:`summarise`): one row per (house, run, method, goal) from each
 job's ``score`` artifact (``per_goal.parquet``) plus both chance baselines
-(:mod:`pipeline.eval.chance`); runs of one house (extra seeds) are averaged per goal. Pooled success
-and the paired gap A - B (``methods``) come with cluster-bootstrap intervals over houses
-(:mod:`pipeline.eval.stats`); McNemar's exact test uses the first run of every house. Writes
+(:mod:`pipeline.eval.chance`); runs of one house (extra seeds) are averaged per goal. The house is
+the unit (:mod:`pipeline.eval.stats`): success per method and group (modalities, all goals, goals
+with one / several instances) is the mean of the per-house rates with a t-interval over houses; the
+paired gap A - B (``methods``) gets the same interval and the exact sign-flip permutation test over
+the house gaps (primary); the cluster bootstrap stays beside them; McNemar's exact test (first run
+of every house) is a goal-level secondary. Seed and house variance, and the houses the power rule
+asks for at the measured sd, are reported. Writes
 ``evaluation.{md,json,parquet}`` and ``evaluation_houses.png`` into ``out`` (default
 ``benchmarks/results``) and the markdown as the ``evaluation`` section of ``benchmarks/RESULTS.md``.
 """
@@ -34,12 +38,15 @@ from pipeline.errors import UserError
 from pipeline.eval.chance import CHANCE_METHODS, chance_per_goal
 from pipeline.eval.failures import sum_counts
 from pipeline.eval.metrics import MODALITIES
-from pipeline.eval.stats import bootstrap_pooled, discordant, mcnemar_exact
+from pipeline.eval.stats import (bootstrap_pooled, discordant, house_interval, house_means, houses_for_power,
+                                 mcnemar_exact, sign_flip_test, variance_components)
 from pipeline.world.splits import check_split, default_seeds
 
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = REPO / "benchmarks" / "results"
-LONG_COLUMNS = ["house", "run", "method", "goal_id", "modality", "success"]
+LONG_COLUMNS = ["house", "run", "method", "goal_id", "modality", "n_instances", "success"]
+# report groups beyond the modalities: goals with one ground-truth instance (the hard ones) and with several
+INSTANCE_GROUPS = ("1 instance", "2+ instances")
 
 
 def evaluation_seeds(ecfg) -> list[int]:
@@ -86,10 +93,14 @@ def collect(sweep_dir: Path, artifacts_root: Path, ecfg, radius_m: float) -> tup
         pg = arts["score"].table("per_goal")
         pg = pg.assign(success=pg["success"].astype(float))[["method", "goal_id", "modality", "success"]]
         m = arts["explore"].zarr("map")
-        chance = pd.DataFrame(chance_per_goal(arts["goals"].table("goals"), np.asarray(m["navigable"][:]),
+        goals = arts["goals"].table("goals")
+        chance = pd.DataFrame(chance_per_goal(goals, np.asarray(m["navigable"][:]),
                                               m.attrs["origin_xz"], float(m.attrs["cell_m"]), radius_m,
-                                              int(ecfg.chance_points), int(ecfg.layout_iters)))
+                                              int(ecfg.chance_points), int(ecfg.layout_iters),
+                                              rooms=m.attrs.get("rooms") or None))
+        n_inst = {g: len(np.asarray(p).reshape(-1, 3)) for g, p in zip(goals["goal_id"], goals["positions"])}
         both = pd.concat([pg, chance], ignore_index=True).assign(house=house, run=run)
+        both["n_instances"] = both["goal_id"].map(n_inst).fillna(1).astype(int)
         long.append(both[LONG_COLUMNS])
         a = arts["explore"].attrs
         houses.append({"house": house, "run": run, "job": f.parent.name, "scene": scene,
@@ -100,43 +111,93 @@ def collect(sweep_dir: Path, artifacts_root: Path, ecfg, radius_m: float) -> tup
     return pd.concat(long, ignore_index=True), pd.DataFrame(houses)
 
 
+def _group(df: pd.DataFrame, name: str) -> pd.DataFrame:
+    """Rows of one report group: a modality, ``average`` (all goals) or an :data:`INSTANCE_GROUPS` entry."""
+    if name == "average":
+        return df
+    if name in INSTANCE_GROUPS:
+        if "n_instances" not in df:
+            return df.iloc[0:0]
+        multi = df["n_instances"] >= 2
+        return df[multi] if name == "2+ instances" else df[~multi]
+    return df[df["modality"] == name]
+
+
+def groups() -> tuple[str, ...]:
+    return (*MODALITIES, "average", *INSTANCE_GROUPS)
+
+
 def summarise(long: pd.DataFrame, ecfg) -> dict:
-    """Per-house and pooled success per method and modality, the paired gap and McNemar (see module doc)."""
+    """Per-house and house-level success per method and group, the paired gap with the house-level
+    sign-flip test, McNemar (goal-level secondary), seed and house variance, the power sizing
+    (module doc of :mod:`pipeline.eval.stats`)."""
     pair = [str(m) for m in ecfg.methods]
     kw = {"n_boot": int(ecfg.n_boot), "ci": float(ecfg.ci), "seed": int(ecfg.boot_seed)}
-    per_goal = long.groupby(["house", "method", "goal_id", "modality"], as_index=False)["success"].mean()
-    methods = [m for m in dict.fromkeys(per_goal["method"]) if m not in CHANCE_METHODS] + list(CHANCE_METHODS)
+    ci = float(ecfg.ci)
+    keys = ["house", "method", "goal_id", "modality"] + (["n_instances"] if "n_instances" in long else [])
+    per_goal = long.groupby(keys, as_index=False)["success"].mean()         # runs (seeds) averaged per goal
+    methods = [m for m in dict.fromkeys(per_goal["method"]) if m not in CHANCE_METHODS] + \
+        [m for m in CHANCE_METHODS if m in set(per_goal["method"])]
+
+    def row(values, hs):
+        iv = house_interval(values, hs, ci).as_dict()
+        b = bootstrap_pooled(values, hs, **kw)
+        return {**iv, "pooled": b.value, "boot_lo": b.lo, "boot_hi": b.hi}
+
     per_house, pooled = [], []
-    for mod in (*MODALITIES, "average"):
-        sub = per_goal if mod == "average" else per_goal[per_goal["modality"] == mod]
+    for g in groups():
+        sub = _group(per_goal, g)
         for m in methods:
-            s = sub[sub["method"] == m]
-            if s.empty:
+            sm = sub[sub["method"] == m]
+            if sm.empty:
                 continue
-            for h, hs in s.groupby("house"):
-                per_house.append({"house": int(h), "method": m, "modality": mod, "n": int(len(hs)),
+            for h, hs in sm.groupby("house"):
+                per_house.append({"house": int(h), "method": m, "modality": g, "n": int(len(hs)),
                                   "success": float(hs["success"].mean())})
-            pooled.append({"method": m, "modality": mod,
-                           **bootstrap_pooled(s["success"].to_numpy(), s["house"].to_numpy(), **kw).as_dict()})
+            pooled.append({"method": m, "modality": g, **row(sm["success"].to_numpy(), sm["house"].to_numpy())})
+    runs_per_house = int(long.groupby("house")["run"].nunique().max())
     out = {"methods": methods, "pair": pair, "n_houses": int(per_goal["house"].nunique()),
-           "houses": sorted(int(h) for h in per_goal["house"].unique()),
-           "runs_per_house": int(long.groupby("house")["run"].nunique().max()),
-           "per_house": per_house, "pooled": pooled, "gap": [], "mcnemar": None, "ci": float(ecfg.ci),
-           "n_boot": int(ecfg.n_boot)}
+           "houses": sorted(int(h) for h in per_goal["house"].unique()), "runs_per_house": runs_per_house,
+           "per_house": per_house, "pooled": pooled, "gap": [], "mcnemar": None, "ci": ci,
+           "n_boot": int(ecfg.n_boot), "interval": "t over house means", "variance": {}, "power": None}
+    avg = long[long["method"].isin([m for m in methods if m not in CHANCE_METHODS])]
+    for m, sm in avg.groupby("method"):
+        out["variance"][m] = variance_components(sm["success"].to_numpy(), sm["house"].to_numpy(), sm["run"].to_numpy())
     if not all(m in set(per_goal["method"]) for m in pair) or len(pair) != 2:
         return out
-    wide = per_goal[per_goal["method"].isin(pair)].pivot_table(index=["house", "goal_id", "modality"],
-                                                                columns="method", values="success").dropna().reset_index()
-    for mod in (*MODALITIES, "average"):
-        w = wide if mod == "average" else wide[wide["modality"] == mod]
+    idx = [k for k in keys if k != "method"]
+    wide = per_goal[per_goal["method"].isin(pair)].pivot_table(index=idx, columns="method",
+                                                                values="success").dropna().reset_index()
+    perm = {"exact_max": int(ecfg.perm_exact_max), "n_mc": int(ecfg.perm_n_mc), "seed": int(ecfg.perm_seed)}
+    for g in groups():
+        w = _group(wide, g)
         if len(w):
-            out["gap"].append({"modality": mod, **bootstrap_pooled((w[pair[0]] - w[pair[1]]).to_numpy(),
-                                                                    w["house"].to_numpy(), **kw).as_dict()})
+            d = (w[pair[0]] - w[pair[1]]).to_numpy()
+            _, gaps = house_means(d, w["house"].to_numpy())
+            test = sign_flip_test(gaps, **perm)
+            out["gap"].append({"modality": g, **row(d, w["house"].to_numpy()),
+                               "sd_house": float(np.std(gaps, ddof=1)) if len(gaps) > 1 else float("nan"),
+                               "perm": test})
+    # a gap between the pair per run too: its seed and house spread
+    wr = long[long["method"].isin(pair)].pivot_table(index=["house", "run", "goal_id"], columns="method",
+                                                     values="success").dropna().reset_index()
+    if len(wr):
+        out["variance"]["gap"] = variance_components((wr[pair[0]] - wr[pair[1]]).to_numpy(), wr["house"].to_numpy(),
+                                                     wr["run"].to_numpy())
     first = long[long["run"] == long.groupby("house")["run"].transform("first")]
     fw = first[first["method"].isin(pair)].pivot_table(index=["house", "goal_id"], columns="method",
                                                        values="success").dropna()
     b, c = discordant(fw[pair[0]].to_numpy() > 0.5, fw[pair[1]].to_numpy() > 0.5)
     out["mcnemar"] = {"a_only": b, "b_only": c, "n_pairs": int(len(fw)), "p": mcnemar_exact(b, c)}
+    pw = ecfg.power
+    gavg = next(g for g in out["gap"] if g["modality"] == "average")
+    sd = gavg["sd_house"]
+    out["power"] = {"delta": float(pw.delta), "alpha": float(pw.alpha), "power": float(pw.power),
+                    "sd_assumed": float(pw.sd), "houses_assumed": houses_for_power(float(pw.sd), float(pw.delta),
+                                                                                    float(pw.alpha), float(pw.power)),
+                    "sd_measured": sd,
+                    "houses_measured": houses_for_power(sd, float(pw.delta), float(pw.alpha), float(pw.power))
+                    if np.isfinite(sd) and sd > 0 else None}
     return out
 
 
@@ -152,31 +213,53 @@ def markdown(summary: dict, houses: pd.DataFrame, note: str = "") -> str:
     ci = round(100 * summary["ci"])
     pooled = {(p["method"], p["modality"]): p for p in summary["pooled"]}
     n_goals = {p["method"]: p["n_goals"] for p in summary["pooled"] if p["modality"] == "average"}
+    cols = [g for g in groups() if any(p["modality"] == g for p in summary["pooled"])]
     lines = ["## Evaluation over test houses (`make evaluate`)", "",
              f"{summary['n_houses']} houses (seeds {', '.join(map(str, summary['houses']))}), "
-             f"{summary['runs_per_house']} run(s) per house. Top-5 success (%) within the success radius on the "
-             f"ground plane, pooled over all goals, with {ci} % cluster-bootstrap intervals over houses "
-             f"({summary['n_boot']} resamples). chance-random: 5 uniform navigable points (exact expectation); "
+             f"{summary['runs_per_house']} run(s) per house, averaged per goal. Top-5 success (%) within the success "
+             f"radius on the ground plane: the mean over houses of each house's success, with a {ci} % t-interval "
+             "over the house means (the house is the unit; docs/evaluation.md). "
+             "`1 instance` / `2+ instances`: goals by their number of ground-truth instances (several instances "
+             "make a goal easier). chance-random: 5 uniform navigable points (exact expectation); chance-room: "
+             "5 uniform points in the rooms of the type the query names (anywhere when it names none); "
              "chance-layout: a fixed 5-point layout per house from its navigable map alone (k-means).", ""]
     if note:
         lines += [note, ""]
     if summary.get("machine"):
         lines += [f"Run on {summary['machine']}; {summary['seconds']:.0f} s wall for the multirun and aggregation "
                   "(the launcher sets each job's threads to cores / n_jobs; other work on the machine slows it).", ""]
-    lines += [f"| Method | {' | '.join(m.capitalize() for m in (*MODALITIES, 'average'))} | goals | houses |",
-              "|---|" + "---:|" * 6]
+    lines += [f"| Method | {' | '.join(g.capitalize() for g in cols)} | goals | houses |",
+              "|---|" + "---:|" * (len(cols) + 2)]
     for m in summary["methods"]:
-        cells = [_cell(pooled.get((m, mod))) for mod in (*MODALITIES, "average")]
+        cells = [_cell(pooled.get((m, g))) for g in cols]
         lines.append(f"| {m} | {' | '.join(cells)} | {n_goals.get(m, 0)} | {summary['n_houses']} |")
     if summary["gap"]:
         a, b = summary["pair"]
-        lines += ["", f"Paired per-goal difference {a} - {b} (points, {ci} % bootstrap interval over houses):", "",
-                  "| Modality | Gap | goals | houses |", "|---|---:|---:|---:|"]
+        lines += ["", f"Paired difference {a} - {b} (points; mean of the per-house gaps, {ci} % t-interval over "
+                  "houses; primary test: exact sign-flip permutation test over the house gaps, two-sided):", "",
+                  "| Group | Gap | house sd | houses ahead / behind / tied | permutation p | goals | houses |",
+                  "|---|---:|---:|---:|---:|---:|---:|"]
         for g in summary["gap"]:
-            lines.append(f"| {g['modality']} | {_cell(g)} | {g['n_goals']} | {g['n_houses']} |")
+            t = g["perm"]
+            lines.append(f"| {g['modality']} | {_cell(g)} | {_pct(g['sd_house'])} | {t['n_positive']} / "
+                         f"{t['n_negative']} / {t['n_zero']} | {t['p']:.3g}{'' if t['exact'] else ' (MC)'} | "
+                         f"{g['n_goals']} | {g['n_houses']} |")
         mc = summary["mcnemar"]
-        lines += ["", f"McNemar exact test (first run per house, {mc['n_pairs']} paired goals): {a} only "
-                  f"{mc['a_only']}, {b} only {mc['b_only']}, two-sided p = {mc['p']:.3g}."]
+        lines += ["", f"Secondary, goal level: McNemar exact test (first run per house, {mc['n_pairs']} paired goals): "
+                  f"{a} only {mc['a_only']}, {b} only {mc['b_only']}, two-sided p = {mc['p']:.3g}. It treats the "
+                  "goals as independent, but they cluster by house (one memory answers them all), so this p is "
+                  "optimistic; the permutation test above is the test."]
+    var = summary.get("variance") or {}
+    if var:
+        lines += ["", "Run-to-run (seed) against house-to-house spread of per-house success (points, sd): "
+                  + "; ".join(f"{m}: seed {_pct(v['sd_seed'])}, house {_pct(v['sd_house'])} "
+                              f"({v['runs_per_house']} run(s) per house)" for m, v in var.items()) + "."]
+    pw = summary.get("power")
+    if pw:
+        lines += ["", f"Sizing: {pw['houses_assumed']} houses give {round(100 * pw['power'])} % power to detect a "
+                  f"{round(100 * pw['delta'])}-point average gap at alpha {pw['alpha']} with the assumed per-house "
+                  f"sd of {_pct(pw['sd_assumed'])} points (paired t over house gaps); the sd measured here is "
+                  f"{_pct(pw['sd_measured'])}, which asks for {pw['houses_measured'] or '-'} houses."]
     fails = failure_totals(houses)
     if fails:
         lines += ["", "LagMemo's misses by cause (`pipeline/eval/failures.py`, first run per house): "
@@ -191,8 +274,8 @@ def markdown(summary: dict, houses: pd.DataFrame, note: str = "") -> str:
         r, a = meta.loc[h, "n_rooms"], meta.loc[h, "floor_area_m2"]
         lines.append(f"| {h} | {r if r is not None else '-'} | {'-' if a is None else f'{float(a):.0f}'} | "
                      + " | ".join(_pct(ph.loc[h].get(m, np.nan)) for m in summary["methods"]) + " |")
-    lines += ["", "Figure: `evaluation_houses.png` next to this file (one point per house and method, pooled "
-              "interval as a bar)."]
+    lines += ["", "Figure: `evaluation_houses.png` next to this file (one point per house and method, a line per house "
+              "joining the paired methods, the house-mean interval as a bar)."]
     return "\n".join(lines) + "\n"
 
 
@@ -213,10 +296,18 @@ def plot_houses(summary: dict, path: Path, dpi: int = 110) -> None:
     ph = [r for r in summary["per_house"] if r["modality"] == "average"]
     pooled = {p["method"]: p for p in summary["pooled"] if p["modality"] == "average"}
     fig, ax = plt.subplots(figsize=(1.4 + 1.3 * len(summary["methods"]), 3.6))
-    rng = np.random.default_rng(0)
+    idx = {m: i for i, m in enumerate(summary["methods"])}
+    pair = [m for m in summary.get("pair", []) if m in idx]
+    if len(pair) == 2:                                   # paired: one line per house from A to B
+        by = {(r["house"], r["method"]): 100 * r["success"] for r in ph}
+        for h in summary["houses"]:
+            if (h, pair[0]) in by and (h, pair[1]) in by:
+                ya, yb = by[(h, pair[0])], by[(h, pair[1])]
+                ax.plot([idx[pair[0]] - 0.12, idx[pair[1]] - 0.12], [ya, yb], lw=0.8, alpha=0.6,
+                        color="tab:green" if ya > yb else ("tab:red" if ya < yb else "grey"))
     for i, m in enumerate(summary["methods"]):
         ys = np.array([r["success"] for r in ph if r["method"] == m]) * 100
-        ax.scatter(i - 0.12 + rng.uniform(-0.06, 0.06, len(ys)), ys, s=14, alpha=0.7)
+        ax.scatter(np.full(len(ys), i - 0.12), ys, s=14, alpha=0.7)
         p = pooled[m]
         ax.errorbar(i + 0.15, 100 * p["value"], yerr=[[100 * (p["value"] - p["lo"])], [100 * (p["hi"] - p["value"])]],
                     fmt="s", color="k", capsize=4)

@@ -41,3 +41,36 @@ def test_chance_rows_per_scorable_goal():
     rows = chance_per_goal(goals, nav, (0.0, 0.0), 0.05, 1.5, 5)
     assert [(r["method"], r["goal_id"]) for r in rows] == [("chance-random", "a"), ("chance-layout", "a")]
     assert rows[0]["success"] == 1.0 and rows[1]["success"] == 1.0   # the map is 1 m wide: always within 1.5 m
+
+
+def test_room_type_named():
+    from pipeline.eval.chance import room_type_named
+
+    assert room_type_named("find the crimson cup, located in the living room 2") == "living room"
+    assert room_type_named("go to the sofa within the Laundry Room") == "laundry room"
+    assert room_type_named("the kitchen has a little bowl") == "kitchen"
+    assert room_type_named("sofa") == "" and room_type_named("the bedroomy thing") == ""
+
+
+def test_chance_room_restricts_points_to_the_named_rooms():
+    from pipeline.eval.chance import cells_in_rooms
+
+    # 20 x 10 cells of 1 m; kitchen = x in [0, 4.5], the rest a bedroom; goal at x = 1, z = 5
+    nav = np.ones((10, 20), bool)
+    rooms = [{"type": "kitchen", "rect_xz": [0.0, 0.0, 4.5, 9.5]}, {"type": "bedroom", "rect_xz": [4.5, 0.0, 19.5, 9.5]}]
+    cells = navigable_xz(nav, (0.0, 0.0), 1.0)
+    assert len(cells_in_rooms(cells, rooms, "kitchen")) == 50 and len(cells_in_rooms(cells, rooms, "office")) == 0
+    goals = pd.DataFrame({"goal_id": ["t", "o", "i"], "modality": ["text", "object", "image"],
+                          "query": ["the crimson cup, located in the kitchen", "cup", "kitchen"],
+                          "positions": [[[1.0, 0.0, 5.0]]] * 3, "scorable": [True] * 3})
+    rows = pd.DataFrame(chance_per_goal(goals, nav, (0.0, 0.0), 1.0, 1.5, 5, rooms=rooms))
+    r = rows.set_index(["method", "goal_id"])["success"]
+    # cells within 1.5 m of (1, 5): x in 0..2, z in 4..6 plus (1, 3), (1, 7), (3, 5)... count them exactly
+    xz = navigable_xz(nav, (0.0, 0.0), 1.0)
+    near = ((xz - [1.0, 5.0]) ** 2).sum(1) <= 1.5 ** 2
+    p_all, p_kitchen = near.sum() / len(xz), near.sum() / 50               # every near cell lies in the kitchen
+    assert r[("chance-room", "t")] == pytest.approx(1 - (1 - p_kitchen) ** 5)
+    assert r[("chance-room", "o")] == pytest.approx(1 - (1 - p_all) ** 5) == r[("chance-random", "o")]
+    assert r[("chance-room", "i")] == r[("chance-random", "i")]           # image labels are not read
+    assert r[("chance-room", "t")] > r[("chance-random", "t")]
+    assert "chance-room" not in set(pd.DataFrame(chance_per_goal(goals, nav, (0.0, 0.0), 1.0, 1.5, 5))["method"])

@@ -43,12 +43,20 @@ def test_summary_pooled_gap_and_mcnemar_by_hand(ecfg):
     assert pooled[("chance-random", "average")]["value"] == pytest.approx(0.25)
     assert pooled[("chance-layout", "average")]["value"] == pytest.approx(0.25)
     assert pooled[("lagmemo", "object")]["n_goals"] == 4 and pooled[("lagmemo", "object")]["n_houses"] == 2
-    # lagmemo's per-house rates 1.0 and 0.5: the bootstrap interval spans exactly them
-    assert (pooled[("lagmemo", "average")]["lo"], pooled[("lagmemo", "average")]["hi"]) == (0.5, 1.0)
+    # lagmemo's per-house rates 1.0 and 0.5: t-interval 0.75 +- t_{1,.975} x 0.25 (sd 0.3536 / sqrt 2) ...
+    lg = pooled[("lagmemo", "average")]
+    assert lg["hi"] - 0.75 == pytest.approx(12.7062 * 0.25, rel=1e-4) and 0.75 - lg["lo"] == pytest.approx(lg["hi"] - 0.75)
+    # ... and the secondary bootstrap interval spans exactly them
+    assert (lg["boot_lo"], lg["boot_hi"]) == (0.5, 1.0) and lg["pooled"] == pytest.approx(0.75)
     gap = {g["modality"]: g for g in s["gap"]}
     assert gap["average"]["value"] == pytest.approx(2 / 8) and gap["average"]["n_goals"] == 8
     # house 1000: +2 of 4, house 1001: 0 of 4 -> resampled gaps 0, 0.25, 0.5
-    assert (gap["average"]["lo"], gap["average"]["hi"]) == (0.0, 0.5)
+    assert (gap["average"]["boot_lo"], gap["average"]["boot_hi"]) == (0.0, 0.5)
+    # house gaps 0.5 and 0: sd 0.3536; sign flips give sums +-0.5 only -> p = 1; 1 ahead, 1 tied
+    assert gap["average"]["sd_house"] == pytest.approx(np.std([0.5, 0.0], ddof=1))
+    assert gap["average"]["perm"]["p"] == 1.0 and gap["average"]["perm"]["exact"]
+    assert (gap["average"]["perm"]["n_positive"], gap["average"]["perm"]["n_zero"]) == (1, 1)
+    assert s["power"]["houses_assumed"] == 26 and s["power"]["sd_measured"] == pytest.approx(0.35355, rel=1e-4)
     # discordant: house 1000 goals 2, 3 (lagmemo only), house 1001 goal 0 (lagmemo only), goal 2 (vlmaps only)
     assert s["mcnemar"] == {"a_only": 3, "b_only": 1, "n_pairs": 8, "p": pytest.approx(10 / 16)}
     per_house = {(r["house"], r["method"], r["modality"]): r for r in s["per_house"]}
@@ -78,8 +86,9 @@ def test_outputs_are_written_with_counts(ecfg, tmp_path):
     md = write_outputs(long, houses, s, tmp_path, {"note": "hand-made"})
     for f in ("evaluation.md", "evaluation.json", "evaluation.parquet", "evaluation_houses.png"):
         assert (tmp_path / f).stat().st_size > 0
-    assert "| lagmemo | " in md and "75.0 [50.0, 100.0]" in md and "| 8 | 2 |" in md
+    assert "| lagmemo | " in md and "75.0 [-242.7, 392.7]" in md and "| 8 | 2 |" in md
     assert "lagmemo only 3, vlmaps only 1, two-sided p = 0.625" in md and "hand-made" in md
+    assert "| average | 25.0 [" in md and "| 1 / 0 / 1 | 1 |" in md and "optimistic" in md
     assert "| 1001 | 8 | 230 | 50.0 | 50.0 | 25.0 | 25.0 |" in md
     assert "(`pipeline/eval/failures.py`, first run per house): ranked_too_low 3, not_in_memory 1." in md
     j = json.loads((tmp_path / "evaluation.json").read_text())
@@ -125,3 +134,31 @@ def test_make_evaluate_quick_end_to_end(tmp_path):
     assert j["houses"] == [1000] and j["mcnemar"]["n_pairs"] == 60
     assert {p["method"] for p in j["pooled"]} == {"lagmemo", "vlmaps", "chance-random", "chance-layout"}
     assert (out / "evaluation_houses.png").stat().st_size > 0
+
+
+def test_default_house_count_comes_from_the_power_sizing():
+    from pipeline.eval.stats import houses_for_power
+
+    e = compose([]).eval.evaluate
+    p = e.power
+    assert e.n_houses == houses_for_power(p.sd, p.delta, p.alpha, p.power) == 26
+    assert any(o.startswith("memory.seed=") and len(o.split("=")[1].split(",")) >= 2 for o in e.sweep)
+
+
+def test_single_and_multi_instance_groups_and_seed_variance(ecfg):
+    t = long_table()
+    t["n_instances"] = np.where(t["goal_id"] == "g0", 3, 1)          # g0 has three instances
+    b = t.assign(run="memory.seed=1")
+    b.loc[(b["method"] == "lagmemo") & (b["house"] == 1000) & (b["goal_id"] == "g1"), "success"] = 0.0
+    s = summarise(pd.concat([t, b]), ecfg)
+    pooled = {(p["method"], p["modality"]): p for p in s["pooled"]}
+    # g0 (multi): lagmemo 1 in both houses; single (g1-g3): house 1000 (1 + .5 + 1 + 1 minus g0) ...
+    assert pooled[("lagmemo", "2+ instances")]["value"] == pytest.approx(1.0)
+    assert pooled[("lagmemo", "2+ instances")]["n_goals"] == 2
+    # single: house 1000 g1 .5, g2 1, g3 1 -> 2.5/3; house 1001 g1 1, g2 0, g3 0 -> 1/3; mean of houses
+    assert pooled[("lagmemo", "1 instance")]["value"] == pytest.approx((2.5 / 3 + 1 / 3) / 2)
+    v = s["variance"]["lagmemo"]
+    # house 1000 runs: 1.0 and 0.75 (var 0.03125), house 1001: 0.5 and 0.5 -> sd_seed = sqrt(0.015625) = 0.125
+    assert v["runs_per_house"] == 2 and v["sd_seed"] == pytest.approx(0.125)
+    assert s["variance"]["vlmaps"]["sd_seed"] == pytest.approx(0.0)
+    assert "gap" in s["variance"]
