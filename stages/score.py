@@ -12,7 +12,7 @@ from pipeline.eval.plots import house_image, pick_goals, success_bars, topdown_p
 from pipeline.eval.report import build_report
 from pipeline.runner import StageContext, StageSpec
 
-SPEC = StageSpec(name="score", version=1, inputs=("localize", "goals", "explore", "memory", "reconstruct"),
+SPEC = StageSpec(name="score", version=2, inputs=("localize", "goals", "explore", "memory", "reconstruct"),
                  config=("eval",))
 
 

@@ -3,7 +3,9 @@ success_radius_m: 1.5
 top_k: 5
 failure:
   box_margin_m: 0.1      # ground-truth box grown by this when testing memory entries
-  min_gaussians: 3       # Gaussian means of one entry inside the box to count as "in memory"
+  min_gaussians: 3       # Gaussian means of one entry inside the box to count as "in memory" ...
+  hold_share: 0.5        # ... and at least this share of the entry's Gaussians inside (the entry holds the target)
+  near_rank: 20          # ranked_6_20 vs ranked_beyond_20
   point_radius_m: 0.5    # cube half-size around positions when there are no boxes (GOAT-Core)
 plot:
   goals_per_modality: 3

@@ -19,7 +19,9 @@ class FailureConfig:
     """When is the right instance 'in the memory at all' (failure breakdown of LagMemo misses)."""
 
     box_margin_m: float = 0.1         # grow the ground-truth box by this on every side
-    min_gaussians: int = 3            # an entry overlaps the instance if this many of its Gaussian means are inside
+    min_gaussians: int = 3            # an entry holds the instance only with at least this many Gaussian means inside ...
+    hold_share: float = 0.5           # ... and at least this share of all its Gaussians inside (issue #22)
+    near_rank: int = 20               # misses whose best holding entry ranks top_k+1..near_rank: ranked_6_20
     point_radius_m: float = 0.5       # without boxes (GOAT-Core): a sphere of this radius around each position
 
 

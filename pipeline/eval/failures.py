@@ -1,18 +1,21 @@
-"""Failure breakdown of LagMemo misses (as in the paper's analysis).
+"""Failure breakdown of LagMemo misses (as in the paper's analysis, with a stricter "in memory").
 
-For each scorable goal LagMemo missed:
+An entry **holds** a goal's target when at least ``hold_share`` (0.5) of its Gaussians (and at least
+``min_gaussians``) have their means inside a ground-truth instance box grown by ``box_margin_m``
+(without boxes, e.g. GOAT-Core, a cube of half-size ``point_radius_m`` around each position). An
+entry that only touches the target (a floor or wall entry with three Gaussians inside the box) does
+not. For each scorable goal LagMemo missed:
 
-* ``not_in_memory``: no codebook entry's Gaussians overlap the ground-truth
-  instance (fewer than ``min_gaussians`` Gaussian means of any entry inside
-  the instance box grown by ``box_margin_m``; without boxes, e.g.
-  GOAT-Core, a cube of half-size ``point_radius_m`` around each position);
-* ``ranked_too_low``: some entry overlaps the instance, but the best of them
-  ranks below ``top_k`` by cosine with the goal embedding;
-* ``mislocated``: an overlapping entry ranks within ``top_k`` but the
-  predicted location (its Gaussians' mean) is still beyond the success radius
-  (an entry that mixes several objects, or whose location is off).
+* ``not_in_memory``: no entry holds the target;
+* ``entry_absent``: an entry holds it, but none of those entries is in the ranked codebook (all were
+  dropped, e.g. by the association's minimum-views rule), so no query can return it;
+* ``ranked_6_20``: the best holding entry ranks ``top_k + 1`` .. ``near_rank`` (6-20) by cosine with
+  the goal embedding;
+* ``ranked_beyond_20``: it ranks below ``near_rank``;
+* ``mislocated``: a holding entry ranks within ``top_k`` but the predicted location is still beyond
+  the success radius.
 
-Ranks are over all codebook rows (1 = most similar to the goal).
+Ranks are over all kept codebook rows (1 = most similar to the goal).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-REASONS = ("not_in_memory", "ranked_too_low", "mislocated")
+REASONS = ("not_in_memory", "entry_absent", "ranked_6_20", "ranked_beyond_20", "mislocated")
 
 
 def sum_counts(counts) -> dict[str, int]:
@@ -51,16 +54,20 @@ def goal_boxes(goal, instances: pd.DataFrame | None, margin_m: float, point_radi
 
 
 def entries_in_boxes(means: np.ndarray, entry: np.ndarray, box_min: np.ndarray, box_max: np.ndarray,
-                     min_gaussians: int) -> np.ndarray:
-    """Entry ids with at least ``min_gaussians`` Gaussian means [N, 3] inside any box (entry [N], -1 = none)."""
+                     min_gaussians: int, min_share: float = 0.0) -> np.ndarray:
+    """Entry ids with at least ``min_gaussians`` Gaussian means [N, 3] inside any box and at least ``min_share``
+    of all their Gaussians inside (entry [N], -1 = none)."""
     inside = np.zeros(len(means), dtype=bool)
     for lo, hi in zip(box_min, box_max):
         inside |= np.all((means >= lo) & (means <= hi), axis=1)
-    e = entry[inside & (entry >= 0)].astype(np.int64)
+    ok = entry >= 0
+    e = entry[inside & ok].astype(np.int64)
     if len(e) == 0:
         return np.zeros(0, np.int64)
     counts = np.bincount(e)
-    return np.flatnonzero(counts >= min_gaussians)
+    total = np.bincount(entry[ok].astype(np.int64), minlength=len(counts))[:len(counts)]
+    share = counts / np.maximum(total, 1)
+    return np.flatnonzero((counts >= min_gaussians) & (share >= float(min_share)))
 
 
 def entry_ranks(embedding: np.ndarray, entry_ids: np.ndarray, entry_features: np.ndarray) -> np.ndarray:
@@ -91,18 +98,22 @@ def failure_breakdown(misses: pd.DataFrame, goals: pd.DataFrame, instances: pd.D
     for _, m in misses.iterrows():
         goal = gidx.loc[m["goal_id"]]
         lo, hi = goal_boxes(goal, instances, cfg.box_margin_m, cfg.point_radius_m)
-        ents = [e for e in entries_in_boxes(means, entry, lo, hi, cfg.min_gaussians) if int(e) in pos_of]
+        holding = entries_in_boxes(means, entry, lo, hi, cfg.min_gaussians, cfg.hold_share)
+        ents = [e for e in holding if int(e) in pos_of]
         best_rank = -1
-        if not ents:
+        if not len(holding):
             reason = "not_in_memory"
+        elif not ents:
+            reason = "entry_absent"
         else:
             emb = embeddings[m["goal_id"]]
             ranks = entry_ranks(np.asarray(emb, np.float64), np.array([pos_of[int(e)] for e in ents]),
                                 np.asarray(codebook_feature, np.float64))
             best_rank = int(ranks.min())
-            reason = "ranked_too_low" if best_rank > top_k else "mislocated"
+            reason = ("mislocated" if best_rank <= top_k else
+                      "ranked_6_20" if best_rank <= int(cfg.near_rank) else "ranked_beyond_20")
         rows.append({"method": m["method"], "goal_id": m["goal_id"], "modality": m["modality"], "reason": reason,
-                     "n_overlapping_entries": len(ents), "best_entry_rank": best_rank,
-                     "best_distance_m": float(m["best_distance_m"])})
-    return pd.DataFrame(rows, columns=["method", "goal_id", "modality", "reason", "n_overlapping_entries",
-                                       "best_entry_rank", "best_distance_m"])
+                     "n_holding_entries": int(len(holding)), "n_ranked_holding_entries": len(ents),
+                     "best_entry_rank": best_rank, "best_distance_m": float(m["best_distance_m"])})
+    return pd.DataFrame(rows, columns=["method", "goal_id", "modality", "reason", "n_holding_entries",
+                                       "n_ranked_holding_entries", "best_entry_rank", "best_distance_m"])

@@ -101,9 +101,11 @@ def build_report(scene: str, scores: pd.DataFrame, failures: pd.DataFrame | None
         lines.append(meta.get("failure_note", "Not available."))
     else:
         lines.append(failures_markdown(failures, meta.get("n_missed", len(failures))))
-        lines += ["", "not_in_memory: no entry's Gaussians overlap the ground-truth box; ranked_too_low: an "
-                  "overlapping entry exists but ranks below the top-5; mislocated: it ranks in the top-5 but "
-                  "the predicted location is beyond the radius."]
+        lines += ["", "An entry holds the target when at least half of its Gaussians (and >= 3) lie in the target's "
+                  "box grown by 0.1 m (eval.failure). not_in_memory: no entry holds it; entry_absent: holding "
+                  "entries exist but none is in the ranked codebook; ranked_6_20 / ranked_beyond_20: the best "
+                  "holding entry ranks 6-20 / beyond 20; mislocated: it ranks in the top-5 but the predicted "
+                  "location is beyond the radius."]
     pngs = meta.get("pngs", [])
     if pngs:
         lines += ["", "## Figures", ""] + [f"![{p}]({p})" for p in pngs]

@@ -132,7 +132,8 @@ def test_make_evaluate_quick_end_to_end(tmp_path):
     assert rc == 0
     j = json.loads((out / "evaluation.json").read_text())
     assert j["houses"] == [1000] and j["mcnemar"]["n_pairs"] == 60
-    assert {p["method"] for p in j["pooled"]} == {"lagmemo", "vlmaps", "chance-random", "chance-layout"}
+    assert {p["method"] for p in j["pooled"]} == {"lagmemo", "vlmaps", "chance-random", "chance-room", "chance-layout"}
+    assert j["runs_per_house"] == 2 and j["gap"][0]["perm"]["exact"]
     assert (out / "evaluation_houses.png").stat().st_size > 0
 
 

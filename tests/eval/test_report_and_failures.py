@@ -37,12 +37,12 @@ def test_markdown_table_values():
 
 def test_build_report_sections():
     fails = pd.DataFrame({"method": ["lagmemo"] * 3, "goal_id": ["a", "b", "c"], "modality": ["object", "text", "text"],
-                          "reason": ["not_in_memory", "ranked_too_low", "ranked_too_low"],
-                          "n_overlapping_entries": [0, 1, 2], "best_entry_rank": [-1, 9, 7], "best_distance_m": [3.0, 2, 4]})
+                          "reason": ["not_in_memory", "ranked_6_20", "ranked_6_20"],
+                          "n_holding_entries": [0, 1, 2], "best_entry_rank": [-1, 9, 7], "best_distance_m": [3.0, 2, 4]})
     md = build_report("tiny", scores_df(), fails, {"n_goals": 13, "n_skipped": 2, "n_missed": 3, "pngs": ["x.png"]})
     for h in ["# Goal localisation", "## Top-5 success rate (%)", "## Mean distance", "## Failure breakdown", "![x.png](x.png)"]:
         assert h in md
-    assert "| ranked_too_low | 0 | 2 | 0 | 2 |" in md and "skipped (not scorable): 2" in md
+    assert "| ranked_6_20 | 0 | 2 | 0 | 2 |" in md and "| ranked_beyond_20 | 0 | 0 | 0 | 0 |" in md and "skipped (not scorable): 2" in md
 
 
 def test_entries_in_boxes_and_ranks():
@@ -70,9 +70,62 @@ def test_failure_breakdown_reasons():
                            "best_distance_m": [3.0, 4.0, 2.0]})
     f = failure_breakdown(misses, goals, instances, means, entry, cb_entry, cb_feat, emb, FailureConfig(min_gaussians=3), top_k=5)
     r = f.set_index("goal_id")
-    assert r.loc["g0", "reason"] == "ranked_too_low" and r.loc["g0", "best_entry_rank"] == 7
+    assert r.loc["g0", "reason"] == "ranked_6_20" and r.loc["g0", "best_entry_rank"] == 7
     assert r.loc["g1", "reason"] == "not_in_memory"
     assert r.loc["g2", "reason"] == "mislocated" and r.loc["g2", "best_entry_rank"] == 1
+
+
+def test_entry_holds_the_target_only_with_most_of_its_gaussians_inside():
+    # entry 0: 3 of 4 inside (0.75), entry 1: 3 of 10 inside (0.3: a floor entry touching the box),
+    # entry 2: 1 of 1 inside (share 1 but below min_gaussians)
+    means = np.array([[0.5, 0.5, 0.5]] * 3 + [[9, 9, 9]] + [[0.6, 0.6, 0.6]] * 3 + [[20, 0, 20]] * 7 + [[0.4, 0.4, 0.4]], float)
+    entry = np.array([0] * 4 + [1] * 10 + [2])
+    lo, hi = np.array([[0, 0, 0]]), np.array([[1, 1, 1]])
+    assert list(entries_in_boxes(means, entry, lo, hi, 3)) == [0, 1]                 # the old rule: any 3 inside
+    assert list(entries_in_boxes(means, entry, lo, hi, 3, 0.5)) == [0]
+    assert list(entries_in_boxes(means, entry, lo, hi, 1, 0.5)) == [0, 2]
+    assert list(entries_in_boxes(means, entry, lo, hi, 3, 0.8)) == []
+    # exactly half counts as holding
+    assert list(entries_in_boxes(means[:4], np.array([0, 0, 1, 1]), lo, hi, 1, 0.5)) == [0, 1]
+
+
+def test_failure_reasons_split_by_rank_and_absent_entries():
+    # target box [0, 1]^3; entry 0 holds it (5 of 5 inside); entry 1 (5 of 5 inside a second target)
+    # is not in the ranked codebook; 30 ranked rows: entry 0 plus 29 distractors
+    goals = pd.DataFrame({"goal_id": ["near", "far", "top", "absent", "floor"], "modality": ["object"] * 5,
+                          "positions": [[[0.5, 0.5, 0.5]]] * 3 + [[[5.5, 0.5, 5.5]], [[10.5, 0.5, 10.5]]],
+                          "instance_ids": [[7], [7], [7], [8], [9]]})
+    instances = pd.DataFrame({"instance_id": [7, 8, 9], "box_min": [[0, 0, 0], [5, 0, 5], [10, 0, 10]],
+                              "box_max": [[1, 1, 1], [6, 1, 6], [11, 1, 11]]})
+    # entry 2: a floor entry with 3 Gaussians in target 9's box and 20 elsewhere (share 0.13: does not hold it)
+    means = np.array([[0.5, 0.5, 0.5]] * 5 + [[5.5, 0.5, 5.5]] * 5 + [[10.5, 0.5, 10.5]] * 3 + [[30, 0, 30]] * 20, float)
+    entry = np.array([0] * 5 + [1] * 5 + [2] * 23)
+    cb_entry = np.array([0, 2] + list(range(100, 128)))                   # entry 1 absent from the ranking
+    D = 30
+    cb_feat = np.eye(D)
+
+    def emb_ranking_entry0_at(rank):
+        e = np.linspace(1.0, 0.1, D)                                      # row r has cosine falling with r ...
+        order = list(range(1, D))
+        order.insert(rank - 1, 0)                                         # ... row 0 (entry 0) put at `rank`
+        v = np.zeros(D)
+        v[order] = e
+        return v
+
+    emb = {"near": emb_ranking_entry0_at(12), "far": emb_ranking_entry0_at(25), "top": emb_ranking_entry0_at(2),
+           "absent": np.eye(D)[0], "floor": np.eye(D)[1]}
+    misses = pd.DataFrame({"method": ["lagmemo"] * 5, "goal_id": list(emb), "modality": ["object"] * 5,
+                           "best_distance_m": [3.0] * 5})
+    cfg = FailureConfig(min_gaussians=3, hold_share=0.5, near_rank=20)
+    r = failure_breakdown(misses, goals, instances, means, entry, cb_entry, cb_feat, emb, cfg, top_k=5).set_index("goal_id")
+    assert (r.loc["near", "reason"], r.loc["near", "best_entry_rank"]) == ("ranked_6_20", 12)
+    assert (r.loc["far", "reason"], r.loc["far", "best_entry_rank"]) == ("ranked_beyond_20", 25)
+    assert (r.loc["top", "reason"], r.loc["top", "best_entry_rank"]) == ("mislocated", 2)
+    assert r.loc["absent", "reason"] == "entry_absent" and r.loc["absent", "n_holding_entries"] == 1
+    assert r.loc["floor", "reason"] == "not_in_memory"                   # 3 Gaussians inside, but 13 % of its entry
+    loose = failure_breakdown(misses, goals, instances, means, entry, cb_entry, cb_feat, emb,
+                              FailureConfig(min_gaussians=3, hold_share=0.0), top_k=5).set_index("goal_id")
+    assert loose.loc["floor", "reason"] == "mislocated"                  # the old rule counted it as in memory
 
 
 class FakeEncoder:
