@@ -1,20 +1,38 @@
-# Dev-house tuning study of LagMemo (issue #15, equal tuning). Written down before running; the
-# VLMaps study (vlmaps.yaml) has the same houses, budget and selection rule.
-# Run: `make tune METHOD=lagmemo` (python -m pipeline.eval.tune method=lagmemo). Results:
-# benchmarks/results/tune_lagmemo.{json,md}. The first configuration is today's default; `auto`
-# is the score-free codebook sizing rule (memory.codebook.sizing=auto) compared with the tuned size.
+# Dev-house tuning study of LagMemo (issue #22 protocol: both studies start from their method's PAPER
+# defaults, same houses, budget, metric and selection rule; vlmaps.yaml is its twin). Written down
+# before running. Run: `make tune METHOD=lagmemo` (python -m pipeline.eval.tune method=lagmemo).
+# Results: benchmarks/results/tune_lagmemo.{json,md}, with per-house and per-modality success (and
+# LagMemo's miss causes) stored for every configuration.
+# `paper` = the paper's memory: 32 x 5 codebook, association on the training views only
+# (memory.views: every 2nd frame, at most 120), the summed L1 of the paper's association score,
+# plain top-5 (no NMS). Each later configuration changes one thing the earlier study never re-tested
+# (association views, k2, the distance) or one of today's defaults; `current-default` is today's
+# default memory (96 x 10, association over every frame, L1-mean, 1 m NMS), so the study can keep it
+# or move back towards the paper. Ties go to the earlier configuration, i.e. to the paper.
+# Override paths: memory.query.* moves to localize's config with issue #24; rename them after that merge.
 method: lagmemo
 scene: eval_house
 houses: [2, 3, 4]          # dev seeds (pipeline/world/splits.py: 0-999); never test seeds
-budget: 8
+budget: 10
 metric: average
+start: paper
 selection: highest pooled success over all goals of the study houses; ties go to the earlier configuration
 configs:
-  - {name: default, overrides: []}
-  - {name: auto-size, overrides: [memory.codebook.sizing=auto]}
-  - {name: paper-32x5, overrides: [memory.codebook.k1=32, memory.codebook.k2=5]}
-  - {name: k1-64, overrides: [memory.codebook.k1=64]}
-  - {name: k1-128, overrides: [memory.codebook.k1=128]}
-  - {name: nms-0, overrides: [memory.query.nms_radius=0.0]}
-  - {name: assoc-0.3, overrides: [memory.association.threshold=0.3]}
-  - {name: location-mode, overrides: [memory.query.location=mode]}
+  - {name: paper, overrides: [memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
+      memory.association.max_views=120, memory.association.distance=l1, memory.query.nms_radius=0.0]}
+  - {name: paper-l1-mean, overrides: [memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
+      memory.association.max_views=120, memory.association.distance=l1_mean, memory.query.nms_radius=0.0]}
+  - {name: paper-all-views, overrides: [memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=1,
+      memory.association.max_views=0, memory.association.distance=l1, memory.query.nms_radius=0.0]}
+  - {name: paper-k2-10, overrides: [memory.codebook.k1=32, memory.codebook.k2=10, memory.association.frame_stride=2,
+      memory.association.max_views=120, memory.association.distance=l1, memory.query.nms_radius=0.0]}
+  - {name: paper-k1-96, overrides: [memory.codebook.k1=96, memory.codebook.k2=5, memory.association.frame_stride=2,
+      memory.association.max_views=120, memory.association.distance=l1, memory.query.nms_radius=0.0]}
+  - {name: paper-nms-1, overrides: [memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
+      memory.association.max_views=120, memory.association.distance=l1, memory.query.nms_radius=1.0]}
+  - {name: paper-assoc-0.3, overrides: [memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
+      memory.association.max_views=120, memory.association.distance=l1, memory.query.nms_radius=0.0,
+      memory.association.threshold=0.3]}
+  - {name: current-default, overrides: []}
+  - {name: current-training-views, overrides: [memory.association.frame_stride=2, memory.association.max_views=120]}
+  - {name: current-auto-size, overrides: [memory.codebook.sizing=auto]}

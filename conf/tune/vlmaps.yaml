@@ -1,19 +1,26 @@
-# Dev-house tuning study of VLMaps (issue #15, equal tuning). Written down before running; the
-# LagMemo study (lagmemo.yaml) has the same houses, budget and selection rule.
-# Run: `make tune METHOD=vlmaps` (python -m pipeline.eval.tune method=vlmaps). Results:
-# benchmarks/results/tune_vlmaps.{json,md}. The first configuration is today's default.
+# Dev-house tuning study of VLMaps (issue #22 protocol: both studies start from their method's PAPER
+# defaults, same houses, budget, metric and selection rule; lagmemo.yaml is its twin). Written down
+# before running. Run: `make tune METHOD=vlmaps` (python -m pipeline.eval.tune method=vlmaps).
+# Results: benchmarks/results/tune_vlmaps.{json,md}, with per-house and per-modality success stored
+# for every configuration.
+# `paper` = VLMaps' original label-set query (mode=labels, closing 3 iterations, VLMaps' mp3dcat
+# vocabulary), which is also today's default. Ties go to the earlier configuration, i.e. to the paper.
+# Override paths: baseline.query.* moves to localize's config with issue #24; rename them after that merge.
 method: vlmaps
 scene: eval_house          # size and layout drawn from each seed, demo quality settings
 houses: [2, 3, 4]          # dev seeds (pipeline/world/splits.py: 0-999); never test seeds
-budget: 8                  # number of configurations, equal for every method
+budget: 10                 # number of configurations, equal for every method
 metric: average            # modality of the score used for the selection
+start: paper
 selection: highest pooled success over all goals of the study houses; ties go to the earlier configuration
 configs:
-  - {name: default, overrides: []}
-  - {name: margin-0.10, overrides: [baseline.query.threshold_margin=0.10]}
-  - {name: smooth-2, overrides: [baseline.query.smooth_sigma_cells=2.0]}
-  - {name: labels, overrides: [baseline.query.mode=labels]}
+  - {name: paper, overrides: [baseline.query.mode=labels, baseline.query.closing_iters=3]}
   - {name: labels-no-closing, overrides: [baseline.query.mode=labels, baseline.query.closing_iters=0]}
+  - {name: labels-min-cells-1, overrides: [baseline.query.mode=labels, baseline.query.min_component_cells=1]}
+  - {name: labels-same-0.9, overrides: [baseline.query.mode=labels, baseline.query.same_label_cos=0.9]}
+  - {name: threshold, overrides: [baseline.query.mode=threshold]}
+  - {name: threshold-margin-0.10, overrides: [baseline.query.mode=threshold, baseline.query.threshold_margin=0.10]}
+  - {name: threshold-smooth-2, overrides: [baseline.query.mode=threshold, baseline.query.smooth_sigma_cells=2.0]}
   - {name: contrast, overrides: [baseline.query.mode=contrast]}
   - {name: contrast-smooth-2, overrides: [baseline.query.mode=contrast, baseline.query.smooth_sigma_cells=2.0]}
-  - {name: contrast-spacing-1.5, overrides: [baseline.query.mode=contrast, baseline.query.peak_spacing_m=1.5]}
+  - {name: current-default, overrides: []}

@@ -2,10 +2,13 @@
 
 A study is a YAML file ``conf/tune/<method>.yaml`` written down before it is run: the method, the
 scene config, the dev house seeds, the budget (number of configurations, the same for every
-method), the metric, the selection rule and the configurations (override lists; the first is
-today's default). :func:`check_study` enforces the rules (dev seeds only, ``len(configs) ==
-budget``, the first configuration empty); a test checks that every study shares houses, budget,
-metric and selection.
+method), the metric, the selection rule and the configurations (override lists). Since issue #22
+every study starts from its method's paper defaults: the first configuration is named ``paper``
+(``start: paper``), and exactly one configuration (no overrides) is today's default.
+:func:`check_study` enforces the rules (dev seeds only, ``len(configs) == budget``, the paper
+first, one default); a test checks that every study shares houses, budget, metric, start and
+selection. Every configuration's result stores per-house success, per-house and pooled
+per-modality success and (LagMemo) the miss causes.
 
 ``python -m pipeline.eval.tune method=vlmaps [quick=true] [only=name,...] [overrides ...]`` runs every
 configuration on every study house through ``score`` (in process, sequentially; shared upstream
@@ -35,7 +38,7 @@ REPO = Path(__file__).resolve().parents[2]
 STUDIES = REPO / "conf" / "tune"
 QUICK = STUDIES / "quick.yaml"
 DEFAULT_OUT = REPO / "benchmarks" / "results"
-STUDY_KEYS = ("method", "scene", "houses", "budget", "metric", "selection", "configs")
+STUDY_KEYS = ("method", "scene", "houses", "budget", "metric", "start", "selection", "configs")
 
 
 def load_study(method: str) -> dict:
@@ -61,8 +64,11 @@ def check_study(study: dict, where: str = "study") -> None:
     configs = study["configs"]
     if len(configs) != int(study["budget"]):
         raise UserError(f"{where}: {len(configs)} configurations but budget {study['budget']}")
-    if list(configs[0]["overrides"]):
-        raise UserError(f"{where}: the first configuration must be today's default (no overrides)")
+    if configs[0]["name"] != "paper" or study["start"] != "paper":
+        raise UserError(f"{where}: the first configuration must be the method's paper defaults, named 'paper' "
+                        "(start: paper), so that every study starts from the same place (issue #22)")
+    if sum(1 for c in configs if not list(c["overrides"])) != 1:
+        raise UserError(f"{where}: exactly one configuration must be today's default (no overrides)")
     names = [c["name"] for c in configs]
     if len(set(names)) != len(names):
         raise UserError(f"{where}: configuration names repeat: {names}")
@@ -95,6 +101,7 @@ def run_study(study: dict, extra: list[str], only: list[str] | None = None, prog
     bar = tqdm(total=len(configs) * len(study["houses"]), desc=f"tune {study['method']}", disable=not progress)
     for c in configs:
         per_house, n_succ, n_goals = {}, 0.0, 0
+        mod_s, mod_n = {}, {}
         for h in study["houses"]:
             cfg = runner.compose([f"scene={study['scene']}", f"scene.seed={h}", *extra, *c["overrides"],
                                   "runtime.progress=false"])
@@ -103,6 +110,9 @@ def run_study(study: dict, extra: list[str], only: list[str] | None = None, prog
             pg = score.table("per_goal")
             rows = method_rows(pg, study["method"])
             by_modality = {m: float(g["success"].mean()) for m, g in rows.groupby("modality")}
+            for m, g in rows.groupby("modality"):
+                mod_s[m] = mod_s.get(m, 0.0) + float(g["success"].sum())
+                mod_n[m] = mod_n.get(m, 0) + int(len(g))
             if study["metric"] != "average":
                 rows = rows[rows["modality"] == study["metric"]]
             per_house[int(h)] = {"success": float(rows["success"].mean()) if len(rows) else float("nan"),
@@ -112,7 +122,8 @@ def run_study(study: dict, extra: list[str], only: list[str] | None = None, prog
             n_goals += len(rows)
             bar.update(1)
         results.append({"name": c["name"], "overrides": list(c["overrides"]), "per_house": per_house,
-                        "pooled": n_succ / n_goals if n_goals else float("nan"), "n_goals": n_goals})
+                        "pooled": n_succ / n_goals if n_goals else float("nan"), "n_goals": n_goals,
+                        "pooled_by_modality": {m: mod_s[m] / mod_n[m] for m in sorted(mod_s)}})
         if on_config is not None:
             on_config(results)
     bar.close()
@@ -134,13 +145,16 @@ def markdown(study: dict, results: list[dict], chosen: dict, quick: bool, comple
                 if quick else "")
              + ("" if complete else f" **Incomplete**: {len(results)} of {study['budget']} configurations run."), "",
              f"Run on {machine_line()}.", "",
-             "| Configuration | Overrides | " + " | ".join(f"house {h}" for h in houses) + " | pooled | goals |",
-             "|---|---|" + "---:|" * (len(houses) + 2)]
+             "| Configuration | Overrides | " + " | ".join(f"house {h}" for h in houses)
+             + " | object | text | image | pooled | goals |",
+             "|---|---|" + "---:|" * (len(houses) + 5)]
     for r in results:
         mark = "" if r is not chosen else (" (selected)" if complete and not quick else " (best so far)")
         cells = [f"{100 * r['per_house'][h]['success']:.1f}" for h in houses]
+        pm = r.get("pooled_by_modality", {})
+        mods = [f"{100 * pm[m]:.1f}" if m in pm else "-" for m in ("object", "text", "image")]
         lines.append(f"| {r['name']}{mark} | `{' '.join(r['overrides']) or '-'}` | {' | '.join(cells)} | "
-                     f"{100 * r['pooled']:.1f} | {r['n_goals']} |")
+                     f"{' | '.join(mods)} | {100 * r['pooled']:.1f} | {r['n_goals']} |")
     lines += ["", *breakdown_lines(study, chosen)]
     return "\n".join(lines) + "\n"
 

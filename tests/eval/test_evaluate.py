@@ -106,7 +106,7 @@ def test_tuning_selection_ties_go_to_the_earlier_configuration():
     study = {"method": "vlmaps", "houses": [2], "scene": "eval_house", "budget": 8, "metric": "average",
              "selection": "highest"}
     md = tune_markdown(study, res, select(res), quick=True, complete=False)
-    assert "| b (best so far) | `x=1` | 80.0 | 80.0 | 180 |" in md and "Incomplete" in md and "Quick mode" in md
+    assert "| b (best so far) | `x=1` | 80.0 | - | - | - | 80.0 | 180 |" in md and "Incomplete" in md and "Quick mode" in md
     study["budget"] = 3
     assert "| b (selected) |" in tune_markdown(study, res, select(res), quick=False, complete=True)
 

@@ -70,8 +70,25 @@ def test_a_study_with_a_test_house_or_wrong_budget_is_rejected():
         check_study({**good, "houses": [2, 1003]})
     with pytest.raises(UserError, match="budget"):
         check_study({**good, "budget": 9})
-    with pytest.raises(UserError, match="default"):
+    with pytest.raises(UserError, match="paper"):
         check_study({**good, "configs": good["configs"][::-1]})
+    with pytest.raises(UserError, match="today's default"):
+        check_study({**good, "configs": good["configs"][:-1] + [{"name": "x", "overrides": ["a=1"]}]})
+
+
+def test_tuning_studies_start_from_the_paper_and_cover_the_untested_options():
+    lag, vlm = load_study("lagmemo"), load_study("vlmaps")
+    assert lag["configs"][0]["name"] == vlm["configs"][0]["name"] == "paper" and lag["budget"] == vlm["budget"]
+    paper = set(lag["configs"][0]["overrides"])
+    assert {"memory.codebook.k1=32", "memory.codebook.k2=5", "memory.query.nms_radius=0.0"} <= paper
+    changed = {o.split("=")[0] for c in lag["configs"][1:] for o in set(c["overrides"]) - paper}
+    # association views, k2 and the distance are re-tested from the paper start (issue #22)
+    assert {"memory.association.frame_stride", "memory.codebook.k2", "memory.association.distance"} <= changed
+    assert "baseline.query.mode=labels" in vlm["configs"][0]["overrides"]
+    for s in (lag, vlm):
+        cfgs = [c["overrides"] for c in s["configs"]]
+        for o in cfgs:
+            compose(["scene=eval_house", "scene.seed=2", *o])          # every override composes
 
 
 def test_evaluation_uses_test_houses_only():
