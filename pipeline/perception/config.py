@@ -141,7 +141,7 @@ class TinyVLMConfig:
     """
 
     weights: str = "pipeline/perception/weights/tinyvlm.pt"  # relative to the repository root
-    weights_sha256: str = "137fb20fc5adf80997f2816ee0d939a67c1381b10f01db8dfdbe2f5fd6f38e8e"
+    weights_sha256: str = "fdc629efc7ef24d8cbd6952dbc96ccaac6c864df2853fc31505fe571baa516c8"
     batch_size: int = 256          # crops per forward pass
 
 

@@ -75,8 +75,11 @@ def _bins(correct, value, edges, key):
 
 
 def house_metrics(obs: dict, instances, T: np.ndarray, cats: list[str], goal_feats: np.ndarray,
-                  goal_targets: np.ndarray, rng: np.random.Generator) -> dict:
-    """Raw per-house counts (summed over houses by :func:`pool`)."""
+                  goal_targets: np.ndarray, rng: np.random.Generator, Tq: np.ndarray | None = None) -> dict:
+    """Raw per-house counts (summed over houses by :func:`pool`). ``Tq``: the catalogue encoded by its query
+    words (the synonym for the synonym split), for the per-split query-word top-1."""
+    from pipeline.world.catalogue import split_of
+
     cat_of = dict(zip(np.asarray(instances["instance_id"]).tolist(), map(str, instances["category"])))
     struct = dict(zip(np.asarray(instances["instance_id"]).tolist(), np.asarray(instances["is_structure"], bool).tolist()))
     obj = ~np.array([struct[int(k)] for k in obs["ids"]])
@@ -86,6 +89,8 @@ def house_metrics(obs: dict, instances, T: np.ndarray, cats: list[str], goal_fea
     S = X @ T.T
     pred = S.argmax(1)
     rank = (S > S[np.arange(len(S)), true][:, None]).sum(1)
+    split = np.array([split_of(cats[t]) for t in true])
+    pred_q = (X @ (T if Tq is None else Tq).T).argmax(1)
     co = np.array([cat_of[int(k)] for k in ids])
     G = X @ X.T
     np.fill_diagonal(G, -np.inf)
@@ -114,7 +119,8 @@ def house_metrics(obs: dict, instances, T: np.ndarray, cats: list[str], goal_fea
         g_ok.append(int(cand[int((M @ f).argmax())] == int(t)))
         g_chance.append(1.0 / len(cand))
     conf = Counter((cats[a], cats[b]) for a, b in zip(true, pred) if a != b)
-    return {"top1": (pred == true), "top5": rank < 5, "area": area, "depth": dep,
+    return {"top1": (pred == true), "top5": rank < 5, "area": area, "depth": dep, "split": split,
+            "top1_query_words": (pred_q == true),
             "retr": retr[other_view], "wc": wc[wc_ok], "wc_chance": [1.0 / n_cat_inst[c] for c in co[wc_ok]],
             "avg_all": avg_all, "avg_n": avg_n, "avg_many_all": avg_many_all, "goal": g_ok, "goal_chance": g_chance,
             "confusions": conf, "true_counts": Counter(cats[a] for a in true), "masks_per_s": obs["masks_per_s"]}
@@ -123,12 +129,18 @@ def house_metrics(obs: dict, instances, T: np.ndarray, cats: list[str], goal_fea
 def pool(parts: list[dict]) -> dict:
     cat = (lambda k: np.concatenate([np.asarray(p[k], float) for p in parts]))
     top1 = cat("top1")
+    splits = np.concatenate([np.asarray(p["split"], str) for p in parts])
+    top1q = cat("top1_query_words")
     conf = sum((p["confusions"] for p in parts), Counter())
     true_counts = sum((p["true_counts"] for p in parts), Counter())
     mean = (lambda a: float(np.mean(a)) if len(a) else None)
     return {
         "n_object_masks": int(len(top1)),
         "zero_shot_top1": mean(top1), "zero_shot_top5": mean(cat("top5")),
+        # per open-vocabulary split (issue #22): catalogue names, and the catalogue by its query words
+        "zero_shot_by_split": {sp: {"n": int((splits == sp).sum()), "top1": mean(top1[splits == sp]),
+                                    "top1_query_words": mean(top1q[splits == sp])}
+                               for sp in ("seen", "synonym", "unseen")},
         "zero_shot_by_size": _bins(top1, cat("area"), SIZE_BINS, "area_frac"),
         "zero_shot_by_depth": _bins(top1, cat("depth"), DEPTH_BINS, "depth_m"),
         "instance_retrieval_top1": mean(cat("retr")), "instance_retrieval_n": int(len(cat("retr"))),
@@ -181,6 +193,11 @@ def to_markdown(card: dict) -> str:
     row("top-1 of the mean of all views, every instance", lambda x: f"{pct(x['per_instance_mean_all'])} (n {x['n_instances']})")
     row("image goal -> target among same-category instances",
         lambda x: f"{pct(x['image_goal_top1'])} (chance {pct(x['image_goal_chance'])}, n {x['image_goal_n']})")
+    for sp in ("seen", "synonym", "unseen"):
+        row(f"top-1, {sp} categories (catalogue names / query words)",
+            lambda x, sp=sp: (f"{pct(x['zero_shot_by_split'][sp]['top1'])} / "
+                              f"{pct(x['zero_shot_by_split'][sp]['top1_query_words'])} (n {x['zero_shot_by_split'][sp]['n']})")
+            if "zero_shot_by_split" in x else "-")
     row("encode throughput (masks/s, shared cores)", lambda x: str(x["masks_per_s"]))
     for e in encs:
         lines += ["", f"Top confusions of `{e}` (true -> predicted, count, share of the true category's masks): "
@@ -228,6 +245,9 @@ def main(argv: list[str] | None = None) -> dict:
             enc = build_encoder(pc, instances=instances if e == "sim_vlm" else None)
             reads = getattr(enc, "reads_instance_buffer", True)
             T = enc.encode_text(cats)
+            from pipeline.world.catalogue import query_name
+
+            Tq = enc.encode_text([query_name(c) for c in cats])
             obs = observations(fr["rgb"], fr["depth"], fr["instance"], enc, a.stride, a.min_px,
                                progress=bool(cfg.runtime.progress))
             gf = np.stack([enc.encode_image(np.asarray(gi["rgb"][int(i)]),
@@ -235,7 +255,7 @@ def main(argv: list[str] | None = None) -> dict:
                                             depth=None)            # goal pictures are RGB only
                            for i in img["image_index"]]) if len(img) else np.zeros((0, enc.dim), np.float32)
             tg = np.array([int(list(t)[0]) for t in img["instance_ids"]], np.int64)
-            parts[e].append(house_metrics(obs, instances, T, cats, gf, tg, np.random.default_rng(seed)))
+            parts[e].append(house_metrics(obs, instances, T, cats, gf, tg, np.random.default_rng(seed), Tq))
     card = {"split": a.split, "seeds": a.seeds, "stride": a.stride, "min_px": a.min_px, "catalogue_size": len(cats),
             "houses": keys, "encoders": {e: pool(p) for e, p in parts.items()},
             "seconds": round(time.perf_counter() - t0, 1)}
