@@ -99,6 +99,7 @@ def fake_memory(ctx):
 
 class FakeEncoder:
     name, dim = "fake", 4
+    reads_instance_buffer = True      # reads the goal picture's instance buffer, as the gt-fed sim_vlm ablation
 
     def encode_text(self, texts):
         return np.array([VEC["table"] if "table" in t else VEC[t] for t in texts], np.float32)
