@@ -98,7 +98,7 @@ def collect(sweep_dir: Path, artifacts_root: Path, ecfg, radius_m: float) -> tup
                                               m.attrs["origin_xz"], float(m.attrs["cell_m"]), radius_m,
                                               int(ecfg.chance_points), int(ecfg.layout_iters),
                                               rooms=m.attrs.get("rooms") or None))
-        n_inst = {g: len(np.asarray(p).reshape(-1, 3)) for g, p in zip(goals["goal_id"], goals["positions"])}
+        n_inst = {g: len(list(p)) for g, p in zip(goals["goal_id"], goals["positions"])}   # one position per instance
         both = pd.concat([pg, chance], ignore_index=True).assign(house=house, run=run)
         both["n_instances"] = both["goal_id"].map(n_inst).fillna(1).astype(int)
         long.append(both[LONG_COLUMNS])

@@ -134,6 +134,9 @@ def test_make_evaluate_quick_end_to_end(tmp_path):
     assert j["houses"] == [1000] and j["mcnemar"]["n_pairs"] == 60
     assert {p["method"] for p in j["pooled"]} == {"lagmemo", "vlmaps", "chance-random", "chance-room", "chance-layout"}
     assert j["runs_per_house"] == 2 and j["gap"][0]["perm"]["exact"]
+    assert {"1 instance", "2+ instances"} <= {p["modality"] for p in j["pooled"]}
+    back = pd.read_parquet(out / "evaluation.parquet")
+    assert (back["n_instances"] >= 1).all() and (back["n_instances"] >= 2).any()
     assert (out / "evaluation_houses.png").stat().st_size > 0
 
 
