@@ -7,7 +7,7 @@ SCENE ?= demo
 ARGS ?=
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test test-slow localize status clean sweep ablate bench calibrate evaluate tune train-sensor sensor-card help
+.PHONY: install test test-slow localize navigate status clean sweep ablate bench calibrate evaluate tune train-sensor sensor-card help
 
 help:
 	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | status | clean | sweep | ablate | bench | evaluate | tune METHOD=vlmaps | train-sensor | sensor-card"
@@ -26,6 +26,10 @@ test-slow: install
 
 localize: install
 	$(BIN)/python -m pipeline stage=score scene=$(SCENE) $(ARGS)
+
+# Memory-guided navigation (pipeline/nav/): every method of conf/nav/default.yaml, then SR / SPL per modality.
+navigate: install
+	$(BIN)/python -m pipeline stage=score_nav scene=$(SCENE) $(ARGS)
 
 status: install
 	$(BIN)/python -m pipeline status scene=$(SCENE) $(ARGS)

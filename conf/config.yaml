@@ -9,6 +9,7 @@ defaults:
   - baseline: default
   - localize: default
   - eval: default
+  - nav: default
   - scene: demo
   - _self_
 

@@ -56,6 +56,16 @@ def _print_scores(arts: dict) -> dict:
     return {f"{r.method}/{r.modality}": float(r.success) for r in df.itertuples()}
 
 
+def _print_nav(arts: dict) -> None:
+    art = arts.get("score_nav")
+    if art is None:
+        return
+    from pipeline.nav.report import format_nav_table
+
+    print(f"\nNavigation SR / SPL (%) for scene {art.manifest.get('scene')} ({art.path}):\n"
+          f"{format_nav_table(art.table('scores'), art.attrs.get('reads_ground_truth'))}")
+
+
 def _run(cfg: DictConfig) -> None:
     from pipeline import runner
 
@@ -77,6 +87,7 @@ def _run(cfg: DictConfig) -> None:
     t0 = time.perf_counter()
     arts = runner.run_target(cfg)
     scores = _print_scores(arts)
+    _print_nav(arts)
     elapsed = time.perf_counter() - t0
     print(f"\n{cfg.stage} for scene {cfg.scene.name}: {elapsed:.1f}s")
     _write_job_result(cfg, arts, scores, elapsed)

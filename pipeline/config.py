@@ -21,6 +21,7 @@ from omegaconf import OmegaConf
 from pipeline.baselines.config import BaselineConfig
 from pipeline.eval.config import EvalConfig, LocalizeConfig
 from pipeline.memory.config import MemoryConfig
+from pipeline.nav.config import NavConfig
 from pipeline.perception.config import PerceptionConfig
 from pipeline.splat.config import ReconConfig
 from pipeline.world.config import ExploreConfig, SceneConfig
@@ -86,6 +87,7 @@ class Config:
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     localize: LocalizeConfig = field(default_factory=LocalizeConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+    nav: NavConfig = field(default_factory=NavConfig)
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
     paths: PathsConfig = field(default_factory=PathsConfig)
     clean: CleanConfig = field(default_factory=CleanConfig)

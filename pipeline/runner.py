@@ -49,7 +49,8 @@ from pipeline.store import Artifact, ArtifactWriter, Store
 log = logging.getLogger("pipeline")
 
 #: every stage, in an order compatible with the graph
-STAGE_NAMES = ("explore", "goals", "perceive", "reconstruct", "memory", "vlmaps", "localize", "score")
+STAGE_NAMES = ("explore", "goals", "perceive", "reconstruct", "memory", "vlmaps", "localize", "score", "navigate",
+               "score_nav")
 
 
 @dataclass(frozen=True)

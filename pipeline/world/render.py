@@ -151,6 +151,9 @@ class Renderer:
         self.tri_instance = np.asarray(tri_instance, np.int32)
         self.tri_colour = np.asarray(tri_colour, np.float64)
         self.tri_texture = np.asarray(tri_texture, np.int16)
+        # texture phase per triangle (the instance id at build time): part of the surface's appearance,
+        # kept apart from ``tri_instance`` (the instance buffer) so that buffer can be replaced alone
+        self.tri_phase = self.tri_instance.copy()
         self.light_dir = np.array([0.3, 1.0, 0.2]) / np.linalg.norm([0.3, 1.0, 0.2])
 
     @classmethod
@@ -186,7 +189,7 @@ class Renderer:
             n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
             view = dirs[ok] / np.linalg.norm(dirs[ok], axis=1, keepdims=True)
             n = np.where((np.sum(n * view, axis=1) > 0)[:, None], -n, n)  # face the camera
-            albedo = self.tri_colour[prim] * texture_factor(self.tri_texture[prim], p, n, inst[ok])
+            albedo = self.tri_colour[prim] * texture_factor(self.tri_texture[prim], p, n, self.tri_phase[prim])
             lam = np.abs(n @ self.light_dir)
             head = np.clip(-np.sum(n * view, axis=1), 0, 1)
             shade = 0.38 + 0.37 * lam + 0.3 * head

@@ -1,0 +1,54 @@
+# Memory-guided multi-goal navigation (pipeline/nav/config.py: NavConfig). nav.method=all runs every
+# method in `compare`; nav.method=<name> one of `methods`. Thresholds: placeholders until the
+# dev-house study (issue #21) picks them.
+method: all
+compare: [lagmemo, vlmaps, frontier, lagmemo_noverify, oracle]
+methods:
+  lagmemo: {candidates: lagmemo, verify: true}            # memory top-5 + on-site verification
+  vlmaps: {candidates: vlmaps, verify: true}              # VLMaps top-5, same agent and verification
+  frontier: {candidates: none, verify: true}              # CoWs-like: no memory, frontier search + verification
+  lagmemo_noverify: {candidates: lagmemo, verify: false}  # Table V(b): stop at the first candidate
+  oracle: {candidates: oracle, verify: true}              # true goal position (reads ground truth)
+max_steps: 200
+top_k: 5
+approach_m: 0.5
+approach_max_m: 1.5
+scan_m: 1.2
+scan_turns: 12
+stop_near_m: 0.6
+frontier_verify_every: 1
+frontier_reached_m: 0.4
+revisit_m: 1.5
+max_episodes: 0
+max_subtasks: 0
+map:
+  ray_stride: 2
+  collision_width_m: 0.2
+  unknown_traversable: true
+  relaxed_radius_frac: 0.5
+planner:
+  ring_min_cells: 4.0
+  ring_max_cells: 5.0
+  turn_tol_deg: 15.0
+  reach_m: 0.2
+  crop_margin_m: 3.0
+  stuck_collisions: 3
+  recovery_turn_deg: 90.0
+verify:
+  text_threshold: 0.3
+  min_mask_frac: 0.004
+  max_depth_m: 3.5
+  image_mode: orb
+  image_threshold: 0.3
+  orb_features: 500
+  orb_upscale: 4.0
+  orb_patch: 15
+  orb_ratio: 0.75
+  orb_min_inliers: 15
+  ransac_px: 4.0
+success_m: 1.0
+success_strict_m: 0.25
+view_radius_m: 1.0
+view_samples: 9
+indexing_m: 1.5
+plot_subtasks: 3

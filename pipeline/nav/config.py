@@ -1,0 +1,151 @@
+"""Config schema of memory-guided multi-goal navigation (``nav`` group, ``conf/nav/*.yaml``).
+
+All lengths are metres, angles degrees, step counts agent actions. ``nav.method`` names one entry
+of ``nav.methods`` (or ``all`` = every name in ``nav.compare``); each method is a small config:
+where its candidates come from and whether it verifies on site.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Dict, List
+
+#: candidate sources a method may name
+CANDIDATE_SOURCES = ("lagmemo", "vlmaps", "none", "oracle")
+#: candidate sources that read ground truth (the oracle: the true goal position as its only candidate)
+GT_CANDIDATE_SOURCES = ("oracle",)
+
+
+@dataclass
+class MethodConfig:
+    """One navigation method: candidates from ``candidates`` (lagmemo = memory top-k from localize,
+    vlmaps = the VLMaps top-k, none = frontier exploration only, oracle = the true goal position,
+    ground truth) and on-site verification on (``verify``) or off (stop at the first candidate)."""
+
+    candidates: str = "lagmemo"
+    verify: bool = True
+
+
+def _default_methods() -> Dict[str, MethodConfig]:
+    return {
+        "lagmemo": MethodConfig("lagmemo", True),
+        "vlmaps": MethodConfig("vlmaps", True),
+        "frontier": MethodConfig("none", True),
+        "lagmemo_noverify": MethodConfig("lagmemo", False),
+        "oracle": MethodConfig("oracle", True),
+    }
+
+
+@dataclass
+class MapConfig:
+    """Online obstacle / explored map (5 cm cells, the exploration's grid), from depth only."""
+
+    ray_stride: int = 2               # every n-th depth pixel (both axes) per navigation step
+    collision_width_m: float = 0.2    # a blocked forward move marks this wide a strip ahead as an obstacle
+    unknown_traversable: bool = True  # plan through unexplored cells (optimistic)
+    relaxed_radius_frac: float = 0.5  # fallback plan: obstacles dilated by this x the base radius only
+
+
+@dataclass
+class PlannerConfig:
+    """Fast-marching planner (scikit-fmm) on the traversable cells of the online map."""
+
+    ring_min_cells: float = 4.0       # short-term goal: the best cell on a ring this far out ...
+    ring_max_cells: float = 5.0       # ... to this far (cells)
+    turn_tol_deg: float = 15.0        # turn while the heading error exceeds this
+    reach_m: float = 0.2              # a goal cell set counts as reached within this geodesic distance
+    crop_margin_m: float = 3.0        # FMM window: goal cells and agent grown by this (whole map if no path inside)
+    stuck_collisions: int = 3         # consecutive blocked forward moves before a recovery manoeuvre
+    recovery_turn_deg: float = 90.0   # recovery: turn this much (alternating sides), then one forward
+
+
+@dataclass
+class VerifyConfig:
+    """On-site verification of a goal on scan frames (no ground truth: pixels, depth, the query)."""
+
+    text_threshold: float = 0.3       # object / text goals: min cosine(mask feature, query embedding)
+    min_mask_frac: float = 0.004      # masks smaller than this fraction of the frame are ignored
+    max_depth_m: float = 3.5          # a match must lie this close (median mask depth)
+    image_mode: str = "orb"           # image goals: orb (local features + RANSAC) | embedding (tinyvlm)
+    image_threshold: float = 0.3      # image goals, embedding mode: min cosine(mask feature, goal image embedding)
+    orb_features: int = 500           # ORB keypoints per image
+    orb_upscale: float = 4.0          # both images are resized by this before ORB (low-res renders)
+    orb_patch: int = 15               # ORB patch size = edge threshold (pixels after upscaling)
+    orb_ratio: float = 0.75           # Lowe ratio test
+    orb_min_inliers: int = 15         # homography RANSAC inliers needed to accept
+    ransac_px: float = 4.0            # RANSAC reprojection threshold (pixels after upscaling)
+
+
+@dataclass
+class NavConfig:
+    """Memory-guided multi-goal navigation (see pipeline/nav/__init__.py)."""
+
+    method: str = "all"               # one key of `methods`, or all = every name in `compare`
+    compare: List[str] = field(default_factory=lambda: ["lagmemo", "vlmaps", "frontier", "lagmemo_noverify", "oracle"])
+    methods: Dict[str, MethodConfig] = field(default_factory=_default_methods)
+    max_steps: int = 200              # per subtask, then a forced stop
+    top_k: int = 5                    # candidates per query, in rank order
+    approach_m: float = 0.5           # drive to traversable cells within this of a candidate (ground plane)
+    approach_max_m: float = 1.5       # widen the approach ring up to this when no traversable cell is that close
+    scan_m: float = 1.2               # within this of a candidate: scan
+    scan_turns: int = 12              # the scan: this many turns of turn_deg
+    stop_near_m: float = 0.6          # verified goal: stop at a traversable cell this close to the matched object
+    frontier_verify_every: int = 1    # frontier search: verify every n-th frame
+    frontier_reached_m: float = 0.4   # a frontier goal counts as reached this close
+    revisit_m: float = 1.5            # no frontier left: drive to explored cells farther than this from the path so far
+    max_episodes: int = 0             # run only the first n episodes (0 = all)
+    max_subtasks: int = 0             # run only the first n subtasks of each episode (0 = all)
+    map: MapConfig = field(default_factory=MapConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    verify: VerifyConfig = field(default_factory=VerifyConfig)
+    # scoring (score_nav; the ground truth is read there only)
+    success_m: float = 1.0            # LagMemo: stop within this geodesic distance of a view point
+    success_strict_m: float = 0.25    # GOAT-Bench's radius, also reported
+    view_radius_m: float = 1.0        # view points: navigable cells within this of the footprint ...
+    view_samples: int = 9             # ... that see the instance (rays to this many points of its box)
+    indexing_m: float = 1.5           # a candidate this close to a target counts as a correct candidate
+    plot_subtasks: int = 3            # pictures: this many subtasks per method
+
+
+def method_names(nav) -> list[str]:
+    """The methods a run navigates: ``nav.method`` or, for ``all``, ``nav.compare``."""
+    m = str(nav.method)
+    return [str(x) for x in nav.compare] if m == "all" else [m]
+
+
+def reads_ground_truth(method_cfg) -> bool:
+    """True for methods fed ground truth at run time (the oracle's candidate is the true goal position)."""
+    return str(method_cfg.candidates) in GT_CANDIDATE_SOURCES
+
+
+def validate_nav(nav) -> None:
+    """One-line UserError for navigation values the agent cannot use (before any stage runs)."""
+    from pipeline.errors import UserError
+
+    known = list(nav.methods)
+    for m in method_names(nav):
+        if m not in known:
+            raise UserError(f"nav.method={m!r} is unknown; choose one of {', '.join(known)} or all "
+                            "(methods are defined under nav.methods in conf/nav/*.yaml)")
+        src = str(nav.methods[m].candidates)
+        if src not in CANDIDATE_SOURCES:
+            raise UserError(f"nav.methods.{m}.candidates={src!r} is unknown; choose one of {', '.join(CANDIDATE_SOURCES)}")
+    checks = [
+        (int(nav.max_steps) >= 1, f"nav.max_steps={nav.max_steps} must be >= 1"),
+        (int(nav.top_k) >= 1, f"nav.top_k={nav.top_k} must be >= 1"),
+        (0 < float(nav.approach_m) <= float(nav.approach_max_m), "nav.approach_m must satisfy 0 < approach_m <= approach_max_m"),
+        (float(nav.scan_m) > 0, f"nav.scan_m={nav.scan_m} must be > 0"),
+        (int(nav.scan_turns) >= 1, f"nav.scan_turns={nav.scan_turns} must be >= 1"),
+        (int(nav.frontier_verify_every) >= 1, f"nav.frontier_verify_every={nav.frontier_verify_every} must be >= 1"),
+        (int(nav.max_episodes) >= 0 and int(nav.max_subtasks) >= 0, "nav.max_episodes / max_subtasks must be >= 0"),
+        (0 < float(nav.planner.ring_min_cells) <= float(nav.planner.ring_max_cells),
+         "nav.planner.ring_min_cells must satisfy 0 < ring_min_cells <= ring_max_cells"),
+        (int(nav.map.ray_stride) >= 1, f"nav.map.ray_stride={nav.map.ray_stride} must be >= 1"),
+        (str(nav.verify.image_mode) in ("orb", "embedding"),
+         f"nav.verify.image_mode={nav.verify.image_mode!r} is unknown; choose orb or embedding"),
+        (float(nav.success_m) > 0 and float(nav.success_strict_m) > 0, "nav.success_m / success_strict_m must be > 0"),
+        (int(nav.planner.stuck_collisions) >= 1, f"nav.planner.stuck_collisions={nav.planner.stuck_collisions} must be >= 1"),
+    ]
+    for ok, msg in checks:
+        if not ok:
+            raise UserError(f"{msg} (set it in conf/nav/*.yaml or on the command line)")

@@ -1,0 +1,37 @@
+"""Stage `navigate`: memory-guided multi-goal navigation of every method on the goal set's episodes.
+
+Thin: candidates come from localize's ``predictions.parquet`` (per method, rank order), query
+embeddings from its ``goal_embeddings.parquet``, the start map from explore's depth frames and poses;
+the algorithms live in pipeline/nav/. Writes ``subtasks.parquet`` (one row per method and subtask:
+steps, path, start / stop pose, outcome, candidates tried / scanned / rejected), ``steps.parquet``
+(every action) and attrs (methods, which of them read ground truth, planner timings). Success and
+SPL are computed by ``score_nav`` (the only reader of ground truth besides the oracle's candidates).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.errors import UserError
+from pipeline.runner import StageContext, StageSpec
+
+SPEC = StageSpec(name="navigate", version=1, inputs=("explore", "goals", "localize"),
+                 config=("nav", "scene", "explore", "perception"),
+                 ignore=("nav.plot_subtasks", "nav.success_m", "nav.success_strict_m", "nav.view_radius_m",
+                         "nav.view_samples", "nav.indexing_m"))
+
+
+def preflight(cfg) -> None:
+    """Before any stage runs: known methods and valid navigation values; a simulator for the scene."""
+    from pipeline.nav.config import validate_nav
+
+    validate_nav(cfg.nav)
+    if cfg.scene.kind != "procedural":
+        raise UserError(f"scene {cfg.scene.name}: navigation needs a simulator; only procedural scenes have one "
+                        "(a Habitat adapter for GOAT-Core scenes is not written yet, see pipeline/nav/sim.py)")
+
+
+def run(ctx: StageContext) -> dict:
+    from pipeline.nav.run import navigate
+
+    return navigate(ctx)
