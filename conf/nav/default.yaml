@@ -25,6 +25,7 @@ map:
   ray_stride: 2
   collision_width_m: 0.2
   unknown_traversable: true
+  plan_margin_m: 0.05
   relaxed_radius_frac: 0.5
 planner:
   ring_min_cells: 4.0

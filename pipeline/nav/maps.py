@@ -7,7 +7,9 @@ agent starts with the map the exploration built, never the house's navigable gri
 navigation step integrates one more depth frame (``nav.map.ray_stride``); a blocked forward move
 marks a strip ahead of the agent as an obstacle (collision marking).
 
-``blocked`` [Gz, Gx] = obstacle or collision cells dilated by the base radius, kept up to date
+``blocked`` [Gz, Gx] = obstacle or collision cells dilated by the base radius plus ``plan_margin_m``
+(clearance: a forward step up to ``turn_tol_deg`` off the planned direction should not clip a door
+frame), kept up to date
 incrementally (only the newly marked cells are stamped with the base disc), so a step costs the
 new cells, not a full-map dilation.
 """
@@ -39,7 +41,8 @@ class NavMap:
         self.grid, self.mapper, self.cfg = grid, mapper, cfg
         self.base_radius_m = float(base_radius_m)
         self.collision = np.zeros(grid.shape, bool)
-        self._disc = disc_offsets(self.base_radius_m / grid.cell_m)
+        r = self.base_radius_m + float(cfg.plan_margin_m)          # planning radius: base + clearance
+        self._disc = disc_offsets(r / grid.cell_m)
         self._disc_relaxed = disc_offsets(float(cfg.relaxed_radius_frac) * self.base_radius_m / grid.cell_m)
         self._free_disc = disc_offsets(self.base_radius_m / grid.cell_m + 1)
         self.blocked = np.zeros(grid.shape, bool)

@@ -172,7 +172,8 @@ class FMMPlanner:
 
 class StuckMonitor:
     """Counts consecutive blocked forward moves; after ``stuck_collisions`` of them it hands out a
-    recovery manoeuvre (turn ``recovery_turn_deg`` to alternating sides, then one forward)."""
+    recovery manoeuvre (turn ``recovery_turn_deg``, then one forward; the side changes every third
+    recovery: left x 3, right x 3, ...)."""
 
     def __init__(self, cfg, turn_deg: float):
         self.cfg, self.turn_deg = cfg, float(turn_deg)
@@ -192,7 +193,7 @@ class StuckMonitor:
             return []
         self.consecutive = 0
         self.n_recoveries += 1
-        turn = "turn_left" if self._side == 0 else "turn_right"
-        self._side ^= 1
+        turn = "turn_left" if (self._side // 3) % 2 == 0 else "turn_right"
+        self._side += 1
         n = max(int(round(float(self.cfg.recovery_turn_deg) / self.turn_deg)), 1)
         return [turn] * n + ["forward"]

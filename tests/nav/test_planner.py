@@ -1,0 +1,179 @@
+"""FMM planner and the drive loop on hand-made maps: corridor, door, dead end, unreachable goal,
+collision marking and stuck recovery."""
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from pipeline.nav.planner import FMMPlanner, StuckMonitor, distance_field, ring_offsets, wrap_deg, yaw_towards
+from pipeline.nav.policy import Navigator, _Budget, SubtaskOutcome
+from pipeline.nav.sim import AgentView
+from pipeline.world.geometry import disk
+
+from tests.nav.helpers import CELL, GridSim, cell_xz, empty_map, nav_cfg
+
+RADIUS_CELLS = 0.17 / CELL
+
+
+def scene(obstacles: np.ndarray, known: bool = True):
+    """(sim, navmap): the sim's free space = not within the base radius of an obstacle or the border;
+    the map knows the obstacles when ``known``."""
+    blocked = ndimage.binary_dilation(obstacles, structure=disk(RADIUS_CELLS))
+    free = ~blocked
+    free[:4, :] = free[-4:, :] = free[:, :4] = free[:, -4:] = False
+    border = np.zeros_like(obstacles)
+    border[0, :] = border[-1, :] = border[:, 0] = border[:, -1] = True
+    return GridSim(free), empty_map(obstacles.shape, occupied=(obstacles | border) if known else border)
+
+
+def navigator(sim, navmap, **over):
+    cfg = nav_cfg(**over)
+    nav = Navigator(AgentView(sim), navmap, cfg, None, 30.0)
+    nav.out = SubtaskOutcome()
+    nav.queue = []
+    nav.stuck = StuckMonitor(cfg.planner, 30.0)
+    return nav
+
+
+def goal_disc(shape, r, c, radius_cells=2):
+    g = np.zeros(shape, bool)
+    rr, cc = np.mgrid[: shape[0], : shape[1]]
+    g[np.hypot(rr - r, cc - c) <= radius_cells] = True
+    return g
+
+
+def drive(obstacles, start_rc, yaw, goal_rc, known=True, max_steps=200):
+    sim, m = scene(obstacles, known)
+    sim.reset(*cell_xz(*start_rc), yaw)
+    nav = navigator(sim, m, max_steps=max_steps)
+    try:
+        res = nav.drive(goal_disc(obstacles.shape, *goal_rc), "test")
+    except _Budget:
+        res = "budget"
+    return res, nav, sim
+
+
+def test_ring_offsets_and_angles():
+    ring = ring_offsets(4, 5)
+    d = np.hypot(ring[:, 0], ring[:, 1])
+    assert d.min() >= 4 and d.max() <= 5 and len(ring) > 20
+    assert wrap_deg(190) == -170 and wrap_deg(-180) == 180
+    # yaw 0 looks along -z, 90 along -x (positive turns left)
+    assert yaw_towards(0, 0, 0, -1) == pytest.approx(0)
+    assert yaw_towards(0, 0, -1, 0) == pytest.approx(90)
+
+
+def test_distance_field_straight_and_blocked():
+    trav = np.ones((20, 40), bool)
+    g = np.zeros_like(trav)
+    g[10, 5] = True
+    f = distance_field(trav, g, 0.05)
+    assert f[10, 35] == pytest.approx(30 * 0.05, rel=0.02)
+    trav[:, 20] = False                     # a full wall: the far side is unreachable
+    f = distance_field(trav, g, 0.05)
+    assert np.isinf(f[10, 35]) and np.isfinite(f[10, 15])
+
+
+def test_straight_corridor():
+    obst = np.zeros((30, 120), bool)
+    obst[:10, :] = obst[20:, :] = True      # corridor rows 10..19 (0.5 m wide)
+    res, nav, sim = drive(obst, (15, 10), 270.0, (15, 100))   # yaw 270 looks along +x
+    x, z, _ = sim.pose()
+    assert res == "reached" and abs(x - 100 * CELL) <= 0.25
+    # 90 cells = 4.5 m: 18 forward steps, no turns needed, no collisions
+    acts = [e[4] for e in nav.out.log]
+    assert acts.count("forward") <= 19 and nav.out.collisions == 0
+
+
+def test_door_between_rooms():
+    obst = np.zeros((80, 80), bool)
+    obst[:, 40] = True
+    obst[50:62, 40] = False                 # a 0.6 m door
+    res, nav, sim = drive(obst, (20, 20), 0.0, (20, 60))
+    assert res == "reached"
+    cols = [sim.grid.to_cell(e[1], e[2])[1] for e in nav.out.log]
+    rows = [sim.grid.to_cell(e[1], e[2])[0] for e in nav.out.log]
+    crossing = [r for r, c in zip(rows, cols) if 38 <= c <= 42]
+    assert crossing and all(50 <= r <= 61 for r in crossing)  # it went through the door
+    assert nav.out.collisions == 0
+
+
+def test_dead_end_goes_around():
+    # a U-shaped pocket open to the west; the goal lies behind its closed east side
+    obst = np.zeros((80, 100), bool)
+    obst[25, 30:60] = obst[55, 30:60] = True
+    obst[25:56, 60] = True
+    res, nav, sim = drive(obst, (40, 50), 90.0, (40, 80), max_steps=400)
+    assert res == "reached"
+    assert nav.out.path_m > (80 - 50) * CELL * 1.5        # it had to leave the pocket
+    assert nav.out.collisions == 0
+
+
+def test_unreachable_goal():
+    obst = np.zeros((60, 60), bool)
+    obst[30:50, 30] = obst[30:50, 50] = obst[30, 30:51] = obst[50, 30:51] = True   # a closed box
+    res, nav, sim = drive(obst, (10, 10), 0.0, (40, 40))
+    assert res == "unreachable" and nav.out.steps == 0
+
+
+def test_collision_marking_and_replanning_around_an_unknown_wall():
+    """The map does not know the wall: the agent bumps into it, marks it, and finds the door."""
+    obst = np.zeros((80, 80), bool)
+    obst[:, 40] = True
+    obst[8:20, 40] = False
+    res, nav, sim = drive(obst, (60, 20), 270.0, (60, 60), known=False, max_steps=300)
+    assert res == "reached"
+    assert nav.out.collisions >= 1 and nav.map.collision.any()
+    marked = np.argwhere(nav.map.collision)
+    assert (np.abs(marked[:, 1] - 40) <= 6).all()          # the marks sit on the wall
+
+
+def test_stuck_monitor_hands_out_recovery():
+    cfg = nav_cfg().planner
+    s = StuckMonitor(cfg, 30.0)
+    assert s.record("forward", True) == [] and s.record("turn_left", False) == []
+    assert s.record("forward", True) == []
+    rec = s.record("forward", True)
+    assert rec == ["turn_left"] * 3 + ["forward"] and s.n_recoveries == 1
+    assert s.record("forward", False) == [] and s.consecutive == 0
+    sides = []
+    for _ in range(5):
+        for _ in range(2):
+            s.record("forward", True)
+        sides.append(s.record("forward", True)[0])
+    assert sides == ["turn_left"] * 2 + ["turn_right"] * 3   # left x 3 (one above), right x 3, ...
+
+
+def test_stuck_recovery_in_the_drive_loop():
+    """A wall the map never learns (no depth, collision marking switched off): without recovery the agent
+    pushes into it until the step limit; with recovery it slides along and reaches the goal."""
+    obst = np.zeros((60, 60), bool)
+    obst[25:36, 35] = True
+    out = {}
+    for stuck in (3, 10 ** 6):
+        sim, m = scene(obst, known=False)
+        m.mark_collision = lambda *a: None
+        sim.reset(*cell_xz(30, 20), 270.0)
+        nav = navigator(sim, m, max_steps=150, **{"planner.stuck_collisions": stuck})
+        try:
+            out[stuck] = (nav.drive(goal_disc(obst.shape, 30, 50), "test"), nav.out.recoveries)
+        except _Budget:
+            out[stuck] = ("budget", nav.out.recoveries)
+    assert out[3][0] == "reached" and out[3][1] >= 1
+    assert out[10 ** 6] == ("budget", 0)
+
+
+def test_replan_only_when_a_cell_on_the_way_gets_blocked():
+    g = np.zeros((40, 40), bool)
+    g[20, 35] = True
+    from tests.nav.helpers import grid_for
+    p = FMMPlanner(grid_for(g), nav_cfg().planner)
+    p.set_goal(g)
+    trav = np.ones_like(g)
+    x, z = cell_xz(20, 5)
+    assert p.act(lambda: trav, x, z, 270.0, np.zeros((0, 2), int)) == "forward"
+    assert p.n_fmm == 1
+    behind = np.array([[20, 1]])              # farther from the goal than the agent: no replan
+    assert not p.needs_replan(x, z, behind)
+    ahead = np.array([[20, 20]])              # on the way: replan
+    assert p.needs_replan(x, z, ahead)
