@@ -150,7 +150,49 @@ def planner_alone(quick: bool) -> dict:
         agent.step(a)
         steps += 1
     wall = time.perf_counter() - t_all
-    return {"map_m": size_m, "cells": f"{n}x{n}", "steps": steps, "result": res,
+
+    # the same drive on a map revealed as it goes: obstacles within 5 m of the agent become known each
+    # step (as depth would show them), so the planner must decide every step whether to replan
+    from pipeline.camera import Intrinsics
+    from pipeline.nav.maps import NavMap, mapper_for
+    from pipeline.world.config import ExploreConfig
+
+    ecfg = OmegaConf.structured(ExploreConfig)
+    nm = NavMap(g, mapper_for(g, ecfg, 0.0, Intrinsics(8, 6, 4.0, 4.0, 3.5, 2.5)), 0.17, nav.map)
+    p2 = FMMPlanner(g, nav.planner)
+    p2.set_goal(goal)
+    st2 = AgentState(*g.to_world(room // 2, room // 2), 180.0)
+    agent2 = Agent(st2, agent.navigable, g)
+    R = int(5.0 / 0.05)
+    stuck = StuckMonitor(nav.planner, 30.0)
+    queue: list[str] = []
+    steps2, res2, reveal_ms = 0, "", []
+    t2 = time.perf_counter()
+    while steps2 < 3000:
+        t0 = time.perf_counter()
+        r, c = g.to_cell(st2.x, st2.z)
+        sl = (slice(max(r - R, 0), r + R + 1), slice(max(c - R, 0), c + R + 1))
+        new = np.argwhere(occ[sl] & ~nm.mapper.occupied[sl]) + np.array([sl[0].start, sl[1].start])
+        nm.mapper.occupied[new[:, 0], new[:, 1]] = True
+        nm._note(nm._stamp(new))
+        reveal_ms.append((time.perf_counter() - t0) * 1e3)
+        if queue:
+            a = queue.pop(0)
+        else:
+            a = p2.act(lambda: nm.traversable(st2.x, st2.z), st2.x, st2.z, st2.yaw_deg, nm.take_new_blocked())
+        if a in ("reached", "unreachable"):
+            res2 = a
+            break
+        col = agent2.step(a)
+        if col:
+            nm.mark_collision(st2.x, st2.z, st2.yaw_deg)
+        queue += stuck.record(a, col)
+        steps2 += 1
+    wall2 = time.perf_counter() - t2
+    revealed = {"collisions_recoveries": stuck.n_recoveries, "steps": steps2, "result": res2, "plan_per_step": _stats(p2.plan_ms), "n_fmm": p2.n_fmm,
+                "fmm": _stats(p2.fmm_ms), "map_reveal_per_step": _stats(reveal_ms),
+                "wall_ms_per_step": round(wall2 * 1e3 / max(steps2, 1), 3)}
+    return {"revealed": revealed, "map_m": size_m, "cells": f"{n}x{n}", "steps": steps, "result": res,
             "plan_per_step": _stats(p.plan_ms), "n_fmm": p.n_fmm, "fmm": _stats(p.fmm_ms),
             "full_map_fmm_ms": round(full_ms, 1), "wall_ms_per_step": round(wall * 1e3 / max(steps, 1), 3),
             "straight_line_m": round(float(np.hypot(*(np.array(g.to_world(n - room // 2, n - room // 2)) -
@@ -174,6 +216,11 @@ def main(quick: bool = False) -> str:
         f"{pl['steps']} steps across it ({pl['result']}): planner per step median {pl['plan_per_step']['median_ms']} ms, "
         f"p95 {pl['plan_per_step']['p95_ms']} ms, mean {pl['plan_per_step']['mean_ms']} ms; {pl['n_fmm']} FMM fields "
         f"(windowed, median {pl['fmm']['median_ms']} ms); one full-map FMM field {pl['full_map_fmm_ms']} ms.", "",
+        f"The same drive with the map revealed as it goes (obstacles within 5 m become known each step): "
+        f"{pl['revealed']['steps']} steps ({pl['revealed']['result']}), planner per step median "
+        f"{pl['revealed']['plan_per_step']['median_ms']} ms, p95 {pl['revealed']['plan_per_step']['p95_ms']} ms, mean "
+        f"{pl['revealed']['plan_per_step']['mean_ms']} ms; {pl['revealed']['n_fmm']} FMM fields (median "
+        f"{pl['revealed']['fmm']['median_ms']} ms, p95 {pl['revealed']['fmm']['p95_ms']} ms).", "",
         f"Per step on the {ps['scene']} house ({ps['frame']}), {ps['steps']} steps of candidate search with scans:", "",
         "| part | median ms | p95 ms | calls |", "|---|---|---|---|",
     ]

@@ -32,6 +32,7 @@ planner:
   ring_max_cells: 5.0
   turn_tol_deg: 15.0
   reach_m: 0.2
+  replan_lookahead_m: 3.0
   crop_margin_m: 3.0
   stuck_collisions: 3
   recovery_turn_deg: 90.0

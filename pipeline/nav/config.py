@@ -55,6 +55,7 @@ class PlannerConfig:
     ring_max_cells: float = 5.0       # ... to this far (cells)
     turn_tol_deg: float = 15.0        # turn while the heading error exceeds this
     reach_m: float = 0.2              # a goal cell set counts as reached within this geodesic distance
+    replan_lookahead_m: float = 3.0   # replan when a newly blocked cell lies on the descent path this far ahead (0 = all of it)
     crop_margin_m: float = 3.0        # FMM window: goal cells and agent grown by this (whole map if no path inside)
     stuck_collisions: int = 3         # consecutive blocked forward moves before a recovery manoeuvre
     recovery_turn_deg: float = 90.0   # recovery: turn this much (alternating sides), then one forward

@@ -7,10 +7,9 @@ the traversable cell on a ring ``ring_min_cells``-``ring_max_cells`` out with th
 distance (or the nearest goal cell when the goal is inside the ring); turn toward it while the
 heading error exceeds ``turn_tol_deg``, else move forward.
 
-The field is recomputed only when it can have changed for the agent (:meth:`FMMPlanner.needs_replan`):
-a new goal, the agent outside the field, or a newly blocked cell whose distance is below
-the agent's (blocking a cell farther than the agent cannot change any distance on its way down),
-so most steps cost one ring look-up. ``plan_ms`` records the time of every call.
+The field is recomputed only when the agent's way can have changed (:meth:`FMMPlanner.needs_replan`):
+a new goal, the agent outside the field, or a newly blocked cell on the current descent path
+(within ``replan_lookahead_m``), so most steps cost one ring look-up and a short path trace. ``plan_ms`` records the time of every call.
 
 Headings: yaw in degrees about +y, 0 looks along -z, positive turns left (pipeline.world.agent);
 grid rows are z, columns x.
@@ -71,12 +70,14 @@ def turn_action(error_deg: float) -> str:
 class FMMPlanner:
     """Plans one action at a time toward a goal cell set on a traversable grid (see module doc)."""
 
-    def __init__(self, grid, cfg):
+    def __init__(self, grid, cfg, forward_m: float = 0.25, turn_deg: float = 30.0):
         self.grid, self.cfg = grid, cfg
+        self.forward_m, self.turn_deg = float(forward_m), float(turn_deg)
         self.ring = ring_offsets(float(cfg.ring_min_cells), float(cfg.ring_max_cells))
         self.goal: np.ndarray | None = None
         self.field: np.ndarray | None = None
         self.map_version = -1
+        self._pending = np.zeros((0, 2), np.int64)   # blocked cells beyond the lookahead, checked again later
         self.n_fmm = 0
         self.plan_ms: list[float] = []
         self.fmm_ms: list[float] = []
@@ -85,6 +86,7 @@ class FMMPlanner:
         """New goal cells [Gz, Gx] bool; the next :meth:`act` computes a fresh field."""
         self.goal = goal.astype(bool)
         self.field = None
+        self._pending = np.zeros((0, 2), np.int64)
 
     def agent_distance(self, x: float, z: float) -> float:
         if self.field is None:
@@ -92,16 +94,55 @@ class FMMPlanner:
         r, c = self.grid.to_cell(x, z)
         return float(self.field[r, c]) if self.grid.inside(r, c) else np.inf
 
+    def descent_path(self, r: int, c: int, max_cells: int) -> np.ndarray:
+        """[K, 2] cells of the steepest descent of the field from cell (r, c) (8-neighbours), at most
+        ``max_cells`` long, ending at a goal cell or a local minimum."""
+        f = self.field
+        H, W = f.shape
+        out = [(r, c)]
+        for _ in range(max_cells):
+            r0, r1, c0, c1 = max(r - 1, 0), min(r + 2, H), max(c - 1, 0), min(c + 2, W)
+            sub = f[r0:r1, c0:c1]
+            k = int(np.argmin(sub))
+            nr, nc = r0 + k // sub.shape[1], c0 + k % sub.shape[1]
+            if not f[nr, nc] < f[r, c]:
+                break
+            r, c = nr, nc
+            out.append((r, c))
+            if f[r, c] <= 0:
+                break
+        return np.asarray(out, np.int64)
+
     def needs_replan(self, x: float, z: float, new_blocked: np.ndarray) -> bool:
+        """Whether the field must be recomputed before the next action. Newly blocked cells farther from
+        the goal than the agent cannot change its way down; the others matter when they lie on the
+        current descent path from the agent (obstacles only lengthen paths, so an untouched shortest
+        path stays shortest) within ``replan_lookahead_m`` (0 = the whole path); the cells not on it are
+        kept and checked again on later steps (until they lie farther from the goal than the agent)."""
         if self.field is None:
             return True
         d = self.agent_distance(x, z)
         if not np.isfinite(d):
             return True
-        if len(new_blocked):
-            dn = self.field[new_blocked[:, 0], new_blocked[:, 1]]
-            if (dn < d + self.grid.cell_m).any():
-                return True
+        cand = new_blocked
+        if len(self._pending):
+            cand = np.concatenate([self._pending, new_blocked]) if len(new_blocked) else self._pending
+        if len(cand) == 0:
+            return False
+        cand = cand[self.field[cand[:, 0], cand[:, 1]] < d + self.grid.cell_m]
+        if len(cand) == 0:
+            self._pending = cand
+            return False
+        look = float(self.cfg.replan_lookahead_m)
+        n = int(np.ceil((look if look > 0 else d + 1.0) / self.grid.cell_m)) + 2
+        r, c = self.grid.to_cell(x, z)
+        path = self.descent_path(int(r), int(c), n)
+        W = self.field.shape[1]
+        hit = np.isin(cand[:, 0] * W + cand[:, 1], path[:, 0] * W + path[:, 1])
+        if hit.any():
+            return True
+        # keep them: the agent's descent path shifts as it moves (ring goals, heading tolerance)
+        self._pending = cand
         return False
 
     def replan(self, traversable: np.ndarray, x: float, z: float) -> None:
@@ -120,6 +161,7 @@ class FMMPlanner:
         if not (self.grid.inside(r, c) and np.isfinite(f[r, c])):
             f = distance_field(traversable, self.goal, self.grid.cell_m)
         self.field = f
+        self._pending = np.zeros((0, 2), np.int64)
         self.n_fmm += 1
         self.fmm_ms.append((time.perf_counter() - t0) * 1e3)
 

@@ -62,7 +62,7 @@ class Navigator:
         self.agent, self.map, self.cfg, self.verifier = agent, navmap, nav_cfg, verifier
         self.turn_deg = float(turn_deg)
         self.grid = navmap.grid
-        self.planner = FMMPlanner(self.grid, nav_cfg.planner)
+        self.planner = FMMPlanner(self.grid, nav_cfg.planner, float(getattr(agent, 'forward_m', 0.25)), self.turn_deg)
         self.reach_m = float(agent.depth_range[1]) + 0.5
         self.min_frontier_cells = int(min_frontier_cells)
         self.step_ms: list[float] = []

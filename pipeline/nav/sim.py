@@ -148,6 +148,7 @@ class AgentView:
         self.intrinsics = sim.intrinsics
         self.depth_range = sim.depth_range
         self.camera_height_m = sim.camera_height_m
+        self.forward_m = float(getattr(sim, "forward_m", 0.25))
 
     def reset(self, x: float, z: float, yaw_deg: float) -> None:
         self._sim.reset(x, z, yaw_deg)

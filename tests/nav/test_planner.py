@@ -167,7 +167,9 @@ def test_replan_only_when_a_cell_on_the_way_gets_blocked():
     g = np.zeros((40, 40), bool)
     g[20, 35] = True
     from tests.nav.helpers import grid_for
-    p = FMMPlanner(grid_for(g), nav_cfg().planner)
+    from omegaconf import OmegaConf
+    pc = OmegaConf.to_container(nav_cfg().planner)
+    p = FMMPlanner(grid_for(g), OmegaConf.create(pc))
     p.set_goal(g)
     trav = np.ones_like(g)
     x, z = cell_xz(20, 5)
@@ -175,5 +177,13 @@ def test_replan_only_when_a_cell_on_the_way_gets_blocked():
     assert p.n_fmm == 1
     behind = np.array([[20, 1]])              # farther from the goal than the agent: no replan
     assert not p.needs_replan(x, z, behind)
+    aside = np.array([[5, 30]])               # nearer the goal but off the way: the path stays shortest
+    assert not p.needs_replan(x, z, aside)
     ahead = np.array([[20, 20]])              # on the way: replan
     assert p.needs_replan(x, z, ahead)
+    far = np.array([[20, 32]])                # on the way but beyond the 3 m lookahead (1.35 m here: within)
+    assert p.needs_replan(x, z, far)
+    p.cfg.replan_lookahead_m = 0.5            # 10 cells ahead: the far cell waits for a later step
+    assert not p.needs_replan(x, z, far) and [20, 32] in p._pending.tolist()
+    x2, z2 = cell_xz(20, 25)
+    assert p.needs_replan(x2, z2, np.zeros((0, 2), int))   # ... and is caught once the agent gets near
