@@ -110,11 +110,33 @@ def _write_job_result(cfg: DictConfig, arts: dict, scores: dict, elapsed: float)
         log.warning("could not write %s (%s)", out, e.strerror or e)
 
 
+def _stop_zarr_io_thread(timeout_s: float = 10.0) -> None:
+    """Stop zarr's background event loop before interpreter exit: its own atexit hook waits only 0.2 s
+    for the thread and then raises "Cannot close a running event loop" (seen on a loaded 2-core machine)."""
+    try:
+        from zarr.core import sync
+
+        if sync.loop[0] is not None and sync.iothread[0] is not None and sync.iothread[0].is_alive():
+            with sync._get_lock():
+                sync.loop[0].call_soon_threadsafe(sync.loop[0].stop)
+                sync.iothread[0].join(timeout=timeout_s)
+                if not sync.iothread[0].is_alive():      # zarr starts a fresh loop if it is used again
+                    sync.loop[0].close()
+                    sync.loop[0] = None
+                    sync.iothread[0] = None
+    except Exception:  # best effort: never turn a finished run into a failure
+        pass
+
+
+
 @hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")
 def app(cfg: DictConfig) -> None:
     logging.getLogger().setLevel(str(cfg.runtime.log_level).upper())
     try:
-        _run(cfg)
+        try:
+            _run(cfg)
+        finally:
+            _stop_zarr_io_thread()
     except Exception as e:
         if cfg.runtime.debug:
             raise
