@@ -17,8 +17,8 @@ Failure type of a missed subtask (first rule that applies):
 
 1. ``memory_indexing``: the method has candidates (not ``frontier``) and none lies within
    ``indexing_m`` (1.5 m, ground plane) of a target's footprint;
-2. ``verification``: the verifier accepted something farther than ``indexing_m`` from every target,
-   or a correct candidate was scanned and rejected;
+2. ``verification``: the verifier accepted something farther than ``indexing_m`` from every target
+   (``lagmemo_noverify``: the candidate it stopped at), or a correct candidate was scanned and rejected;
 3. ``navigation``: otherwise (a right goal never reached or stopped short, or the step limit).
 """
 
@@ -99,7 +99,7 @@ def failure_type(row, targets: list[tuple[np.ndarray, np.ndarray]], has_candidat
     if has_candidates and not correct:
         return "memory_indexing"
     acc = list(row["accepted_xz"]) if row["accepted_xz"] is not None else []
-    if row["outcome"] == "verified" and len(acc) == 2 and not near(acc[0], acc[1]):
+    if len(acc) == 2 and not near(acc[0], acc[1]):       # accepted (or, without a verifier, stopped at) a wrong place
         return "verification"
     if set(correct) & set(int(r) for r in row["rejected"]):
         return "verification"

@@ -75,6 +75,7 @@ def test_failure_types():
     assert failure_type(_row([far, far]), t, True, 1.5) == "memory_indexing"
     assert failure_type(_row([far, near], rejected=[2]), t, True, 1.5) == "verification"
     assert failure_type(_row([near], outcome="verified", accepted_xz=[4.0, 4.0]), t, True, 1.5) == "verification"
+    assert failure_type(_row([far, near], outcome="budget", accepted_xz=[4.0, 4.0]), t, True, 1.5) == "verification"
     assert failure_type(_row([far, near], rejected=[1]), t, True, 1.5) == "navigation"
     assert failure_type(_row([]), t, False, 1.5) == "navigation"            # frontier: no memory to blame
 
