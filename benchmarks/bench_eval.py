@@ -73,7 +73,14 @@ def measure(overrides: list[str], repeats: int = 3) -> dict:
 
     emb_t = loc.arrow("goal_embeddings")
     emb = fixed_list_to_numpy(emb_t.column("embedding"))
-    lag_idx, vl_idx = MemoryIndex.from_artifact(mem), VLMapIndex.from_artifact(vl)
+    lag_idx = MemoryIndex.from_artifact(mem, cfg.localize.lagmemo)
+    vq = cfg.localize.vlmaps
+    vocab = None
+    if vq.mode != "threshold":   # the label-set / contrast rules need the vocabulary's embeddings (as in localize)
+        from pipeline.perception import build_encoder
+
+        vocab = build_encoder(cfg.perception).encode_text(list(vq.vocabulary))
+    vl_idx = VLMapIndex.from_artifact(vl, vq, vocab)
     lat = {}
     for name, idx in (("lagmemo", lag_idx), ("vlmaps", vl_idx)):
         lat[name] = float(np.mean([_median_ms(lambda e=e: idx.query(e, 5), repeats) for e in emb])) if len(emb) else float("nan")

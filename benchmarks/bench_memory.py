@@ -1,4 +1,4 @@
-"""Language memory: build time per phase, query latency (look-up + centroid) and storage.
+"""Language memory: build time per phase, query latency (look-up + entry locations) and storage.
 
 ``main(quick)`` runs the ``memory`` stage (and its upstream, reusing cached artifacts) for both
 quantizers, then measures in this process:
@@ -49,7 +49,7 @@ def measure(overrides: list[str], n_queries: int = 200, seed: int = 0) -> dict:
         feats = np.stack(per.table("masks")["feature"].to_numpy()).astype(np.float32)
         rng = np.random.default_rng(seed)
         queries = feats[rng.choice(len(feats), size=min(n_queries, len(feats)), replace=False)]
-        index = MemoryIndex.from_artifact(mem)
+        index = MemoryIndex.from_artifact(mem, cfg.localize.lagmemo)
         index.query(queries[0])                                  # warm-up
         ts = []
         for q in queries:

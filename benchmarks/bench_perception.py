@@ -79,7 +79,7 @@ def _clip(explore, n_masks: int, device: str) -> dict:
     from pipeline.perception.config import OpenClipConfig
 
     fr = explore.zarr("frames")
-    seg = build_segmenter(PerceptionConfig())
+    seg = build_segmenter(PerceptionConfig(segmenter="sim"))
     enc = OpenClipEncoder(OpenClipConfig(model="ViT-B-16", batch_size=32), device=device, random_weights=True)
     enc.encode_crops(np.zeros((2, enc.size, enc.size, 3), np.uint8))            # warm-up
     if device.startswith("cuda"):

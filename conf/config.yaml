@@ -19,7 +19,8 @@ hydra:
   run:
     dir: ${lagmemo_hydra_dir:${paths.artifacts},runs}
   sweep:
-    dir: ${paths.artifacts}/_hydra/sweeps/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    # per process (<date>/<time with microseconds>-<pid>): two sweeps started in the same second never share one
+    dir: ${lagmemo_hydra_dir:${paths.artifacts},sweeps}
     subdir: ${hydra.job.num}
   job:
     chdir: false

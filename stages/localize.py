@@ -6,12 +6,14 @@ import numpy as np
 import pyarrow as pa
 
 from pipeline.baselines.vlmaps import VLMapIndex
-from pipeline.baselines.vlmaps.query import query_config_from_attrs
+from pipeline.baselines.vlmaps.query import query_config
 from pipeline.errors import UserError
 from pipeline.eval.config import validate_localize
 from pipeline.eval.localize import encode_goals, lagmemo_method_name, query_methods
 from pipeline.runner import StageContext, StageSpec
 
+# The query settings of both methods (localize.lagmemo, localize.vlmaps) are part of this stage's config and
+# key only (issue #24): a query sweep recomputes localize and score, never the memory or the grid.
 SPEC = StageSpec(name="localize", version=1, inputs=("memory", "vlmaps", "goals", "explore"),
                  config=("localize", "perception"))
 
@@ -45,9 +47,9 @@ def run(ctx: StageContext) -> dict:
     indexes = {}
     for m in cfg.methods:
         if m == "lagmemo":
-            indexes[lagmemo_method_name(memory.attrs)] = MemoryIndex.from_artifact(memory)
+            indexes[lagmemo_method_name(memory.attrs)] = MemoryIndex.from_artifact(memory, cfg.lagmemo)
         elif m == "vlmaps":
-            qcfg = query_config_from_attrs(vlmaps.attrs)
+            qcfg = query_config(cfg.vlmaps)
             vocab = encoder.encode_text(list(qcfg.vocabulary)) if qcfg.mode != "threshold" and qcfg.vocabulary else None
             indexes["vlmaps"] = VLMapIndex.from_artifact(vlmaps, qcfg, vocab)
         else:

@@ -13,7 +13,11 @@ from pipeline.runner import StageContext, StageSpec
 
 # version 3 (issue #14): view weights from the compiled render and the compiled sparse splat (float64 sums):
 # same semantics, other rounding than version 2.
-SPEC = StageSpec(name="memory", version=3, inputs=("reconstruct", "perceive", "explore"), config=("memory",))
+# version 4 (issue #24): no query setting in the artifact: codebook.parquet lost its `centroid` column (entry
+# locations are computed at query time from features.zarr under localize.lagmemo) and the attrs their `query`
+# (and the autoencoder's query_grid / top_fraction / cluster_cell_m / min_cluster_gaussians); features,
+# codebook features, entries and association are unchanged.
+SPEC = StageSpec(name="memory", version=4, inputs=("reconstruct", "perceive", "explore"), config=("memory",))
 
 
 def preflight(cfg) -> None:

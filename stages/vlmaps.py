@@ -5,15 +5,15 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from omegaconf import OmegaConf
-
-from pipeline.baselines.vlmaps import VLMapIndex, build_grid, grid_extent
+from pipeline.baselines.vlmaps import build_grid, grid_extent
 from pipeline.baselines.config import validate_baseline
 from pipeline.baselines.vlmaps.io import grid_to_arrays, iter_frames
 from pipeline.camera import Intrinsics
 from pipeline.runner import StageContext, StageSpec
 
-SPEC = StageSpec(name="vlmaps", version=1, inputs=("explore", "perceive"), config=("baseline",))
+# version 2 (issue #24): the grid artifact holds no query setting (query: localize.vlmaps): its attrs lost
+# `query` and the `probe_query_ms` latency probe (localize records the real per-goal lookup_ms); grid unchanged.
+SPEC = StageSpec(name="vlmaps", version=2, inputs=("explore", "perceive"), config=("baseline",))
 
 
 def preflight(cfg) -> None:
@@ -37,19 +37,10 @@ def run(ctx: StageContext) -> dict:
     ctx.out.write_arrays("grid", grid_to_arrays(grid), attrs={"origin_xz": list(origin_xz), "cell_m": float(cfg.cell_m)},
                          chunks={"feature": (min(gz, 32), gx, dim), "rgb": (gz, gx, 3)})
     observed = int((grid.weight > 0).sum())
-    # query latency probe: a few fixed random unit embeddings (the real per-goal latency is in localize)
-    rng = np.random.default_rng(0)
-    vocab = rng.normal(size=(len(cfg.query.vocabulary), dim)) if cfg.query.mode != "threshold" else None  # probe only
-    index = VLMapIndex(grid.feature, grid.weight, grid.height, origin_xz, float(cfg.cell_m), cfg.query, vocab)
-    probes = rng.normal(size=(5, dim)).astype(np.float32)
-    t1 = time.perf_counter()
-    for e in probes:
-        index.query(e, 5)
-    probe_ms = (time.perf_counter() - t1) / len(probes) * 1e3
     ctx.out.attrs.update({
         "origin_xz": list(origin_xz), "cell_m": float(cfg.cell_m), "shape": [gz, gx], "dim": int(dim),
         "floor_y": floor_y, "n_frames": int(n_frames), "observed_cells": observed,
-        "build_seconds": round(build_s, 3), "probe_query_ms": round(probe_ms, 3), "query": OmegaConf.to_container(cfg.query, resolve=True),
+        "build_seconds": round(build_s, 3),
     })
-    return {"build_seconds": round(build_s, 3), "probe_query_ms": round(probe_ms, 3), "observed_cells": observed, "grid": [gz, gx],
+    return {"build_seconds": round(build_s, 3), "observed_cells": observed, "grid": [gz, gx],
             "obstacle_cells": int(np.count_nonzero(grid.obstacle))}

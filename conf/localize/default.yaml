@@ -2,3 +2,33 @@
 top_k: 5
 methods: [lagmemo, vlmaps]   # lagmemo = the memory input, named from its attrs
 object_template: "{}"        # text encoded for an object goal; {} = its category
+# Query settings of each method: only localize (and score) are recomputed when they change; the memory and
+# the VLMaps grid are reused. LagMemo: pipeline/memory/config.py QueryConfig; VLMaps: pipeline/baselines/config.py.
+lagmemo:
+  min_opacity: 0.1         # Gaussians with opacity >= this define an entry's location
+  nms_radius: 1.0          # 0 = the paper's plain top-k; kept by conf/tune/lagmemo.yaml (0: 50.6 vs 53.9 %)
+  location: mean           # kept by conf/tune/lagmemo.yaml (mode: 53.9, a tie; ties go to the default)
+  mode_cell_m: 0.5
+  autoencoder:             # the memory.quantizer=autoencoder ablation's index
+    query_grid: 16
+    top_fraction: 0.02
+    cluster_cell_m: 0.5
+    min_cluster_gaussians: 5
+vlmaps:
+  mode: labels             # threshold (ours) | labels (VLMaps original) | contrast. labels: selected by the dev-house
+                           # study conf/tune/vlmaps.yaml (47.2 vs threshold 45.0 %, 180 dev goals; docs/evaluation.md)
+  vocabulary: [wall, floor, chair, door, table, picture, cabinet, cushion, window, sofa, bed, curtain,
+    chest of drawers, plant, sink, stairs, ceiling, toilet, stool, towel, mirror, tv monitor, shower, column,
+    bathtub, counter, fireplace, lighting, beam, railing, shelving, blinds, gym equipment, seating, board panel,
+    furniture, appliances, clothes, objects, misc]   # VLMaps' mp3dcat list without "void"
+  same_label_cos: 0.95     # ours, untuned: a vocabulary word this close to the goal is the goal
+  peak_spacing_m: 1.0      # contrast: 1 m peak spacing (the variant issue #15 measured); conf/tune/vlmaps.yaml tries 1.5
+  smooth_sigma_cells: 0.8
+  threshold_margin: 0.05
+  threshold_floor: 0.0
+  margin_steps: 6
+  margin_growth: 1.6
+  exclusion_m: 0.5
+  closing_iters: 3
+  min_component_cells: 4
+  connectivity: 2

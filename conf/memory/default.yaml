@@ -45,11 +45,7 @@ association:
   min_occupancy: 2
   one_mask_per_entry: true
   weighting: mean
-query:
-  top_k: 5
-  min_opacity: 0.1
-  nms_radius: 1.0          # 0 = the paper's plain top-k; kept by conf/tune/lagmemo.yaml (0: 50.6 vs 53.9 %)
-  location: mean           # kept by conf/tune/lagmemo.yaml (mode: 53.9, a tie; ties go to the default)
-  mode_cell_m: 0.5
+# query settings (nms_radius, location, min_opacity): conf/localize/default.yaml `lagmemo:` (querying never
+# rebuilds the memory)
 render_backend: auto
 seed: 0

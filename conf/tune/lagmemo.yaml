@@ -15,6 +15,6 @@ configs:
   - {name: paper-32x5, overrides: [memory.codebook.k1=32, memory.codebook.k2=5]}
   - {name: k1-64, overrides: [memory.codebook.k1=64]}
   - {name: k1-128, overrides: [memory.codebook.k1=128]}
-  - {name: nms-0, overrides: [memory.query.nms_radius=0.0]}
+  - {name: nms-0, overrides: [localize.lagmemo.nms_radius=0.0]}
   - {name: assoc-0.3, overrides: [memory.association.threshold=0.3]}
-  - {name: location-mode, overrides: [memory.query.location=mode]}
+  - {name: location-mode, overrides: [localize.lagmemo.location=mode]}

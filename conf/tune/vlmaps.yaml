@@ -10,10 +10,10 @@ metric: average            # modality of the score used for the selection
 selection: highest pooled success over all goals of the study houses; ties go to the earlier configuration
 configs:
   - {name: default, overrides: []}
-  - {name: margin-0.10, overrides: [baseline.query.threshold_margin=0.10]}
-  - {name: smooth-2, overrides: [baseline.query.smooth_sigma_cells=2.0]}
-  - {name: labels, overrides: [baseline.query.mode=labels]}
-  - {name: labels-no-closing, overrides: [baseline.query.mode=labels, baseline.query.closing_iters=0]}
-  - {name: contrast, overrides: [baseline.query.mode=contrast]}
-  - {name: contrast-smooth-2, overrides: [baseline.query.mode=contrast, baseline.query.smooth_sigma_cells=2.0]}
-  - {name: contrast-spacing-1.5, overrides: [baseline.query.mode=contrast, baseline.query.peak_spacing_m=1.5]}
+  - {name: margin-0.10, overrides: [localize.vlmaps.threshold_margin=0.10]}
+  - {name: smooth-2, overrides: [localize.vlmaps.smooth_sigma_cells=2.0]}
+  - {name: labels, overrides: [localize.vlmaps.mode=labels]}
+  - {name: labels-no-closing, overrides: [localize.vlmaps.mode=labels, localize.vlmaps.closing_iters=0]}
+  - {name: contrast, overrides: [localize.vlmaps.mode=contrast]}
+  - {name: contrast-smooth-2, overrides: [localize.vlmaps.mode=contrast, localize.vlmaps.smooth_sigma_cells=2.0]}
+  - {name: contrast-spacing-1.5, overrides: [localize.vlmaps.mode=contrast, localize.vlmaps.peak_spacing_m=1.5]}

@@ -20,7 +20,8 @@ MP3D_VOCABULARY = [
 
 @dataclass
 class VLMapsQueryConfig:
-    """Heat-map query (see :mod:`pipeline.baselines.vlmaps.query`).
+    """Heat-map query (see :mod:`pipeline.baselines.vlmaps.query`): ``localize.vlmaps`` (querying only;
+    not part of the vlmaps grid's key, so a query sweep reuses the grid).
 
     ``mode``: ``threshold`` (ours: cosine heat map, margin below the peak, components);
     ``labels`` (VLMaps' original: the goal scored against a label set = the goal + ``vocabulary``,
@@ -59,7 +60,20 @@ class BaselineConfig:
     distance_weighting: bool = True   # ConceptFusion-style weight exp(-r^2 / (2 sigma^2)), r = camera distance
     distance_sigma_sq_m2: float = 0.6  # VLMaps builder: sigma_sq = 0.6
     pad_m: float = 0.5                # margin around the explore map when sizing the grid
-    query: VLMapsQueryConfig = field(default_factory=VLMapsQueryConfig)
+    # its query settings: localize.vlmaps (VLMapsQueryConfig)
+
+
+def validate_vlmaps_query(cfg) -> None:
+    """One-line UserError for VLMaps query values (``localize.vlmaps``; run before any stage)."""
+    from pipeline.errors import UserError
+
+    from pipeline.baselines.vlmaps.query import QUERY_MODES
+
+    if str(cfg.mode) not in QUERY_MODES:
+        raise UserError(f"localize.vlmaps.mode={cfg.mode!r}: choose from {', '.join(QUERY_MODES)}")
+    if int(cfg.connectivity) not in (1, 2):
+        raise UserError(f"localize.vlmaps.connectivity={cfg.connectivity} must be 1 or 2 "
+                        "(set it in conf/localize/*.yaml or on the command line)")
 
 
 def validate_baseline(cfg) -> None:
@@ -74,7 +88,6 @@ def validate_baseline(cfg) -> None:
          f"baseline.depth_min_m/depth_max_m must satisfy 0 <= min < max, got {cfg.depth_min_m}, {cfg.depth_max_m}"),
         (float(cfg.height_min_m) < float(cfg.height_max_m),
          f"baseline.height_min_m must be < height_max_m, got {cfg.height_min_m}, {cfg.height_max_m}"),
-        (int(cfg.query.connectivity) in (1, 2), f"baseline.query.connectivity={cfg.query.connectivity} must be 1 or 2"),
     ]
     for ok, msg in checks:
         if not ok:

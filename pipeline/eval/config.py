@@ -3,15 +3,24 @@
 from dataclasses import dataclass, field
 from typing import List
 
+from pipeline.baselines.config import VLMapsQueryConfig
+from pipeline.memory.config import QueryConfig
+
 
 @dataclass
 class LocalizeConfig:
-    """Goal encoding and querying of every method."""
+    """Goal encoding and querying of every method.
+
+    Every setting that only affects querying lives here (``lagmemo``: the memory's query rule,
+    ``vlmaps``: the grid's heat-map query), so it enters the ``localize`` key only: a sweep over
+    it recomputes localize and score and reuses the memory and the VLMaps grid."""
 
     top_k: int = 5
     # "lagmemo" = the memory input (named from its attrs: lagmemo, lagmemo-no-keyframes, ...); "vlmaps" = the grid.
     methods: list = field(default_factory=lambda: ["lagmemo", "vlmaps"])
     object_template: str = "{}"       # text given to encode_text for an object goal ({} = category)
+    lagmemo: QueryConfig = field(default_factory=QueryConfig)
+    vlmaps: VLMapsQueryConfig = field(default_factory=VLMapsQueryConfig)
 
 
 @dataclass
@@ -69,6 +78,14 @@ def validate_localize(cfg) -> None:
     bad = [m for m in cfg.methods if m not in ("lagmemo", "vlmaps")]
     if bad or not len(cfg.methods):
         raise UserError(f"localize.methods={list(cfg.methods)}: choose one or more of lagmemo, vlmaps")
+    if str(cfg.lagmemo.location) not in ("mean", "mode"):
+        raise UserError(f"localize.lagmemo.location must be mean or mode, got {cfg.lagmemo.location!r}")
+    if not float(cfg.lagmemo.nms_radius) >= 0 or not float(cfg.lagmemo.mode_cell_m) > 0:
+        raise UserError(f"localize.lagmemo.nms_radius={cfg.lagmemo.nms_radius} must be >= 0 and mode_cell_m="
+                        f"{cfg.lagmemo.mode_cell_m} > 0")
+    from pipeline.baselines.config import validate_vlmaps_query
+
+    validate_vlmaps_query(cfg.vlmaps)
 
 
 def validate_eval(cfg) -> None:

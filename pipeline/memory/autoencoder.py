@@ -124,19 +124,21 @@ class AutoencoderIndex:
     quantizer = "autoencoder"
 
     def __init__(self, latents: np.ndarray, means: np.ndarray, opacity: np.ndarray,
-                 layers: list[tuple[np.ndarray, np.ndarray]], qcfg: dict, acfg: dict):
-        keep = np.asarray(opacity, dtype=np.float32) >= float(qcfg.get("min_opacity", 0.1))
+                 layers: list[tuple[np.ndarray, np.ndarray]], qcfg):
+        """``qcfg``: the query config (``localize.lagmemo``, :class:`pipeline.memory.config.QueryConfig`)."""
+        acfg = qcfg.autoencoder
+        keep = np.asarray(opacity, dtype=np.float32) >= float(qcfg.min_opacity)
         if not keep.any():
-            raise UserError("autoencoder memory: no Gaussian passes memory.query.min_opacity; lower it")
+            raise UserError("autoencoder memory: no Gaussian passes localize.lagmemo.min_opacity; lower it")
         self.means = np.ascontiguousarray(np.asarray(means, dtype=np.float32)[keep])      # [N', 3]
         lat = np.asarray(latents, dtype=np.float32)[keep]                                  # [N', L]
         self.layers = [(np.asarray(w, np.float32), np.asarray(b, np.float32)) for w, b in layers]
         self.dim = int(self.layers[-1][0].shape[0])
-        self.nms_radius = float(qcfg.get("nms_radius", 0.0))
-        self.top_fraction = float(acfg.get("top_fraction", 0.02))
-        self.cell = float(acfg.get("cluster_cell_m", 0.5))
-        self.min_cluster = int(acfg.get("min_cluster_gaussians", 5))
-        grid = int(acfg.get("query_grid", 32))
+        self.nms_radius = float(qcfg.nms_radius)
+        self.top_fraction = float(acfg.top_fraction)
+        self.cell = float(acfg.cluster_cell_m)
+        self.min_cluster = int(acfg.min_cluster_gaussians)
+        grid = int(acfg.query_grid)
         if grid > 0:
             lo, hi = lat.min(0), lat.max(0)
             step = np.maximum(hi - lo, 1e-6) / grid
@@ -151,13 +153,15 @@ class AutoencoderIndex:
         self.decoded = decode_numpy(self.layers, self.codes)                               # [B, D]
 
     @staticmethod
-    def from_artifact(art) -> "AutoencoderIndex":
+    def from_artifact(art, qcfg=None) -> "AutoencoderIndex":
         fz = art.zarr("features")
         dz = art.zarr("decoder")
         n_layers = int(dz.attrs.get("n_layers", 0)) or len([k for k in dz.array_keys() if k.endswith("_weight")])
         layers = [(dz[f"layer{i}_weight"][:], dz[f"layer{i}_bias"][:]) for i in range(n_layers)]
-        return AutoencoderIndex(fz["feature"][:], fz["means"][:], fz["opacity"][:], layers,
-                                art.attrs.get("query", {}), art.attrs.get("autoencoder", {}))
+        if qcfg is None:
+            from pipeline.memory.config import QueryConfig
+            qcfg = QueryConfig()
+        return AutoencoderIndex(fz["feature"][:], fz["means"][:], fz["opacity"][:], layers, qcfg)
 
     def gaussian_scores(self, embedding) -> np.ndarray:
         """Cosine similarity [N'] of every (opaque) Gaussian's decoded latent with the goal embedding."""

@@ -23,7 +23,6 @@ from pipeline.memory.data import MemoryInputs
 from pipeline.memory.features import learn_instance_features
 from pipeline.memory.kmeans import kmeans
 from pipeline.memory.ply import entry_colours, write_memory_ply
-from pipeline.memory.query import entry_locations
 from pipeline.memory.render import WeightCache
 
 log = logging.getLogger("pipeline.memory")
@@ -71,8 +70,6 @@ def validate_config(cfg) -> None:
         raise UserError(f"memory.association.weighting must be mean or score, got {cfg.association.weighting!r}")
     if cfg.association.distance not in ("l1", "l1_mean"):
         raise UserError(f"memory.association.distance must be l1 or l1_mean, got {cfg.association.distance!r}")
-    if cfg.query.location not in ("mean", "mode"):
-        raise UserError(f"memory.query.location must be mean or mode, got {cfg.query.location!r}")
     if cfg.association.frame_stride < 1 or cfg.association.max_views < 0:
         raise UserError("memory.association.frame_stride must be >= 1 and max_views >= 0 (0 = all), got "
                         f"{cfg.association.frame_stride} and {cfg.association.max_views}")
@@ -85,8 +82,9 @@ def _fixed_list(a: np.ndarray, typ) -> pa.FixedSizeListArray:
     return pa.FixedSizeListArray.from_arrays(pa.array(a.reshape(-1), type=typ), a.shape[1])
 
 
-def codebook_table(entry_ids, coarse, fine, language, inst, n_gauss, centroid, occupancy, keep) -> pa.Table:
-    """The ``codebook.parquet`` table (one row per non-empty entry)."""
+def codebook_table(entry_ids, coarse, fine, language, inst, n_gauss, occupancy, keep) -> pa.Table:
+    """The ``codebook.parquet`` table (one row per non-empty entry). Entry locations are not stored:
+    they depend on the query rule (``localize.lagmemo``) and are computed from ``features.zarr`` at query time."""
     return pa.table({
         "entry": pa.array(np.asarray(entry_ids, np.int16)),
         "coarse": pa.array(np.asarray(coarse, np.int16)),
@@ -94,7 +92,6 @@ def codebook_table(entry_ids, coarse, fine, language, inst, n_gauss, centroid, o
         "feature": _fixed_list(np.asarray(language, np.float16), pa.float16()),
         "inst_feature": _fixed_list(np.asarray(inst, np.float32), pa.float32()),
         "n_gaussians": pa.array(np.asarray(n_gauss, np.int32)),
-        "centroid": _fixed_list(np.asarray(centroid, np.float32), pa.float32()),
         "occupancy": pa.array(np.asarray(occupancy, np.int32)),
         "keep": pa.array(np.asarray(keep, bool)),
     })
@@ -121,7 +118,6 @@ def build_memory(inputs: MemoryInputs, cfg, progress: bool = False, cache: Weigh
         "keyframes": bool(inputs.keyframes),
         "dim": int(out.features["feature"].shape[1]),
         "language_dim": int(inputs.mask_features.shape[1]),
-        "query": _plain(cfg.query),
         "autoencoder": _plain(cfg.autoencoder),
         "timings": {k: round(v, 3) for k, v in timings.items()},
     })
@@ -155,13 +151,11 @@ def _build_codebook(inputs: MemoryInputs, cache, cfg, gen, progress, timings) ->
     assoc = associate(cache, entry, cb.n_entries, cb.centres, feat, assoc_views, inputs.mask_features, cfg.association,
                       cfg.features.min_silhouette, progress)
     timings["association_s"] = time.perf_counter() - t
-    loc = entry_locations(entry, gs.means, gs.opacity, cb.n_entries, cfg.query.min_opacity, cfg.query.location,
-                          cfg.query.mode_cell_m)
     n_g = torch.bincount(entry[entry >= 0], minlength=cb.n_entries).numpy()
     ids = np.nonzero(n_g > 0)[0]
     keep = assoc.keep.numpy() & (n_g > 0)
     table = codebook_table(ids, ids // cb.k2, ids % cb.k2, assoc.language.numpy()[ids], cb.centres.numpy()[ids],
-                           n_g[ids], loc[ids], assoc.occupancy.numpy()[ids], keep[ids])
+                           n_g[ids], assoc.occupancy.numpy()[ids], keep[ids])
     arrays = _common_arrays(gs, feat, entry, cb.coarse)
     counts = {
         "gaussians": gs.n, "views": len(views), "masks": int(inputs.mask_features.shape[0]),
@@ -205,12 +199,10 @@ def _build_autoencoder(inputs: MemoryInputs, cache, cfg, gen, progress, timings)
     for v in views:
         ch = cache.label_channels(v, entry, n_e)                             # [H, W, E]
         occupancy += ((ch > cfg.association.entry_silhouette).sum((0, 1)) >= cfg.views.min_mask_pixels).numpy()
-    loc = entry_locations(entry, gs.means, gs.opacity, n_e, cfg.query.min_opacity, cfg.query.location,
-                          cfg.query.mode_cell_m)
     keep = (occupancy >= cfg.association.min_occupancy) & (n_g > 0)
     table = codebook_table(ids, ids // cfg.codebook.k2, ids % cfg.codebook.k2, language[ids],
                            mean_lat.numpy()[ids],
-                           n_g[ids], loc[ids], occupancy[ids], keep[ids])
+                           n_g[ids], occupancy[ids], keep[ids])
     arrays = _common_arrays(gs, lat, entry, entry // cfg.codebook.k2)
     timings["segments_s"] = time.perf_counter() - t
     dec = model.decoder_arrays()

@@ -1,4 +1,5 @@
-"""Config schema of the language memory (feature learning, codebook, association, query).
+"""Config schema of the language memory (feature learning, codebook, association) and of its query
+(:class:`QueryConfig`, which lives in ``localize.lagmemo``: querying never rebuilds the memory).
 
 Every number the memory stage uses lives here. The defaults are the CPU
 profile (2 cores, ~5 minutes on the demo house); the paper's GPU values are
@@ -76,16 +77,31 @@ class AssociationConfig:
 
 
 @dataclass
-class QueryConfig:
-    """Goal look-up against the codebook entries."""
+class AutoencoderQueryConfig:
+    """Query rule of the autoencoder ablation's index (how Gaussian scores become top-k locations)."""
 
-    top_k: int = 5
+    query_grid: int = 16             # latents binned on a grid of this many cells per axis, one decode per
+    #                                  occupied cell at query time (0 = decode every Gaussian)
+    top_fraction: float = 0.02       # highest-scoring fraction of the Gaussians clustered into candidates
+    cluster_cell_m: float = 0.5      # ground-plane cell of the candidate clustering
+    min_cluster_gaussians: int = 5
+
+
+@dataclass
+class QueryConfig:
+    """Goal look-up against the memory: ``localize.lagmemo`` (querying only; not part of the memory's key).
+
+    Entry locations are computed at query time from the memory's per-Gaussian entries, means and
+    opacities (``features.zarr``), so a sweep over these settings reuses the memory artifact.
+    """
+
     min_opacity: float = 0.1         # Gaussians that define an entry's location
     # Distinct locations: skip an entry whose location is within this ground-plane distance (m) of
     # an already chosen one. 0 = the paper's rule (plain top-k entries).
     nms_radius: float = 1.0
     location: str = "mean"           # mean (paper) | mode (densest 0.5 m cell of the entry, then mean around it)
     mode_cell_m: float = 0.5
+    autoencoder: AutoencoderQueryConfig = field(default_factory=AutoencoderQueryConfig)
 
 
 @dataclass
@@ -98,11 +114,7 @@ class AutoencoderConfig:
     ae_lr: float = 0.003
     render_iters: int = 300          # latent-splatting steps, one view each
     render_lr: float = 0.01
-    query_grid: int = 16             # latents binned on a grid of this many cells per axis, one decode per
-    #                                  occupied cell at query time (0 = decode every Gaussian)
-    top_fraction: float = 0.02       # highest-scoring fraction of the Gaussians clustered into candidates
-    cluster_cell_m: float = 0.5      # ground-plane cell of the candidate clustering
-    min_cluster_gaussians: int = 5
+    # its query settings (grid, candidate clustering): localize.lagmemo.autoencoder
 
 
 @dataclass
@@ -113,7 +125,6 @@ class MemoryConfig:
     features: FeatureConfig = field(default_factory=FeatureConfig)
     codebook: CodebookConfig = field(default_factory=CodebookConfig)
     association: AssociationConfig = field(default_factory=AssociationConfig)
-    query: QueryConfig = field(default_factory=QueryConfig)
     autoencoder: AutoencoderConfig = field(default_factory=AutoencoderConfig)
     render_backend: str = "auto"  # rasteriser backend (pipeline.splat): auto | numba | torch | dense | gsplat
     label: str = ""               # method-name suffix in the scores (``lagmemo-<label>``), for ablation variants

@@ -2,18 +2,22 @@
 
 Public API (used by the ``localize`` stage)::
 
-    index = MemoryIndex.from_artifact(memory_artifact)
+    index = MemoryIndex.from_artifact(memory_artifact, cfg.localize.lagmemo)
     xyz, scores = index.query(embedding, top_k=5)   # [k, 3] float32 world, [k] float32
+
+The query settings (``localize.lagmemo``, :class:`pipeline.memory.config.QueryConfig`) are applied
+here, at query time, never at build time: the memory artifact stores no query setting, so a sweep
+over them reuses the memory.
 
 ``from_artifact`` picks the index type from the artifact's ``quantizer`` attr:
 
 * ``codebook`` (LagMemo): cosine similarity of the goal embedding with every kept
-  entry's language feature; entries ranked by it; location = the entry's stored
-  centroid (mean of its Gaussians with opacity >= ``query.min_opacity``).
+  entry's language feature; entries ranked by it; location = the entry's centroid (mean of
+  its Gaussians with opacity >= ``min_opacity``, from ``features.zarr``: entry, means, opacity).
 * ``autoencoder`` (ablation): per-Gaussian similarity of the decoded latent; the
   highest-scoring Gaussians are clustered on the ground plane and the clusters ranked.
 
-Distinct locations (a rule beyond the paper, ``query.nms_radius`` > 0): walking
+Distinct locations (a rule beyond the paper, ``nms_radius`` > 0): walking
 down the ranking, a candidate whose location lies within ``nms_radius`` metres
 (ground plane x, z) of an already chosen one is skipped, so one object split
 across several entries cannot take all k slots; skipped candidates fill the
@@ -27,7 +31,24 @@ import numpy as np
 import torch
 
 from pipeline.errors import UserError
+from pipeline.memory.config import QueryConfig
 from pipeline.memory.ranking import GROUND, as_query, distinct_top_k
+
+
+def query_config(node=None) -> QueryConfig:
+    """A :class:`QueryConfig` from ``localize.lagmemo`` (an OmegaConf node, a dict, the dataclass or None
+    for the defaults); unknown keys are errors."""
+    if isinstance(node, QueryConfig):
+        return node
+    from omegaconf import OmegaConf
+
+    base = OmegaConf.structured(QueryConfig)
+    if node is not None:
+        try:
+            base = OmegaConf.merge(base, node)
+        except Exception as e:  # omegaconf's ConfigKeyError / ValidationError
+            raise UserError(f"bad localize.lagmemo config: {e}; see pipeline/memory/config.py QueryConfig") from None
+    return OmegaConf.to_object(base)
 
 class MemoryIndex:
     """LagMemo codebook index: one language feature and one location per kept entry."""
@@ -49,13 +70,14 @@ class MemoryIndex:
         return int(self.features.shape[1])
 
     @staticmethod
-    def from_artifact(art) -> "MemoryIndex":
-        """Open the index of a ``memory`` artifact (either quantizer)."""
+    def from_artifact(art, qcfg=None) -> "MemoryIndex":
+        """Open the index of a ``memory`` artifact (either quantizer) under the query config ``qcfg``
+        (``localize.lagmemo``: a node, dict or :class:`QueryConfig`; None = its defaults)."""
+        qcfg = query_config(qcfg)
         quantizer = art.attrs.get("quantizer", "codebook")
-        qcfg = art.attrs.get("query", {})
         if quantizer == "autoencoder":
             from pipeline.memory.autoencoder import AutoencoderIndex   # (autoencoder imports ranking, not query)
-            return AutoencoderIndex.from_artifact(art)
+            return AutoencoderIndex.from_artifact(art, qcfg)
         if quantizer != "codebook":
             raise UserError(f"memory artifact {art.path} has unknown quantizer {quantizer!r}; rerun the memory stage")
         cb = art.arrow("codebook")
@@ -63,13 +85,19 @@ class MemoryIndex:
             else np.ones(cb.num_rows, dtype=bool)
         feats = np.asarray(cb.column("feature").combine_chunks().flatten().to_numpy(zero_copy_only=False), dtype=np.float32)
         feats = feats.reshape(cb.num_rows, -1)
-        cent = np.asarray(cb.column("centroid").combine_chunks().flatten().to_numpy(zero_copy_only=False), dtype=np.float32)
-        cent = cent.reshape(cb.num_rows, 3)
-        entries = np.asarray(cb.column("entry").to_numpy(zero_copy_only=False))
+        entries = np.asarray(cb.column("entry").to_numpy(zero_copy_only=False)).astype(np.int64)
+        fz = art.zarr("features")
+        entry = np.asarray(fz["entry"][:]).astype(np.int64)                     # [N]
+        n_e = int(max(entries.max(initial=-1), entry.max(initial=-1))) + 1
+        loc = entry_locations(torch.from_numpy(entry), torch.from_numpy(np.asarray(fz["means"][:], np.float32)),
+                              torch.from_numpy(np.asarray(fz["opacity"][:], np.float32)), n_e,
+                              float(qcfg.min_opacity), str(qcfg.location), float(qcfg.mode_cell_m))
+        cent = loc[entries]                                                      # [E, 3] world
         norms = np.linalg.norm(feats, axis=1, keepdims=True)
         keep &= norms[:, 0] > 0
         feats = feats / np.maximum(norms, 1e-12)
-        return MemoryIndex(feats[keep], cent[keep], float(qcfg.get("nms_radius", 0.0)), entries[keep])
+        keep &= np.isfinite(cent).all(1)
+        return MemoryIndex(feats[keep], cent[keep], float(qcfg.nms_radius), entries[keep])
 
     def scores(self, embedding) -> np.ndarray:
         """Cosine similarity [E] of the goal embedding with every entry."""
@@ -93,7 +121,7 @@ def entry_locations(entry: torch.Tensor, means: torch.Tensor, opacity: torch.Ten
     separate pieces is located on its larger piece rather than between them. NaN where empty.
     """
     if rule not in ("mean", "mode"):
-        raise UserError(f"memory.query.location must be mean or mode, got {rule!r}")
+        raise UserError(f"localize.lagmemo.location must be mean or mode, got {rule!r}")
     e = entry.numpy()
     m = means.numpy().astype(np.float64)
     strong = opacity.numpy() >= min_opacity

@@ -3,7 +3,8 @@
 ``segmenter`` picks how a frame becomes instance masks (``sim`` | ``classical`` |
 ``sam``), ``encoder`` how a mask becomes a language-aligned feature
 (``sim_vlm`` | ``open_clip``). Every number of every backend lives in the nested
-dataclasses below; ``conf/perception/default.yaml`` (offline: sim + sim_vlm),
+dataclasses below; ``conf/perception/default.yaml`` (offline: classical + tinyvlm, the
+dataclass defaults), ``sim.yaml`` (the ground-truth-fed sim + sim_vlm ablation),
 ``real.yaml`` (sam + open_clip, the paper setup) and ``fast.yaml`` set them.
 The sensor card ``docs/perception.md`` documents what the ``sim_vlm`` numbers
 mean and how they were calibrated (``python -m pipeline.perception.calibrate``).
@@ -193,8 +194,10 @@ class PreviewConfig:
 
 @dataclass
 class PerceptionConfig:
-    segmenter: str = "sim"     # sam | classical | sim (conf/perception/default.yaml: classical)
-    encoder: str = "sim_vlm"   # open_clip | tinyvlm | sim_vlm (conf/perception/default.yaml: tinyvlm)
+    # defaults = conf/perception/default.yaml (one source of truth, tests/foundation/test_config_defaults.py);
+    # perception=sim: the ground-truth-fed sim + sim_vlm ablation, perception=real: sam + open_clip
+    segmenter: str = "classical"   # sam | classical | sim
+    encoder: str = "tinyvlm"       # open_clip | tinyvlm | sim_vlm
     frame_stride: int = 1      # perceive every k-th explore frame
     seed: int = 0
     device: str = "auto"       # auto | cpu | cuda (non-semantic)

@@ -1,6 +1,7 @@
 """Config schema of geometry reconstruction (SplaTAM-style mapping with known poses).
 
-Every number of the mapper lives here; ``conf/recon/*.yaml`` set them. The
+Every number of the mapper lives here; ``conf/recon/*.yaml`` set them. The dataclass defaults
+are those of ``conf/recon/default.yaml`` (tests/foundation/test_config_defaults.py). The
 paper (GPU) values are in ``conf/recon/gpu.yaml``; ``default.yaml`` is the CPU
 profile (fewer iterations, lower resolution, subsampled densification), and
 ``fast.yaml`` a handful of iterations for tests. See ``docs/reconstruction.md``.
@@ -19,15 +20,15 @@ class ReconConfig:
     depth_downsample: str = "min"  # min (nearest valid surface in each block) | nearest
     seed: int = 0
 
-    # --- iterations (paper GPU values: p1 = 30, p2 = 60) ------------------------------
-    iters_current: int = 30        # p1: iterations on the current frame
-    iters_keyframes: int = 60      # p2: iterations on past frames drawn by (1/PSNR)^power
+    # --- iterations (defaults = conf/recon/default.yaml, the CPU profile; paper / recon=gpu: p1 = 30, p2 = 60)
+    iters_current: int = 4         # p1: iterations on the current frame
+    iters_keyframes: int = 8       # p2: iterations on past frames drawn by (1/PSNR)^power
     keyframes: bool = True         # false = the paper's ablation (no keyframe replay)
     # where the p2 iterations go when keyframes=false: "current" (spent on the current
     # frame: same optimisation budget, only the replay is removed) | "none" (skipped)
     no_keyframes_iters: str = "current"
     keyframe_power: float = 4.0    # sampling weight (1 / PSNR)^power
-    psnr_refresh_every: int = 5    # re-render every mapped frame for the PSNR table every k mapped frames
+    psnr_refresh_every: int = 10   # (paper / recon=gpu: 5) re-render every mapped frame for the PSNR table every k mapped frames
     psnr_floor_db: float = 1.0     # PSNR clamp from below before 1/PSNR (avoids division by ~0)
 
     # --- learning rates (SplaTAM) ----------------------------------------------------
@@ -53,7 +54,7 @@ class ReconConfig:
     # --- densification ---------------------------------------------------------------
     densify_alpha: float = 0.5          # add where rendered silhouette < this
     densify_depth_factor: float = 50.0  # ... or rendered depth behind observed by > factor x median error
-    densify_pixel_stride: int = 1       # candidate pixels on a grid of this step (offset cycles per frame)
+    densify_pixel_stride: int = 2       # (paper / recon=gpu: 1) candidate pixels on a grid of this step (offset cycles per frame)
     init_opacity: float = 0.5
     # new radius = depth / mean focal (render resolution) x densify_pixel_stride x this
     init_radius_scale: float = 1.0

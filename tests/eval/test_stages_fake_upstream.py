@@ -14,6 +14,7 @@ import pyarrow as pa
 import pytest
 
 import stages.localize
+import stages.memory
 import stages.score
 import stages.vlmaps
 from pipeline.camera import Intrinsics, backproject, look_at
@@ -88,11 +89,11 @@ def fake_reconstruct(ctx):
 def fake_memory(ctx):
     # table Gaussians (last 10) belong to no entry: the table is not in the memory
     entry = np.array([0] * 10 + [1] * 10 + [-1] * 10, np.int16)
-    ctx.out.write_arrays("features", {"entry": entry})
+    means = ctx.inputs["reconstruct"].zarr("gaussians")["means"][:]
+    ctx.out.write_arrays("features", {"entry": entry, "means": means, "opacity": np.ones(len(entry), np.float16)})
     ctx.out.write_table("codebook", pa.table({
         "entry": pa.array([0, 1], pa.int16()),
         "feature": pa.FixedSizeListArray.from_arrays(pa.array(np.array(VEC["chair"] + VEC["floor"], np.float16)), 4),
-        "centroid": pa.FixedSizeListArray.from_arrays(pa.array(np.array([1.0, 0.05, 1.0, 0.2, 0.0, 3.8], np.float32)), 3),
         "keep": pa.array([True, True])}))
     ctx.out.attrs.update({"quantizer": "codebook", "keyframes": True})
 
@@ -112,6 +113,9 @@ def registry():
     fakes = {"explore": ((), fake_explore), "goals": ((), fake_goals), "perceive": (("explore",), fake_perceive),
              "reconstruct": (("explore",), fake_reconstruct), "memory": (("reconstruct",), fake_memory)}
     reg = {n: Stage(StageSpec(n, 1, inputs, ()), fn) for n, (inputs, fn) in fakes.items()}
+    # the fake memory keyed like the real stage (its version and its config group)
+    reg["memory"] = Stage(StageSpec("memory", stages.memory.SPEC.version, ("reconstruct",), stages.memory.SPEC.config),
+                          fake_memory)
     for mod in (stages.vlmaps, stages.localize, stages.score):
         reg[mod.SPEC.name] = Stage(mod.SPEC, mod.run)
     return reg
@@ -126,7 +130,7 @@ def arts(tmp_path_factory):
     root = tmp_path_factory.mktemp("artifacts")
     # the fake 4-d encoder knows only the scene's words, not VLMaps' label vocabulary: the threshold query
     cfg = compose([f"paths.artifacts={root}", "runtime.progress=false", "baseline.pixel_stride=1",
-                   "baseline.query.mode=threshold"])
+                   "localize.vlmaps.mode=threshold"])
     try:
         yield run_target(cfg, "score", registry=registry(), report=lambda s: None)
     finally:
@@ -137,10 +141,10 @@ def test_vlmaps_grid_and_query(arts):
     from pipeline.baselines.vlmaps import VLMapIndex
 
     v = arts["vlmaps"]
-    assert v.attrs["build_seconds"] >= 0 and v.attrs["probe_query_ms"] > 0 and v.attrs["cell_m"] == 0.05
+    assert v.attrs["build_seconds"] >= 0 and v.attrs["cell_m"] == 0.05 and "query" not in v.attrs
     g = v.zarr("grid")
     assert g["feature"].dtype == np.float16 and g["feature"].shape[2] == 4
-    xyz, s = VLMapIndex.from_artifact(v).query(np.array(VEC["table"], np.float32), 5)
+    xyz, s = VLMapIndex.from_artifact(v, {"mode": "threshold"}).query(np.array(VEC["table"], np.float32), 5)
     assert np.hypot(xyz[0, 0] - 3.0, xyz[0, 2] - 3.0) < 0.1 and s[0] > 0.9
 
 
@@ -167,3 +171,34 @@ def test_scores_failures_and_report(arts):
     assert "| lagmemo | 100.0 | 0.0 | 100.0 | 66.7 |" in md and "| not_in_memory | 0 | 1 | 0 | 1 |" in md
     for png in ("topdown_predictions.png", "success_bars.png"):
         assert sc.file(png).read_bytes()[:4] == b"\x89PNG"
+
+
+def test_query_only_change_recomputes_localize_and_score_only(tmp_path, monkeypatch):
+    """issue #24: a sweep over query settings reuses the memory and the VLMaps grid."""
+    import pipeline.perception
+
+    monkeypatch.setattr(pipeline.perception, "build_encoder", lambda cfg=None, instances=None: FakeEncoder())
+    base = [f"paths.artifacts={tmp_path}", "runtime.progress=false", "localize.vlmaps.mode=threshold"]
+
+    def run(extra):
+        lines = []
+        arts = run_target(compose(base + extra), "score", registry=registry(), report=lines.append)
+        computed = {ln.split("]")[0][1:] for ln in lines if " computing " in ln}
+        return arts, computed
+
+    first, computed = run([])
+    assert computed == set(registry())
+    for query in (["localize.lagmemo.nms_radius=0.0", "localize.lagmemo.location=mode"],
+                  ["localize.vlmaps.threshold_margin=0.2", "localize.vlmaps.smooth_sigma_cells=2.0"],
+                  ["localize.vlmaps.closing_iters=0", "localize.lagmemo.min_opacity=0.5"]):
+        arts, computed = run(query)
+        assert computed == {"localize", "score"}, query
+        assert all(arts[n].key == first[n].key for n in ("memory", "vlmaps", "reconstruct", "perceive"))
+        node = arts["localize"].manifest["config"]["localize"]
+        for o in query:
+            k, v = o.split("=")
+            _, method, leaf = k.split(".")
+            assert str(node[method][leaf]) == v
+    # and a memory setting still rebuilds the memory (the key sees it), not the grid
+    arts, computed = run(["memory.codebook.k1=7"])
+    assert computed == {"memory", "localize", "score"}

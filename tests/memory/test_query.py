@@ -39,7 +39,7 @@ def test_artifact_storage_types(tmp_path, two_blobs, two_blob_memory):
     cb = art.arrow("codebook")
     import pyarrow as pa
     assert cb.schema.field("feature").type.equals(pa.list_(pa.float16(), 16))
-    assert cb.schema.field("centroid").type.equals(pa.list_(pa.float32(), 3))
+    assert "centroid" not in cb.schema.names and "query" not in art.attrs   # query settings live in localize
     assert cb.schema.field("inst_feature").type.equals(pa.list_(pa.float32(), 6))
     means, cols, entry = read_memory_ply(art.file("memory.ply"))
     assert np.allclose(means, inputs.gaussians.means.numpy()) and np.array_equal(entry, fz["entry"][:])

@@ -146,7 +146,7 @@ def test_errors_are_user_errors():
 
 
 def test_build_encoder_from_config_and_dict():
-    a = build_encoder(PerceptionConfig(), synth.instances())
+    a = build_encoder(PerceptionConfig(encoder="sim_vlm"), synth.instances())
     b = build_encoder({"encoder": "sim_vlm", "sim_vlm": {"base_noise": 0.55}}, synth.instances())
     assert a.name == b.name == "sim_vlm" and a.dim == b.dim == 384
     with pytest.raises(UserError, match="unknown"):

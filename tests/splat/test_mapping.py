@@ -46,7 +46,7 @@ def wall_scene(n=4, W=32, H=24, hfov=45.0, wall_z=-3.0):
 
 def cfg_fast(**kw):
     base = ReconConfig(backend="numba", device="cpu", frame_stride=1, iters_current=4, iters_keyframes=4,
-                       n_comparisons=2)
+                       n_comparisons=2, psnr_refresh_every=5, densify_pixel_stride=1)
     return replace(base, **kw)
 
 

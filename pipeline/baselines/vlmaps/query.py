@@ -151,10 +151,15 @@ def label_components(goal_cells: np.ndarray, goal_heat: np.ndarray, cfg: VLMapsQ
     return comps[:top_k]
 
 
-def query_config_from_attrs(attrs: dict) -> VLMapsQueryConfig:
-    """The query config stored in a ``vlmaps`` artifact's attrs (defaults for keys it lacks)."""
-    stored = attrs.get("query", {})
-    return VLMapsQueryConfig(**{k: v for k, v in stored.items() if k in VLMapsQueryConfig.__dataclass_fields__})
+def query_config(node=None) -> VLMapsQueryConfig:
+    """A :class:`VLMapsQueryConfig` from ``localize.vlmaps`` (an OmegaConf node, a dict, the dataclass or None
+    for the defaults)."""
+    if node is None or isinstance(node, VLMapsQueryConfig):
+        return node if node is not None else VLMapsQueryConfig()
+    from omegaconf import OmegaConf
+
+    d = OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else dict(node)
+    return VLMapsQueryConfig(**d)
 
 
 class VLMapIndex:
@@ -178,11 +183,11 @@ class VLMapIndex:
         self.cell_m = float(cell_m)
         self.cfg = cfg if cfg is not None else VLMapsQueryConfig()
         if self.cfg.mode not in QUERY_MODES:
-            raise UserError(f"baseline.query.mode={self.cfg.mode!r}: choose from {', '.join(QUERY_MODES)}")
+            raise UserError(f"localize.vlmaps.mode={self.cfg.mode!r}: choose from {', '.join(QUERY_MODES)}")
         self._vocab = self._vocab_cos = None
         if self.cfg.mode != "threshold":
             if vocabulary is None or len(vocabulary) == 0:
-                raise UserError(f"baseline.query.mode={self.cfg.mode}: needs the embeddings of baseline.query.vocabulary "
+                raise UserError(f"localize.vlmaps.mode={self.cfg.mode}: needs the embeddings of localize.vlmaps.vocabulary "
                                 "(non-empty); set the vocabulary or use mode=threshold")
             self._vocab = _normalise(np.asarray(vocabulary, dtype=np.float32).reshape(len(vocabulary), -1))  # [L, D]
             if self._vocab.shape[1] != self.dim:
@@ -191,11 +196,11 @@ class VLMapIndex:
 
     @classmethod
     def from_artifact(cls, art, cfg=None, vocabulary: np.ndarray | None = None) -> "VLMapIndex":
-        """Open the ``grid.zarr`` of a ``vlmaps`` artifact. ``cfg``: query config (default: the one stored in attrs)."""
+        """Open the ``grid.zarr`` of a ``vlmaps`` artifact. ``cfg``: the query config (``localize.vlmaps``;
+        default: :class:`VLMapsQueryConfig`'s defaults). The grid stores no query settings."""
         g = art.zarr("grid")
         attrs = art.attrs
-        if cfg is None:
-            cfg = query_config_from_attrs(attrs)
+        cfg = query_config(cfg)
         return cls(np.asarray(g["feature"][:]), np.asarray(g["weight"][:]), np.asarray(g["height"][:]),
                    attrs["origin_xz"], attrs["cell_m"], cfg, vocabulary)
 
