@@ -272,7 +272,7 @@ def main(argv: list[str]) -> int:
                                 f"or aggregate what finished with sweep_dir={sweep_dir}")
         long, houses = collect(sweep_dir, root, ecfg, float(cfg.eval.success_radius_m))
         summary = summarise(long, ecfg)
-        from benchmarks.run import machine
+        from pipeline.eval.results import machine
 
         summary.update(machine=machine(), seconds=round(time.perf_counter() - t0, 1))
         meta = {"sweep_dir": str(sweep_dir), "overrides": overrides, "seconds": round(time.perf_counter() - t0, 1),
@@ -282,7 +282,7 @@ def main(argv: list[str]) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     if "out" not in opts:
-        from benchmarks.run import write_results
+        from pipeline.eval.results import write_results
 
         write_results({"evaluation": md}, keep_header=True)
     print(md)

@@ -120,7 +120,7 @@ def run_study(study: dict, extra: list[str], only: list[str] | None = None, prog
 
 
 def machine_line() -> str:
-    from benchmarks.run import machine
+    from pipeline.eval.results import machine
 
     return machine()
 
@@ -184,7 +184,7 @@ def main(argv: list[str]) -> int:
         return 2
     md = write(study, results, quick, extra, out, time.perf_counter() - t0)
     if "out" not in opts:
-        from benchmarks.run import write_results
+        from pipeline.eval.results import write_results
 
         write_results({f"tune_{study['method']}": md}, keep_header=True)
     print(md)
