@@ -9,4 +9,12 @@ import os
 # imported, so it is set here, before any torch import, and only if the user has not set it.
 os.environ.setdefault("GOMP_SPINCOUNT", "10000")
 
+# One instruction-set level for torch, oneDNN, MKL, NumPy and numba (x86-64-v3: AVX2 / FMA), so that one config
+# gives one result on every machine (issue #24; pipeline/numerics.py). They read these variables once, at
+# import, so this runs before any of them is imported; a variable the user has set is kept, and
+# LAGMEMO_NUMERICS=native pins nothing. The numerics in effect enter every artifact key.
+from pipeline.numerics import pin_environment as _pin_environment  # noqa: E402
+
+_pin_environment()
+
 __version__ = "0.1.0"

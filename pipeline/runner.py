@@ -177,10 +177,15 @@ def stage_config(cfg: DictConfig, spec: StageSpec) -> dict:
 
 
 def compute_key(spec: StageSpec, cfg: DictConfig, upstream: Mapping[str, str],
-                external: list[dict] | None = None) -> str:
-    """The artifact key; ``external`` (a :func:`fingerprint`) enters the payload only when given."""
+                external: list[dict] | None = None, numerics: dict | None = None) -> str:
+    """The artifact key; ``external`` (a :func:`fingerprint`) enters the payload only when given.
+    ``numerics`` (default: this process's :func:`pipeline.numerics.fingerprint`: pinned instruction-set
+    levels, library versions, machine) always does, so artifacts made under other numerics never mix."""
+    from pipeline.numerics import fingerprint as numerics_fingerprint
+
     payload = {"stage": spec.name, "version": spec.version, "config": stage_config(cfg, spec),
-               "upstream": {k: upstream[k] for k in sorted(upstream)}}
+               "upstream": {k: upstream[k] for k in sorted(upstream)},
+               "numerics": numerics if numerics is not None else numerics_fingerprint()}
     if external:
         payload["external"] = external
     blob = json.dumps(payload, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
@@ -283,6 +288,7 @@ def _execute(store: Store, stage: Stage, cfg: DictConfig, scene: str, key: str,
         "package_version": pipeline.__version__, "git_commit": _git_commit(),
         "host": socket.gethostname(), "platform": platform.platform(),
         "torch_threads": _torch_threads(),
+        "numerics": _numerics(),
         "summary": summary,
     }
     if external:
@@ -291,6 +297,12 @@ def _execute(store: Store, stage: Stage, cfg: DictConfig, scene: str, key: str,
         return store.commit(writer, manifest)
     except OSError as e:
         raise StageError.from_exception(spec.name, e) from e
+
+
+def _numerics() -> dict:
+    from pipeline.numerics import fingerprint
+
+    return fingerprint()
 
 
 def _torch_threads() -> int | None:
@@ -334,6 +346,10 @@ def run_target(cfg: DictConfig, stage: str | None = None, registry: Mapping[str,
     if store.root.exists() and not store.root.is_dir():
         raise UserError(f"paths.artifacts={store.root} is a file, not a folder; point it at a folder")
     order = upstream_order(registry, target)
+    from pipeline.numerics import late_pins
+
+    for problem in late_pins():
+        log.warning("numerics pin not in effect: %s; keys record the numerics in use (pipeline/numerics.py)", problem)
     for n in order:
         if registry[n].preflight is not None:
             registry[n].preflight(cfg)

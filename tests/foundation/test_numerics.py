@@ -1,0 +1,110 @@
+"""CPU-independent numerics (issue #24): the pins, the fingerprint in every key, no fast-math kernels."""
+
+from __future__ import annotations
+
+import ast
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pipeline import numerics
+from pipeline.runner import compute_key, compute_keys, run_target
+from tests.foundation.toy_pipeline import REGISTRY, make_cfg
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def test_fingerprint_changes_the_key(tmp_path):
+    spec, cfg = REGISTRY["a"].spec, make_cfg(str(tmp_path))
+    fp = numerics.fingerprint()
+    assert compute_key(spec, cfg, {}) == compute_key(spec, cfg, {}, numerics=fp)   # default: this process's
+    for field, value in (("torch_cpu_capability", "AVX512"), ("numba_cpu", "skylake-avx512"), ("torch", "9.9"),
+                         ("numpy_dispatch", ["X86_V3", "X86_V4"]), ("machine", "aarch64")):
+        other = {**fp, field: value}
+        assert compute_key(spec, cfg, {}, numerics=other) != compute_key(spec, cfg, {}, numerics=fp), field
+
+
+def test_other_numerics_recompute_instead_of_reusing(tmp_path, monkeypatch):
+    cfg = make_cfg(str(tmp_path))
+    msgs: list[str] = []
+    first = run_target(cfg, registry=REGISTRY, report=msgs.append)
+    fp = numerics.fingerprint()
+    monkeypatch.setattr(numerics, "fingerprint", lambda: {**fp, "torch_cpu_capability": "AVX512"})
+    msgs.clear()
+    second = run_target(cfg, registry=REGISTRY, report=msgs.append)
+    assert len([m for m in msgs if "computing" in m]) == 3
+    assert all(first[n].key != second[n].key for n in "abc")
+    assert second["a"].manifest["numerics"]["torch_cpu_capability"] == "AVX512"
+    assert first["a"].manifest["numerics"] == fp
+
+
+def test_pins_are_defaults_and_native_pins_nothing(monkeypatch):
+    if not numerics._is_x86():
+        pytest.skip("pins are x86-64 only")
+    for k in numerics.NUMERICS_VARS:
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("ATEN_CPU_CAPABILITY", "default")        # the user's own choice is kept
+    monkeypatch.delenv(numerics.MODE_VAR, raising=False)
+    applied = numerics.pin_environment()
+    assert applied["NUMBA_CPU_NAME"] == "x86-64-v3" and os.environ["NUMBA_CPU_NAME"] == "x86-64-v3"
+    assert os.environ["ATEN_CPU_CAPABILITY"] == "default" and os.environ["NUMBA_CPU_FEATURES"] == ""
+    for k in numerics.NUMERICS_VARS:
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv(numerics.MODE_VAR, "native")
+    assert numerics.pin_environment() == {} and not any(k in os.environ for k in numerics.NUMERICS_VARS)
+
+
+_PROBE = """
+import json, pipeline
+from pipeline.numerics import fingerprint
+from pipeline.runner import compute_keys
+from tests.foundation.toy_pipeline import REGISTRY, make_cfg
+print(json.dumps({"fp": fingerprint(), "keys": compute_keys(REGISTRY, make_cfg("unused"), "c")}))
+"""
+
+
+def _probe(env_over: dict) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in numerics.NUMERICS_VARS and k != numerics.MODE_VAR}
+    env.update(env_over, PYTHONPATH=str(REPO))
+    r = subprocess.run([sys.executable, "-c", _PROBE], capture_output=True, text=True, cwd=REPO, env=env, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def test_a_fresh_process_runs_the_pinned_levels_and_native_gets_other_keys():
+    if not numerics._is_x86():
+        pytest.skip("pins are x86-64 only")
+    pinned = _probe({})
+    fp = pinned["fp"]
+    assert fp["torch_cpu_capability"] in ("AVX2", "DEFAULT")        # never above the pin
+    assert fp["numba_cpu"] == "x86-64-v3" and fp["numba_features"] == ""
+    assert "X86_V4" not in fp["numpy_dispatch"]
+    assert pinned["keys"] == compute_keys(REGISTRY, make_cfg("unused"), "c")   # this (pinned) process agrees
+    native = _probe({numerics.MODE_VAR: "native"})
+    assert native["fp"]["env"] == {} and native["fp"]["numba_cpu"] != "x86-64-v3"
+    assert all(native["keys"][n] != pinned["keys"][n] for n in "abc")
+
+
+def _numba_kernels_with_fastmath() -> list[str]:
+    bad = []
+    for f in sorted((REPO / "pipeline").rglob("*.py")):
+        for node in ast.walk(ast.parse(f.read_text(), str(f))):
+            if isinstance(node, ast.Call):
+                for kw in node.keywords:
+                    if kw.arg == "fastmath" and not (isinstance(kw.value, ast.Constant) and kw.value.value is False):
+                        bad.append(f"{f.relative_to(REPO)}:{node.lineno}")
+    return bad
+
+
+def test_no_fast_math_in_numba_kernels():
+    """fastmath lets LLVM reassociate sums and contract to FMA by target: results would follow the CPU."""
+    assert _numba_kernels_with_fastmath() == []
+    from pipeline.splat import numba_backend as nb
+    from numba.core.registry import CPUDispatcher
+
+    kernels = [v for v in vars(nb).values() if isinstance(v, CPUDispatcher)]
+    assert kernels and all(not k.targetoptions.get("fastmath") for k in kernels)
