@@ -7,7 +7,7 @@ SCENE ?= demo
 ARGS ?=
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test test-slow localize status clean sweep ablate bench calibrate evaluate tune train-sensor sensor-card help
+.PHONY: install test test-slow localize status clean sweep ablate bench calibrate evaluate tune train-sensor sensor-card check-repro help
 
 help:
 	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | status | clean | sweep | ablate | bench | evaluate | tune METHOD=vlmaps | train-sensor | sensor-card"
@@ -42,6 +42,11 @@ ablate: install
 
 bench: install
 	$(BIN)/python -m benchmarks.run $(ARGS)
+
+# Same bytes as the reference run? Runs score for SCENE and compares every stage's key and content with
+# benchmarks/results/repro_$(SCENE).json (ARGS=write=true rewrites it; pipeline/eval/repro.py).
+check-repro: install
+	$(BIN)/python -m pipeline.eval.repro scene=$(SCENE) $(ARGS)
 
 calibrate: install
 	$(BIN)/python -m pipeline.perception.calibrate $(ARGS)

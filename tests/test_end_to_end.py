@@ -184,3 +184,45 @@ def test_every_stage_same_bytes_from_cache(run, tmp_path):
         if bad:
             differing[stage] = bad
     assert not differing, f"files that differ between in-process and cached upstream: {differing}"
+
+
+_RETHREAD = """
+import sys
+from pipeline import runner
+root, threads, *over = sys.argv[1:]
+cfg = runner.compose(over + [f"paths.artifacts={root}", "runtime.progress=false", f"runtime.torch_threads={threads}"])
+runner.configure_threads(cfg)
+import torch
+assert torch.get_num_threads() == int(threads)
+arts = runner.run_target(cfg, "localize", report=lambda s: None)
+for n in ("reconstruct", "memory", "vlmaps", "localize"):
+    print(n, arts[n].manifest["torch_threads"], arts[n].path)
+"""
+
+
+def test_thread_count_gives_the_same_bytes(run, tmp_path):
+    """1 and 2 threads (torch intra-op and the numba kernels, which follow it) give identical reconstruct,
+    memory, vlmaps and localize artifacts: the key, which ignores runtime.torch_threads, can be shared by
+    machines with different core counts (issue #24)."""
+    import shutil
+    import subprocess
+    import sys
+
+    arts, _, root = run
+    scene = arts["explore"].manifest["scene"]
+    main_threads = int(arts["reconstruct"].manifest["torch_threads"])
+    for threads in sorted({1, 2} - {main_threads}):
+        other = tmp_path / f"threads{threads}"
+        for u in ("explore", "perceive", "goals"):
+            shutil.copytree(arts[u].path, other / scene / u / arts[u].key)
+        env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
+        r = subprocess.run([sys.executable, "-c", _RETHREAD, str(other), str(threads), *fast_overrides()],
+                           capture_output=True, text=True, cwd=ROOT, timeout=1800, env=env)
+        assert r.returncode == 0, r.stderr[-3000:]
+        got = {ln.split()[0]: (int(ln.split()[1]), Path(ln.split()[2])) for ln in r.stdout.strip().splitlines()[-4:]}
+        for stage, (t, path) in got.items():
+            assert t == threads and path.name == arts[stage].key
+            a, b = artifact_contents(arts[stage].path), artifact_contents(path)
+            assert sorted(a) == sorted(b), stage
+            bad = [f for f in a if a[f] != b[f]]
+            assert not bad, f"{stage}: {main_threads} vs {threads} threads differ in {bad}"
