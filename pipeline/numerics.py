@@ -19,6 +19,7 @@ MKL_CBWR                AVX2         MKL's conditional numerical reproducibility
 NPY_DISABLE_CPU_FEATURES X86_V4 ...  NumPy's runtime dispatch above x86-64-v3 (AVX-512 SVML exp/log)
 NUMBA_CPU_NAME          x86-64-v3    numba's code generation target (default: the host CPU)
 NUMBA_CPU_FEATURES      "" (empty)   ... with exactly that level's features (default: the host's)
+OPENBLAS_CORETYPE       Haswell      NumPy's OpenBLAS kernels (default: by CPU, e.g. SkylakeX)
 ======================  ===========  =============================================================
 
 x86-64-v3 (AVX2, FMA, BMI2; every x86 server since 2013-2015) is the common level: a machine without it
@@ -61,6 +62,8 @@ X86_PINS = {
     "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
     "NUMBA_CPU_NAME": "x86-64-v3",
     "NUMBA_CPU_FEATURES": "",
+    # NumPy's bundled OpenBLAS (matmul in the query indexes) picks its kernels by CPU too
+    "OPENBLAS_CORETYPE": "Haswell",
 }
 
 #: every variable that changes numerics (recorded in the fingerprint whether pinned or set by the user)
@@ -111,6 +114,13 @@ def _fingerprint(_env: tuple) -> dict:
     except ImportError:   # numpy < 2
         from numpy.core import _multiarray_umath as mu  # type: ignore[no-redef]
     out["numpy_dispatch"] = sorted(f for f in getattr(mu, "__cpu_dispatch__", []) if mu.__cpu_features__.get(f))
+    try:
+        from threadpoolctl import threadpool_info
+
+        out["blas"] = sorted(f"{i.get('internal_api')} {i.get('version')} {i.get('architecture')}"
+                             for i in threadpool_info() if i.get("user_api") == "blas")
+    except ImportError:
+        pass
     torch = sys.modules.get("torch")
     if torch is None:
         import torch

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pyarrow as pa
+from threadpoolctl import threadpool_limits
 
 from pipeline.baselines.vlmaps import VLMapIndex
 from pipeline.baselines.vlmaps.query import query_config
@@ -37,6 +38,13 @@ def _instances(explore):
 
 
 def run(ctx: StageContext) -> dict:
+    # one BLAS thread for the indexes' matrix products: OpenBLAS splits a product differently by thread
+    # count, which moved a VLMaps score by one ulp between 1 and 2 threads (issue #24)
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run(ctx)
+
+
+def _run(ctx: StageContext) -> dict:
     from pipeline.memory.query import MemoryIndex
     from pipeline.perception import build_encoder, reads_ground_truth
 
