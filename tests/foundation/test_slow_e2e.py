@@ -30,6 +30,49 @@ def test_multirun_submitit_local_shares_upstream(tmp_path):
     assert list(tmp_path.glob("_hydra/sweeps/*/*/sweep_summary.parquet"))
 
 
+FAST = ["scene=tiny", "explore=fast", "perception=fast", "recon=fast", "memory=fast", "baseline=fast"]
+
+
+def test_cluster_path_two_jobs_share_upstream_once(tmp_path):
+    """issue #24: the submitit code path (hydra/launcher=cluster_local: submitit's local executor, real
+    processes, pickled task and config) runs a 2-job query sweep on one artifact root; the jobs run at the
+    same time, every shared upstream stage is computed exactly once (the per-key locks: the other job
+    waits and reuses it), the query stages once per job, and the sweep summary is written."""
+    r = subprocess.run([sys.executable, "-m", "pipeline", "-m", *FAST, "localize.lagmemo.nms_radius=0.0,1.0",
+                        "hydra/launcher=cluster_local", "runtime.progress=false", "runtime.torch_threads=1"],
+                       cwd=REPO, env=_env(tmp_path), capture_output=True, text=True, timeout=1500)
+    assert r.returncode == 0, r.stderr[-3000:]
+    sweeps = [p.parent for p in tmp_path.glob("_hydra/sweeps/*/*/sweep_summary.parquet")]
+    assert len(sweeps) == 1
+    sweep = sweeps[0]
+    import pandas as pd
+
+    summary = pd.read_parquet(sweep / "sweep_summary.parquet")
+    assert sorted(summary["overrides"].str.extract(r"nms_radius=([0-9.]+)")[0]) == ["0.0", "1.0"]
+    assert summary.filter(like="lagmemo/").notna().all().all() and len(summary) == 2
+    results = [json.loads(p.read_text()) for p in sorted(sweep.glob("*/result.json"))]
+    assert len(results) == 2
+    shared = ["explore", "goals", "perceive", "reconstruct", "memory", "vlmaps"]
+    for n in shared:
+        assert results[0]["keys"][n] == results[1]["keys"][n], n
+        assert len(list(tmp_path.glob(f"tiny/{n}/*/manifest.json"))) == 1, n
+    for n in ("localize", "score"):
+        assert results[0]["keys"][n] != results[1]["keys"][n]
+        assert len(list(tmp_path.glob(f"tiny/{n}/*/manifest.json"))) == 2, n
+    # the report lines of both jobs (submitit's per-job logs): each shared stage computed once in all
+    logs = "".join(p.read_text(errors="replace") for p in (sweep / ".submitit").rglob("*") if p.is_file()
+                   and p.suffix in (".out", ".err"))
+    for n in shared:
+        assert logs.count(f"[{n}] computing ") == 1, (n, logs[-3000:])
+    for n in ("localize", "score"):
+        assert logs.count(f"[{n}] computing ") == 2, n
+    # both jobs ran in their own processes, at the same time (the second waited on a lock or reused)
+    assert "being computed by another process" in logs or "computed by another process" in logs or \
+        logs.count("cached") >= len(shared)
+    m = json.loads(next(tmp_path.glob("tiny/memory/*/manifest.json")).read_text())
+    assert m["numerics"]["env"].get("NUMBA_CPU_NAME", "x86-64-v3") == "x86-64-v3"
+
+
 def test_notebook_executes(tmp_path):
     import nbformat
     from nbclient import NotebookClient

@@ -1,5 +1,10 @@
 # SLURM through submitit. Artifacts must live on a filesystem shared by all nodes
-# (set LAGMEMO_ARTIFACTS=/shared/path/artifacts); keys and fcntl locks coordinate the jobs.
+# (export LAGMEMO_ARTIFACTS=/shared/path/artifacts before submitting; jobs inherit the environment);
+# keys and per-key flock locks coordinate the jobs (what the filesystem must support, and what a dead
+# node leaves behind: docs/architecture.md "Cluster runs and the cache on shared filesystems").
+# Set per site: partition (and account / qos / additional_parameters), timeout_min, cpus_per_task
+# with runtime.torch_threads=<the same>, mem_gb, gpus_per_node (0 on CPU-only partitions).
+# The same code path on one machine: hydra/launcher=cluster_local (tests/foundation/test_slow_e2e.py).
 defaults:
   - submitit_slurm
 timeout_min: 120
