@@ -19,7 +19,6 @@ def small_config(**over) -> MemoryConfig:
     cfg.codebook.reassign_every = 5
     cfg.autoencoder.ae_iters = 300
     cfg.autoencoder.render_iters = 60
-    cfg.autoencoder.min_cluster_gaussians = 3
     for k, v in over.items():
         obj = cfg
         *path, last = k.split(".")

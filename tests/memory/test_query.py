@@ -70,9 +70,35 @@ def test_autoencoder_variant_same_api(tmp_path, two_blobs, make_config):
     build = build_memory(inputs, make_config(quantizer="autoencoder"))
     art = _artifact(tmp_path, build, inputs, key="ae")
     assert art.attrs["quantizer"] == "autoencoder"
-    index = MemoryIndex.from_artifact(art)
-    assert index.quantizer == "autoencoder"
+    index = MemoryIndex.from_artifact(art, {"autoencoder": {"min_cluster_gaussians": 3}})   # localize.lagmemo
+    assert index.quantizer == "autoencoder" and index.min_cluster == 3
     for b in (0, 1):
         xyz, scores = index.query(feats[b], top_k=5)
         assert 1 <= len(xyz) <= 5 and xyz.dtype == np.float32
         assert np.linalg.norm(xyz[0] - BLOB_CENTRES[b]) < 0.35
+
+
+def test_entry_locations_follow_the_query_config_not_the_artifact(tmp_path):
+    """issue #24: locations are computed at query time from features.zarr under localize.lagmemo, so a
+    query setting changes the answer without rebuilding the memory. One entry: three opaque Gaussians
+    at x = 0 and a faint one (opacity 0.05) at x = 10."""
+    import pyarrow as pa
+
+    store = Store(tmp_path)
+    w = store.begin("toy", "memory", "loc")
+    means = np.array([[0, 0, 0], [0, 0, 0.1], [0.1, 0, 0], [10, 0, 0]], np.float32)
+    w.write_arrays("features", {"entry": np.zeros(4, np.int16), "means": means,
+                                "opacity": np.array([1, 1, 1, 0.05], np.float16)})
+    w.write_table("codebook", pa.table({
+        "entry": pa.array([0], pa.int16()),
+        "feature": pa.FixedSizeListArray.from_arrays(pa.array(np.array([1, 0], np.float16)), 2),
+        "keep": pa.array([True])}))
+    w.attrs["quantizer"] = "codebook"
+    art = store.commit(w, {"key": "loc", "stage": "memory"})
+    q = np.array([1, 0], np.float32)
+    x = lambda cfg: float(MemoryIndex.from_artifact(art, cfg).query(q, top_k=1)[0][0, 0])  # noqa: E731
+    assert x(None) == pytest.approx(0.1 / 3, abs=1e-6)                      # default min_opacity 0.1
+    assert x({"min_opacity": 0.0}) == pytest.approx(10.1 / 4, abs=1e-6)      # the faint one counts
+    assert x({"min_opacity": 0.0, "location": "mode"}) == pytest.approx(0.1 / 3, abs=1e-6)
+    with pytest.raises(UserError, match="localize.lagmemo"):
+        MemoryIndex.from_artifact(art, {"no_such_key": 1})
