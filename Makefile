@@ -10,7 +10,7 @@ export PYTHONUNBUFFERED := 1
 .PHONY: install test test-slow localize status clean sweep ablate bench calibrate evaluate tune train-sensor sensor-card check-repro help
 
 help:
-	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | status | clean | sweep | ablate | bench | evaluate | tune METHOD=vlmaps | train-sensor | sensor-card"
+	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | status | clean | sweep | ablate | bench | evaluate | tune METHOD=vlmaps | train-sensor | sensor-card | check-repro SCENE=tiny"
 
 install: $(VENV)/.installed
 

@@ -117,8 +117,12 @@ def _fingerprint(_env: tuple) -> dict:
     try:
         from threadpoolctl import threadpool_info
 
+        # NumPy's own BLAS only (loaded with NumPy): libraries loaded later (SciPy's OpenBLAS) would make the
+        # fingerprint, hence the keys, depend on what a process happened to import before
+        libs = os.path.join(os.path.dirname(os.path.dirname(os.path.realpath(np.__file__))), "numpy.libs")
         out["blas"] = sorted(f"{i.get('internal_api')} {i.get('version')} {i.get('architecture')}"
-                             for i in threadpool_info() if i.get("user_api") == "blas")
+                             for i in threadpool_info() if i.get("user_api") == "blas"
+                             and os.path.dirname(os.path.realpath(str(i.get("filepath", "")))) == libs)
     except ImportError:
         pass
     torch = sys.modules.get("torch")

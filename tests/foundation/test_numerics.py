@@ -28,6 +28,18 @@ def test_fingerprint_changes_the_key(tmp_path):
         assert compute_key(spec, cfg, {}, numerics=other) != compute_key(spec, cfg, {}, numerics=fp), field
 
 
+def test_fingerprint_does_not_depend_on_what_was_imported():
+    """Keys are computed before and after stages import more libraries (SciPy brings its own OpenBLAS)."""
+    numerics._fingerprint.cache_clear()
+    before = numerics.fingerprint()
+    import scipy.linalg  # noqa: F401
+    import scipy.ndimage  # noqa: F401
+
+    numerics._fingerprint.cache_clear()
+    assert numerics.fingerprint() == before
+    assert len(before.get("blas", ["numpy's"])) == 1          # NumPy's OpenBLAS, found
+
+
 def test_other_numerics_recompute_instead_of_reusing(tmp_path, monkeypatch):
     cfg = make_cfg(str(tmp_path))
     msgs: list[str] = []
