@@ -9,7 +9,7 @@
 # (association views, k2, the distance) or one of today's defaults; `current-default` is today's
 # default memory (96 x 10, association over every frame, L1-mean, 1 m NMS), so the study can keep it
 # or move back towards the paper. Ties go to the earlier configuration, i.e. to the paper.
-# Override paths: memory.query.* moves to localize's config with issue #24; rename them after that merge.
+# Override paths: localize.lagmemo.* moves to localize's config with issue #24; rename them after that merge.
 method: lagmemo
 scene: eval_house
 houses: [2, 3, 4]          # dev seeds (pipeline/world/splits.py: 0-999); never test seeds
@@ -19,19 +19,19 @@ start: paper
 selection: highest pooled success over all goals of the study houses; ties go to the earlier configuration
 configs:
   - {name: paper, overrides: [memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
-      memory.association.max_views=120, memory.association.distance=l1, memory.query.nms_radius=0.0]}
+      memory.association.max_views=120, memory.association.distance=l1, localize.lagmemo.nms_radius=0.0]}
   - {name: paper-l1-mean, overrides: [memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
-      memory.association.max_views=120, memory.association.distance=l1_mean, memory.query.nms_radius=0.0]}
+      memory.association.max_views=120, memory.association.distance=l1_mean, localize.lagmemo.nms_radius=0.0]}
   - {name: paper-all-views, overrides: [memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=1,
-      memory.association.max_views=0, memory.association.distance=l1, memory.query.nms_radius=0.0]}
+      memory.association.max_views=0, memory.association.distance=l1, localize.lagmemo.nms_radius=0.0]}
   - {name: paper-k2-10, overrides: [memory.codebook.k1=32, memory.codebook.k2=10, memory.association.frame_stride=2,
-      memory.association.max_views=120, memory.association.distance=l1, memory.query.nms_radius=0.0]}
+      memory.association.max_views=120, memory.association.distance=l1, localize.lagmemo.nms_radius=0.0]}
   - {name: paper-k1-96, overrides: [memory.codebook.k1=96, memory.codebook.k2=5, memory.association.frame_stride=2,
-      memory.association.max_views=120, memory.association.distance=l1, memory.query.nms_radius=0.0]}
+      memory.association.max_views=120, memory.association.distance=l1, localize.lagmemo.nms_radius=0.0]}
   - {name: paper-nms-1, overrides: [memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
-      memory.association.max_views=120, memory.association.distance=l1, memory.query.nms_radius=1.0]}
+      memory.association.max_views=120, memory.association.distance=l1, localize.lagmemo.nms_radius=1.0]}
   - {name: paper-assoc-0.3, overrides: [memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
-      memory.association.max_views=120, memory.association.distance=l1, memory.query.nms_radius=0.0,
+      memory.association.max_views=120, memory.association.distance=l1, localize.lagmemo.nms_radius=0.0,
       memory.association.threshold=0.3]}
   - {name: current-default, overrides: []}
   - {name: current-training-views, overrides: [memory.association.frame_stride=2, memory.association.max_views=120]}

@@ -5,7 +5,7 @@
 # for every configuration.
 # `paper` = VLMaps' original label-set query (mode=labels, closing 3 iterations, VLMaps' mp3dcat
 # vocabulary), which is also today's default. Ties go to the earlier configuration, i.e. to the paper.
-# Override paths: baseline.query.* moves to localize's config with issue #24; rename them after that merge.
+# Override paths: localize.vlmaps.* moves to localize's config with issue #24; rename them after that merge.
 method: vlmaps
 scene: eval_house          # size and layout drawn from each seed, demo quality settings
 houses: [2, 3, 4]          # dev seeds (pipeline/world/splits.py: 0-999); never test seeds
@@ -14,13 +14,13 @@ metric: average            # modality of the score used for the selection
 start: paper
 selection: highest pooled success over all goals of the study houses; ties go to the earlier configuration
 configs:
-  - {name: paper, overrides: [baseline.query.mode=labels, baseline.query.closing_iters=3]}
-  - {name: labels-no-closing, overrides: [baseline.query.mode=labels, baseline.query.closing_iters=0]}
-  - {name: labels-min-cells-1, overrides: [baseline.query.mode=labels, baseline.query.min_component_cells=1]}
-  - {name: labels-same-0.9, overrides: [baseline.query.mode=labels, baseline.query.same_label_cos=0.9]}
-  - {name: threshold, overrides: [baseline.query.mode=threshold]}
-  - {name: threshold-margin-0.10, overrides: [baseline.query.mode=threshold, baseline.query.threshold_margin=0.10]}
-  - {name: threshold-smooth-2, overrides: [baseline.query.mode=threshold, baseline.query.smooth_sigma_cells=2.0]}
-  - {name: contrast, overrides: [baseline.query.mode=contrast]}
-  - {name: contrast-smooth-2, overrides: [baseline.query.mode=contrast, baseline.query.smooth_sigma_cells=2.0]}
+  - {name: paper, overrides: [localize.vlmaps.mode=labels, localize.vlmaps.closing_iters=3]}
+  - {name: labels-no-closing, overrides: [localize.vlmaps.mode=labels, localize.vlmaps.closing_iters=0]}
+  - {name: labels-min-cells-1, overrides: [localize.vlmaps.mode=labels, localize.vlmaps.min_component_cells=1]}
+  - {name: labels-same-0.9, overrides: [localize.vlmaps.mode=labels, localize.vlmaps.same_label_cos=0.9]}
+  - {name: threshold, overrides: [localize.vlmaps.mode=threshold]}
+  - {name: threshold-margin-0.10, overrides: [localize.vlmaps.mode=threshold, localize.vlmaps.threshold_margin=0.10]}
+  - {name: threshold-smooth-2, overrides: [localize.vlmaps.mode=threshold, localize.vlmaps.smooth_sigma_cells=2.0]}
+  - {name: contrast, overrides: [localize.vlmaps.mode=contrast]}
+  - {name: contrast-smooth-2, overrides: [localize.vlmaps.mode=contrast, localize.vlmaps.smooth_sigma_cells=2.0]}
   - {name: current-default, overrides: []}
