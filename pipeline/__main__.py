@@ -4,6 +4,7 @@
 * ``python -m pipeline status scene=demo`` lists each stage's key, cached or not, size, time.
 * ``python -m pipeline clean [clean.unreferenced=true]`` removes incomplete tmp directories
   (and, optionally, artifacts the latest run does not reference).
+* ``python -m pipeline view scene=demo [view.port=8080]`` serves the browser viewer (pipeline/viewer/).
 * ``python -m pipeline -m memory.codebook.k1=32,64,96`` sweeps (Hydra multirun).
 """
 
@@ -11,7 +12,7 @@ from __future__ import annotations
 
 import sys
 
-COMMANDS = {"run", "status", "clean"}
+COMMANDS = {"run", "status", "clean", "view"}
 
 
 def main() -> None:

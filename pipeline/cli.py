@@ -72,14 +72,26 @@ def _run(cfg: DictConfig) -> None:
             print(f"removed {p}")
         print(f"{len(removed)} director{'y' if len(removed) == 1 else 'ies'} removed")
         return
+    if cfg.command == "view":
+        from pipeline.viewer.app import serve
+
+        serve(cfg, _task_overrides())
+        return
     if cfg.command != "run":
-        raise UserError(f"unknown command {cfg.command!r}; use run, status or clean")
+        raise UserError(f"unknown command {cfg.command!r}; use run, status, clean or view")
     t0 = time.perf_counter()
     arts = runner.run_target(cfg)
     scores = _print_scores(arts)
     elapsed = time.perf_counter() - t0
     print(f"\n{cfg.stage} for scene {cfg.scene.name}: {elapsed:.1f}s")
     _write_job_result(cfg, arts, scores, elapsed)
+
+
+def _task_overrides() -> list[str]:
+    try:
+        return list(HydraConfig.get().overrides.task)
+    except ValueError:
+        return []
 
 
 def _write_job_result(cfg: DictConfig, arts: dict, scores: dict, elapsed: float) -> None:

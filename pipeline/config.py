@@ -24,6 +24,7 @@ from pipeline.memory.config import MemoryConfig
 from pipeline.perception.config import PerceptionConfig
 from pipeline.splat.config import ReconConfig
 from pipeline.world.config import ExploreConfig, SceneConfig
+from pipeline.viewer.config import ViewConfig
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 CONF_DIR = REPO_ROOT / "conf"
@@ -77,7 +78,7 @@ class CleanConfig:
 @dataclass
 class Config:
     stage: str = "score"      # the target stage; its upstream runs first
-    command: str = "run"      # run | status | clean
+    command: str = "run"      # run | status | clean | view
     scene: SceneConfig = field(default_factory=SceneConfig)
     explore: ExploreConfig = field(default_factory=ExploreConfig)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
@@ -89,6 +90,7 @@ class Config:
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
     paths: PathsConfig = field(default_factory=PathsConfig)
     clean: CleanConfig = field(default_factory=CleanConfig)
+    view: ViewConfig = field(default_factory=ViewConfig)   # the browser viewer (pipeline/viewer/)
 
 
 def register() -> None:

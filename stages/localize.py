@@ -34,16 +34,17 @@ def _instances(explore):
     return explore.table("instances") if (explore.path / "instances.parquet").exists() else None
 
 
-def run(ctx: StageContext) -> dict:
+def build_queries(cfg, inputs) -> tuple:
+    """(goal encoder, {method name: index}) of the ``localize`` config ``cfg`` (groups localize, perception)
+    over the artifacts ``inputs`` (memory, vlmaps, explore): what :func:`run` queries, also used by the viewer."""
     from pipeline.memory.query import MemoryIndex
     from pipeline.perception import build_encoder, reads_ground_truth
 
-    cfg = ctx.cfg.localize
-    memory, vlmaps, goals_art, explore = (ctx.inputs[n] for n in ("memory", "vlmaps", "goals", "explore"))
-    gt = reads_ground_truth(encoder=ctx.cfg.perception.encoder)   # only gt-fed ablation encoders read instances
-    encoder = build_encoder(ctx.cfg.perception, instances=_instances(explore) if gt else None)
+    memory, vlmaps, explore = (inputs[n] for n in ("memory", "vlmaps", "explore"))
+    gt = reads_ground_truth(encoder=cfg.perception.encoder)   # only gt-fed ablation encoders read instances
+    encoder = build_encoder(cfg.perception, instances=_instances(explore) if gt else None)
     indexes = {}
-    for m in cfg.methods:
+    for m in cfg.localize.methods:
         if m == "lagmemo":
             indexes[lagmemo_method_name(memory.attrs)] = MemoryIndex.from_artifact(memory)
         elif m == "vlmaps":
@@ -52,6 +53,13 @@ def run(ctx: StageContext) -> dict:
             indexes["vlmaps"] = VLMapIndex.from_artifact(vlmaps, qcfg, vocab)
         else:
             raise UserError(f"localize.methods: unknown method {m!r}; choose from lagmemo, vlmaps")
+    return encoder, indexes
+
+
+def run(ctx: StageContext) -> dict:
+    cfg = ctx.cfg.localize
+    goals_art = ctx.inputs["goals"]
+    encoder, indexes = build_queries(ctx.cfg, ctx.inputs)
     goals = goals_art.table("goals")
     gimg = goals_art.zarr("goal_images") if (goals_art.path / "goal_images.zarr").exists() else None
     enc = encode_goals(goals, gimg, encoder, str(cfg.object_template), progress=ctx.progress)
