@@ -1,0 +1,110 @@
+"""The viewer over the tiny house's artifacts, in a real headless Chromium (system package, Playwright).
+
+Slow (``make test-slow``): the module builds the tiny house's artifacts with the real pipeline
+(about a minute on 2 cores) and software WebGL needs tens of seconds for the first frame.
+"""
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.runner import compose, run_target
+from pipeline.viewer.app import open_viewer
+from pipeline.viewer.browser import (browser_page, canvas_crop, changed_fraction, chromium_path, distinct_colours,
+                                     open_viewer_page, screenshot, type_query)
+
+ROOT = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.slow
+
+
+def tiny_overrides(root) -> list[str]:
+    groups = sorted(p.parent.name for p in (ROOT / "conf").glob("*/fast.yaml") if p.parent.name not in ("scene", "hydra"))
+    return ["scene=tiny", *[f"{g}=fast" for g in groups], f"paths.artifacts={root}", "runtime.progress=false"]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """(overrides, artifacts of every stage) of the tiny house, built with the real pipeline in a tmp root."""
+    root = tmp_path_factory.mktemp("viewer_artifacts")
+    ov = tiny_overrides(root)
+    arts = run_target(compose(ov), "score", report=lambda s: None)
+    return ov, arts
+
+
+@pytest.fixture(scope="module")
+def viewer(tiny):
+    ov, _ = tiny
+    v = open_viewer(compose(ov + ["view.port=0"]), ov)
+    v.start()
+    yield v
+    v.stop()
+
+
+def wait_for(pred, timeout_s: float = 30.0) -> bool:
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < timeout_s:
+        if pred():
+            return True
+        time.sleep(0.1)
+    return False
+
+
+@pytest.mark.skipif(chromium_path() is None, reason="no system Chromium (apt-get install -y chromium)")
+def test_browser_draws_splats_and_a_typed_query_draws_top5(viewer):
+    assert viewer.url.startswith("http://127.0.0.1:")
+    with browser_page() as page:
+        first, _ = open_viewer_page(page, viewer.url)
+        canvas = canvas_crop(page, first)
+        assert canvas.size and distinct_colours(canvas) >= 200          # splats drawn, not a blank canvas
+        type_query(page, "a sofa")
+        assert wait_for(lambda: viewer.state.n_queries >= 1), "the typed query never reached the server"
+        res = viewer.state.result
+        assert res.text == "a sofa" and res.per_goal is None             # free text: no ground truth
+        lag = next(m for m in viewer.engine.methods if m.startswith("lagmemo"))
+        assert [r for r, _, _ in viewer.state.markers[lag]] == [1, 2, 3, 4, 5]
+        for m in viewer.engine.methods:                                   # markers are the method's top-k
+            top = res.top(m)
+            assert [xyz for _, xyz, _ in viewer.state.markers[m]] == [tuple(map(float, p)) for p in
+                                                                      top[["x", "y", "z"]].to_numpy()]
+        assert len(viewer.state.lines) == len(viewer.engine.methods)
+        page.wait_for_timeout(1000)
+        assert wait_for(lambda: changed_fraction(first, screenshot(page)) > 0.002, 30), \
+            "the second screenshot equals the first (markers / result not drawn)"
+
+
+def test_viewer_queries_equal_localize_predictions(tiny, viewer):
+    _, arts = tiny
+    pred = arts["localize"].table("predictions")
+    per_goal = arts["score"].table("per_goal")
+    goals = arts["goals"].table("goals")
+    scorable = goals[goals["scorable"].astype(bool)]
+    assert len(scorable) > 0
+    for modality in ("object", "text", "image"):
+        assert (scorable["modality"] == modality).any()
+    for gid in scorable["goal_id"]:
+        res = viewer.run_query(goal_id=gid)
+        for m in viewer.engine.methods:
+            want = pred[(pred["method"] == m) & (pred["goal_id"] == gid)].sort_values("rank")
+            got = res.top(m)
+            assert got["rank"].tolist() == want["rank"].tolist()
+            np.testing.assert_array_equal(got[["x", "y", "z", "score"]].to_numpy(), want[["x", "y", "z", "score"]].to_numpy())
+            ok = bool(per_goal[(per_goal["method"] == m) & (per_goal["goal_id"] == gid)]["success"].iloc[0])
+            line = next(s for s in viewer.state.lines if s.startswith(f"{m}:"))
+            assert line.startswith(f"{m}: {'HIT' if ok else 'MISS'}")
+        assert len(res.truth) >= 1                                      # true instances drawn for a procedural house
+
+
+def test_picking_an_entry_shows_its_info(viewer):
+    e = viewer.data.entries.iloc[0]
+    info = viewer.pick_entry(int(e["entry"]))
+    assert info["n_gaussians"] == int(e["n_gaussians"]) and viewer.state.picked_entry == int(e["entry"])
+    assert len(info["labels"]) == min(int(viewer.view.n_labels), len(viewer._label_bank()[0]))
+    assert "entry" in viewer._entry_md.content and any(t.label != "-" for t in viewer._thumbs)
+    for by in ("coarse", "fine"):
+        c = viewer.gaussian_colours(by)
+        ids = viewer.data.coarse if by == "coarse" else viewer.data.entry
+        same = ids == ids[0]
+        assert (c[same] == c[0]).all()                                  # one colour per cluster
+        assert len(np.unique(c, axis=0)) == len(np.unique(ids))
