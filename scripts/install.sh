@@ -8,6 +8,10 @@ PY=${PY:-python3}
 need_sys=()
 ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0' || need_sys+=(libusb-1.0-0)
 ldconfig -p 2>/dev/null | grep -q 'libgomp.so.1' || need_sys+=(libgomp1)
+# the browser viewer's tests drive Debian's Chromium (never a downloaded browser); only installed as root
+if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+  command -v chromium >/dev/null || need_sys+=(chromium)
+fi
 if [ ${#need_sys[@]} -gt 0 ]; then
   if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
     echo "install: apt-get install ${need_sys[*]}"

@@ -248,6 +248,23 @@ class Viewer:
                                             color=(255, 255, 0), position=info["xyz"], opacity=0.6)
         return info
 
+    def pick_top_entry(self) -> dict | None:
+        """Show the memory entry behind LagMemo's rank-1 location of the last query (its centroid)."""
+        res = self.state.result
+        lag = next((m for m in self.engine.methods if m.startswith("lagmemo")), None)
+        if res is None or lag is None or self.data.entries.empty or res.top(lag).empty:
+            return None
+        p = res.top(lag).iloc[0][["x", "y", "z"]].to_numpy(np.float64)
+        d = np.linalg.norm(self.data.entries[["x", "y", "z"]].to_numpy(np.float64) - p, axis=1)
+        r = int(np.argmin(d))
+        if d[r] > 1e-3:          # the autoencoder ablation's locations are cluster centres, not entries
+            return None
+        entry = int(self.data.entries["entry"].iloc[r])
+        if int(self._entry_id.value) == entry:
+            return self.pick_entry(entry)
+        self._entry_id.value = entry        # its on_update (called synchronously) shows the entry
+        return self.entry_info(entry)
+
     # ----------------------------------------------------------------------------- queries
     def _clear_query(self) -> None:
         for h in self._query_nodes:
@@ -329,7 +346,9 @@ class Viewer:
     def _build_gui(self) -> None:
         gui, d = self.server.gui, self.data
         gui.add_markdown(f"**LagMemo viewer: {d.scene}**  \n{d.n} Gaussians, {len(d.entries)} memory entries, "
-                         f"{len(d.keyframes)} keyframes, {len(d.goals)} goals")
+                         f"{len(d.keyframes)} keyframes, {len(d.goals)} goals  \n"
+                         f"markers: orange L<rank> = LagMemo, blue V<rank> = VLMaps (with scores); green = true "
+                         f"instances and their {d.radius_m:g} m success discs; red = trajectory and keyframes")
         with gui.add_folder("Query"):
             self._text = gui.add_text("query", initial_value="")
             run_text = gui.add_button("Run text query")
@@ -342,6 +361,7 @@ class Viewer:
         @run_text.on_click
         def _(event) -> None:
             self._safe(lambda: self.run_query(text=self._text.value))
+            self._safe(self.pick_top_entry)
 
         @run_goal.on_click
         def _(event) -> None:
@@ -353,6 +373,7 @@ class Viewer:
             if img is not None:
                 self._goal_img.image = img
             self._safe(lambda: self.run_query(goal_id=gid))
+            self._safe(self.pick_top_entry)
 
         with gui.add_folder("Gaussians"):
             colour = gui.add_dropdown("colour by", options=["rgb", "coarse", "fine"], initial_value="rgb")
