@@ -7,7 +7,7 @@ SCENE ?= demo
 ARGS ?=
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test test-slow localize status clean view sweep ablate bench calibrate evaluate tune train-sensor sensor-card help
+.PHONY: install test test-slow localize status clean view view-shot sweep ablate bench calibrate evaluate tune train-sensor sensor-card help
 
 help:
 	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | status | clean | sweep | ablate | bench | evaluate | tune METHOD=vlmaps | train-sensor | sensor-card"
@@ -36,6 +36,10 @@ clean: install
 # Browser viewer of the cached artifacts (pipeline/viewer/): http://127.0.0.1:8080 (ARGS='view.port=8090').
 view: install
 	$(BIN)/python -m pipeline view scene=$(SCENE) $(ARGS)
+
+# Headless-Chromium screenshot of the viewer with one query (docs/img/viewer_$(SCENE).png; the tests' code path).
+view-shot: install
+	$(BIN)/python -m pipeline.viewer.shot scene=$(SCENE) $(ARGS)
 
 # Example sweep: three codebook sizes, two local parallel jobs, upstream stages shared through the cache.
 sweep: install

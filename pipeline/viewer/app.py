@@ -437,5 +437,7 @@ def serve(cfg, overrides: list[str] | None = None) -> None:
         t1 = time.perf_counter()
         while limit <= 0 or time.perf_counter() - t1 < limit:
             time.sleep(0.2)
+    except KeyboardInterrupt:
+        print("viewer stopped", flush=True)
     finally:
         viewer.stop()
