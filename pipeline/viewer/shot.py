@@ -1,7 +1,7 @@
 """Screenshots of the viewer in headless Chromium, by the tests' code path (``make view-shot SCENE=demo``).
 
 ``python -m pipeline.viewer.shot scene=demo [out=docs/img/viewer_demo.png] [goal=<goal_id>] [text=...]
-[<hydra overrides>]`` opens the viewer over the cached artifacts, waits for the first settled
+[wait=300] [settle=0.05] [<hydra overrides>]`` opens the viewer over the cached artifacts, waits for the first settled
 frame, runs one query (by default the goal set's first scorable object goal) and saves the
 screenshot with its markers. Exit 2 with one line when artifacts or Chromium are missing.
 """
@@ -25,7 +25,7 @@ def default_goal(goals) -> str | None:
 
 
 def session(cfg, overrides: list[str], out: Path | None = None, goal_id: str | None = None, text: str | None = None,
-            wait_s: float = 90.0) -> dict:
+            wait_s: float = 300.0, settle: float = 0.05) -> dict:
     """Open the viewer and a browser on it; time artifacts -> first frame, and one typed or picked query
     (browser action -> markers in the server's scene state). Saves the final screenshot to ``out``."""
     from pipeline.viewer.app import open_viewer
@@ -38,7 +38,7 @@ def session(cfg, overrides: list[str], out: Path | None = None, goal_id: str | N
     t_start = time.perf_counter() - t0
     try:
         with browser_page() as page:
-            first, t_frame = open_viewer_page(page, viewer.url, timeout_s=wait_s)
+            first, t_frame = open_viewer_page(page, viewer.url, timeout_s=wait_s, settle=settle)
             n0 = viewer.state.n_queries
             t1 = time.perf_counter()
             if text:
@@ -71,15 +71,20 @@ def session(cfg, overrides: list[str], out: Path | None = None, goal_id: str | N
 def main(argv: list[str]) -> int:
     from pipeline.runner import compose
 
-    opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv if a.split("=", 1)[0] in ("out", "goal", "text")}
+    opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv if a.split("=", 1)[0] in ("out", "goal", "text", "wait", "settle")}
     overrides = [a for a in argv if a.split("=", 1)[0] not in opts]
     try:
         cfg = compose(overrides + ["view.port=0"])
         out = Path(opts.get("out", ROOT / "docs" / "img" / f"viewer_{cfg.scene.name}.png"))
-        r = session(cfg, overrides, out, opts.get("goal"), opts.get("text"))
+        r = session(cfg, overrides, out, opts.get("goal"), opts.get("text"), float(opts.get("wait", 300)),
+                    float(opts.get("settle", 0.05)))
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except TimeoutError as e:
+        print(f"error: {e}; a slow (software) WebGL needs longer: pass wait=<seconds> or settle=<fraction>",
+              file=sys.stderr)
+        return 3
     r.pop("viewer").stop()
     print(f"wrote {r['screenshot']} (query {r['query']!r}: {'; '.join(r['lines'])}; first frame "
           f"{r['first_frame_s']:.1f}s after opening the artifacts)")

@@ -97,6 +97,12 @@ def test_viewer_queries_equal_localize_predictions(tiny, viewer):
 
 
 def test_picking_an_entry_shows_its_info(viewer):
+    from pipeline.errors import UserError
+
+    with pytest.raises(UserError, match="empty query"):
+        viewer.run_query(text="   ")
+    with pytest.raises(UserError, match="not a kept memory entry"):
+        viewer.pick_entry(10**6)
     e = viewer.data.entries.iloc[0]
     info = viewer.pick_entry(int(e["entry"]))
     assert info["n_gaussians"] == int(e["n_gaussians"]) and viewer.state.picked_entry == int(e["entry"])
