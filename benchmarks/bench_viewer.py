@@ -30,6 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
 QUERY_TARGET_MS = 200.0
+NOTE = (" The browser round trip (Playwright click -> websocket -> markers in the server's scene) is dominated by the headless page's main thread, which software WebGL keeps busy redrawing the splats.")
 FREE_TEXTS = ("a sofa", "something to sit on", "the kitchen sink", "a plant in a pot", "a bed with a blanket")
 
 
@@ -47,7 +48,7 @@ def measure(overrides: list[str]) -> dict:
     t0 = time.perf_counter()
     runner.run_target(cfg, "localize", report=lambda s: None)
     build_s = time.perf_counter() - t0
-    r = session(cfg, overrides, RESULTS / f"viewer_{cfg.scene.name}.png")
+    r = session(cfg, overrides, None)       # the docs' screenshot is `make view-shot`'s
     viewer = r.pop("viewer")
     try:
         per = {"text": [], "object": [], "image": [], "free": []}
@@ -105,7 +106,8 @@ def main(quick: bool = False) -> str:
               f"Target: query -> markers < {QUERY_TARGET_MS:.0f} ms, encoding included "
               f"({'met' if a['median'] is not None and a['median'] < QUERY_TARGET_MS else 'NOT met'} at the median). "
               "Query = encoding + both methods' look-up + hit / miss + markers into the scene; the browser's own "
-              "redraw is not included."]
+              "redraw is not included."
+              + NOTE]
     return "\n".join(lines) + "\n"
 
 
