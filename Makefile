@@ -7,10 +7,10 @@ SCENE ?= demo
 ARGS ?=
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test test-slow localize navigate status clean sweep ablate bench calibrate evaluate tune train-sensor sensor-card check-repro help
+.PHONY: install test test-slow localize navigate status clean view view-shot sweep ablate bench calibrate evaluate tune train-sensor sensor-card check-repro help
 
 help:
-	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | navigate SCENE=demo | status | clean | sweep | ablate | bench | evaluate | tune METHOD=vlmaps | train-sensor | sensor-card | check-repro SCENE=tiny"
+	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | navigate SCENE=demo | status | clean | view SCENE=demo | sweep | ablate | bench | evaluate | tune METHOD=vlmaps | train-sensor | sensor-card | check-repro SCENE=tiny"
 
 install: $(VENV)/.installed
 
@@ -36,6 +36,14 @@ status: install
 
 clean: install
 	$(BIN)/python -m pipeline clean scene=$(SCENE) $(ARGS)
+
+# Browser viewer of the cached artifacts (pipeline/viewer/): http://127.0.0.1:8080 (ARGS='view.port=8090').
+view: install
+	$(BIN)/python -m pipeline view scene=$(SCENE) $(ARGS)
+
+# Headless-Chromium screenshot of the viewer with one query (docs/img/viewer_$(SCENE).png; the tests' code path).
+view-shot: install
+	$(BIN)/python -m pipeline.viewer.shot scene=$(SCENE) $(ARGS)
 
 # Example sweep: three codebook sizes, two local parallel jobs, upstream stages shared through the cache.
 sweep: install

@@ -4,13 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pyarrow as pa
-from threadpoolctl import threadpool_limits
 
 from pipeline.baselines.vlmaps import VLMapIndex
 from pipeline.baselines.vlmaps.query import query_config
 from pipeline.errors import UserError
 from pipeline.eval.config import validate_localize
-from pipeline.eval.localize import encode_goals, lagmemo_method_name, query_methods
+from pipeline.eval.localize import encode_goals, lagmemo_method_name, one_blas_thread, query_methods
 from pipeline.runner import StageContext, StageSpec
 
 # The query settings of both methods (localize.lagmemo, localize.vlmaps) are part of this stage's config and
@@ -37,31 +36,37 @@ def _instances(explore):
     return explore.table("instances") if (explore.path / "instances.parquet").exists() else None
 
 
-def run(ctx: StageContext) -> dict:
-    # one BLAS thread for the indexes' matrix products: OpenBLAS splits a product differently by thread
-    # count, which moved a VLMaps score by one ulp between 1 and 2 threads (issue #24)
-    with threadpool_limits(limits=1, user_api="blas"):
-        return _run(ctx)
-
-
-def _run(ctx: StageContext) -> dict:
+def build_queries(cfg, inputs) -> tuple:
+    """(goal encoder, {method name: index}) of the ``localize`` config ``cfg`` (groups localize, perception)
+    over the artifacts ``inputs`` (memory, vlmaps, explore): what :func:`run` queries, also used by the viewer."""
     from pipeline.memory.query import MemoryIndex
     from pipeline.perception import build_encoder, reads_ground_truth
 
-    cfg = ctx.cfg.localize
-    memory, vlmaps, goals_art, explore = (ctx.inputs[n] for n in ("memory", "vlmaps", "goals", "explore"))
-    gt = reads_ground_truth(encoder=ctx.cfg.perception.encoder)   # only gt-fed ablation encoders read instances
-    encoder = build_encoder(ctx.cfg.perception, instances=_instances(explore) if gt else None)
+    memory, vlmaps, explore = (inputs[n] for n in ("memory", "vlmaps", "explore"))
+    gt = reads_ground_truth(encoder=cfg.perception.encoder)   # only gt-fed ablation encoders read instances
+    encoder = build_encoder(cfg.perception, instances=_instances(explore) if gt else None)
     indexes = {}
-    for m in cfg.methods:
+    for m in cfg.localize.methods:
         if m == "lagmemo":
-            indexes[lagmemo_method_name(memory.attrs)] = MemoryIndex.from_artifact(memory, cfg.lagmemo)
+            indexes[lagmemo_method_name(memory.attrs)] = MemoryIndex.from_artifact(memory, cfg.localize.lagmemo)
         elif m == "vlmaps":
-            qcfg = query_config(cfg.vlmaps)
+            qcfg = query_config(cfg.localize.vlmaps)
             vocab = encoder.encode_text(list(qcfg.vocabulary)) if qcfg.mode != "threshold" and qcfg.vocabulary else None
             indexes["vlmaps"] = VLMapIndex.from_artifact(vlmaps, qcfg, vocab)
         else:
             raise UserError(f"localize.methods: unknown method {m!r}; choose from lagmemo, vlmaps")
+    return encoder, indexes
+
+
+def run(ctx: StageContext) -> dict:
+    with one_blas_thread():   # the same bytes for any thread count (issue #24)
+        return _run(ctx)
+
+
+def _run(ctx: StageContext) -> dict:
+    cfg = ctx.cfg.localize
+    goals_art = ctx.inputs["goals"]
+    encoder, indexes = build_queries(ctx.cfg, ctx.inputs)
     goals = goals_art.table("goals")
     gimg = goals_art.zarr("goal_images") if (goals_art.path / "goal_images.zarr").exists() else None
     enc = encode_goals(goals, gimg, encoder, str(cfg.object_template), progress=ctx.progress)

@@ -86,6 +86,15 @@ def encode_goals(goals: pd.DataFrame, goal_images, encoder, object_template: str
     return EncodedGoals(ids, mods, emb, np.asarray(ms, dtype=np.float64), int((~scorable).sum()))
 
 
+def one_blas_thread():
+    """Context manager: one BLAS thread for goal encoding and index look-ups. OpenBLAS splits a matrix
+    product differently by thread count, which moved a VLMaps score by one ulp between 1 and 2 threads
+    (issue #24); ``localize`` and the viewer both query under it so that their results are the same bytes."""
+    from threadpoolctl import threadpool_limits
+
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def query_methods(indexes: dict, enc: EncodedGoals, top_k: int = 5, progress: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Query every index with every goal embedding.
 
