@@ -18,6 +18,7 @@ import numpy as np
 
 from pipeline.errors import UserError
 from pipeline.viewer.data import SceneData, load_scene, mask_crops, resolve_artifacts
+from pipeline.viewer.nav import NavData, Playback, outcome_line, playback
 from pipeline.viewer.query import QueryEngine, QueryResult
 
 log = logging.getLogger("pipeline.viewer")
@@ -25,6 +26,9 @@ log = logging.getLogger("pipeline.viewer")
 #: colours (RGB u8) of the methods' top-k markers, by method-name prefix
 METHOD_COLOURS = {"lagmemo": (255, 128, 0), "vlmaps": (30, 120, 255)}
 TRUTH_COLOUR = (20, 200, 60)
+#: navigation playback colours: agent, walked trail, whole path, candidates, scan points, stop pose
+NAV_COLOURS = {"agent": (230, 30, 30), "trail": (230, 30, 30), "path": (250, 170, 170), "candidate": (30, 90, 230),
+               "scan": (255, 150, 0), "stop": (150, 40, 200)}
 #: floor-plan colours of the house_image codes 0 unseen, 1 seen, 2 navigable, 3 occupied
 FLOOR_COLOURS = np.array([[40, 40, 40], [120, 120, 120], [225, 225, 215], [70, 50, 40]], np.uint8)
 
@@ -64,13 +68,18 @@ class ViewerState:
     colour_by: str = "rgb"
     n_queries: int = 0
     last_draw_ms: float | None = None
+    nav: dict = field(default_factory=dict)         # navigation playback: method, goal_id, step, agent, nodes
 
 
 class Viewer:
     """One viser server over one scene's artifacts. ``start()`` draws everything and returns the URL."""
 
-    def __init__(self, cfg, data: SceneData, engine: QueryEngine):
+    def __init__(self, cfg, data: SceneData, engine: QueryEngine, nav: NavData | None = None, nav_missing: str = ""):
         self.cfg, self.view, self.data, self.engine = cfg, cfg.view, data, engine
+        self.nav, self.nav_missing = nav, nav_missing     # nav_missing: the line shown when nav is None
+        self.playback: Playback | None = None
+        self._nav_nodes: dict = {}
+        self._play_stop = threading.Event()
         self.state = ViewerState()
         self._lock = threading.Lock()
         self.server = None
@@ -98,6 +107,7 @@ class Viewer:
         return f"http://{'127.0.0.1' if host in ('0.0.0.0', '') else host}:{self.server.get_port()}"
 
     def stop(self) -> None:
+        self._play_stop.set()
         if self.server is not None:
             self.server.stop()
             self.server = None
@@ -334,6 +344,176 @@ class Viewer:
             self.state.n_queries += 1
             return res
 
+    # ----------------------------------------------------------------------------- navigation
+    def select_subtask(self, method: str, episode: int, subtask: int) -> Playback:
+        """Load one subtask's playback and draw its static markers (path, numbered candidates, scan points,
+        stop pose, target instances) and the agent at step 0."""
+        if self.nav is None:
+            raise UserError(self.nav_missing)
+        pb = self.playback = playback(self.nav, method, episode, subtask)
+        self.state.nav = {"method": method, "goal_id": pb.goal_id, "episode": int(episode), "subtask": int(subtask),
+                          "step": 0, "n_poses": pb.n_poses, "line": outcome_line(self.nav, pb), "nodes": {}}
+        if self.server is not None:
+            self._draw_nav_static(pb)
+        self.show_step(0)
+        return pb
+
+    def _nav_y(self, lift: float = 0.05) -> float:
+        return self.data.floor_y + lift
+
+    def _nav_add(self, name: str, handle) -> None:
+        self._nav_nodes[name] = handle
+        self.state.nav["nodes"][name] = handle
+
+    def _clear_nav(self) -> None:
+        for h in self._nav_nodes.values():
+            h.remove()
+        self._nav_nodes = {}
+
+    def _ground(self, xz: np.ndarray, lift: float) -> np.ndarray:
+        """[K, 2] ground (x, z) -> [K, 3] world points just above the floor."""
+        xz = np.asarray(xz, np.float64).reshape(-1, 2)
+        return np.stack([xz[:, 0], np.full(len(xz), self._nav_y(lift)), xz[:, 1]], axis=1).astype(np.float32)
+
+    def _polyline(self, name: str, xz: np.ndarray, colour, width: float, lift: float):
+        p = self._ground(xz, lift)
+        if len(p) < 2:
+            p = np.concatenate([p, p]) if len(p) else np.zeros((2, 3), np.float32)
+        return self.server.scene.add_line_segments(name, points=np.stack([p[:-1], p[1:]], axis=1), colors=colour,
+                                                   line_width=width)
+
+    def _draw_nav_static(self, pb: Playback) -> None:
+        sc, r = self.server.scene, float(self.view.marker_radius_m)
+        g = self.data.goals
+        truth = np.zeros((0, 3))
+        row = g[g["goal_id"] == pb.goal_id]
+        if len(row) and "positions" in g and row["positions"].iloc[0] is not None:
+            truth = np.asarray([np.asarray(p, np.float64) for p in row["positions"].iloc[0]]).reshape(-1, 3)
+        with self.server.atomic():
+            self._clear_nav()
+            self._nav_add("path", self._polyline("/nav/path", pb.xz, NAV_COLOURS["path"], 2.0, 0.04))
+            for i, c in enumerate(pb.candidates):
+                xyz = tuple(float(t) for t in c)
+                self._nav_add(f"candidate/{i + 1}", sc.add_icosphere(f"/nav/candidate/{i + 1}", radius=r,
+                                                                     color=NAV_COLOURS["candidate"], position=xyz))
+                self._nav_add(f"candidate/{i + 1}_label", sc.add_label(f"/nav/candidate/{i + 1}_label", f"C{i + 1}",
+                                                                       position=(xyz[0], xyz[1] + 2.5 * r, xyz[2])))
+            for i, p in enumerate(self._ground(pb.scan_points, 0.06)):
+                self._nav_add(f"scan/{i}", sc.add_icosphere(f"/nav/scan/{i}", radius=0.6 * r, color=NAV_COLOURS["scan"],
+                                                            position=tuple(float(t) for t in p)))
+            sx, sz, syaw = pb.stop
+            self._nav_add("stop", sc.add_box("/nav/stop", color=NAV_COLOURS["stop"], dimensions=(1.5 * r,) * 3,
+                                             position=(sx, self._nav_y(0.75 * r), sz)))
+            for i, t in enumerate(truth):
+                self._nav_add(f"target/{i}", sc.add_icosphere(f"/nav/target/{i}", radius=0.8 * r, color=TRUTH_COLOUR,
+                                                              position=tuple(float(c) for c in t)))
+
+    def show_step(self, k: int) -> tuple[float, float, float]:
+        """Move the agent marker to pose ``k`` of the selected subtask and redraw the walked trail."""
+        pb = self.playback
+        if pb is None:
+            raise UserError("pick a navigation subtask first")
+        k = int(np.clip(int(k), 0, pb.n_poses - 1))
+        x, z, yaw = pb.pose(k)
+        self.state.nav.update(step=k, agent=(x, z, yaw), trail=pb.trail(k), scans_done=len(pb.scans_done(k)),
+                              action=pb.actions[k - 1] if k > 0 else "start", phase=pb.phases[k - 1] if k > 0 else "start")
+        if self.server is not None:
+            sc, r = self.server.scene, float(self.view.marker_radius_m)
+            fwd = np.array([-np.sin(np.radians(yaw)), -np.cos(np.radians(yaw))])         # yaw 0 faces -z
+            with self.server.atomic():
+                self._nav_add("agent", sc.add_icosphere("/nav/agent", radius=r, color=NAV_COLOURS["agent"],
+                                                        position=(x, self._nav_y(r), z)))
+                self._nav_add("heading", self._polyline("/nav/heading", np.array([[x, z], [x, z] + 3 * r * fwd]),
+                                                        NAV_COLOURS["agent"], 4.0, r))
+                self._nav_add("trail", self._polyline("/nav/trail", pb.trail(k), NAV_COLOURS["trail"], 4.0, 0.05))
+            if getattr(self, "_nav_md", None) is not None:
+                self._nav_md.content = (f"{self.state.nav['line']}  \nstep {k} / {pb.n_poses - 1}: "
+                                        f"{self.state.nav['action']} ({self.state.nav['phase']})")
+        return x, z, yaw
+
+    def play(self, fps: float | None = None) -> None:
+        """Step the agent from the current step to the end in a background thread (``view.nav_fps``)."""
+        if self.playback is None:
+            return
+        self._play_stop.set()
+        stop = self._play_stop = threading.Event()
+        dt = 1.0 / max(float(fps or self.view.nav_fps), 1e-3)
+
+        def run() -> None:
+            k = int(self.state.nav.get("step", 0))
+            if k >= self.playback.n_poses - 1:
+                k = -1
+            while not stop.is_set() and k < self.playback.n_poses - 1:
+                k += 1
+                if getattr(self, "_nav_step", None) is not None:
+                    self._nav_step.value = k            # its on_update draws the step
+                else:
+                    self.show_step(k)
+                time.sleep(dt)
+
+        threading.Thread(target=run, daemon=True).start()
+
+    def _build_nav_gui(self) -> None:
+        gui = self.server.gui
+        with gui.add_folder("Navigation"):
+            if self.nav is None or self.nav.subtasks.empty:
+                self._nav_md = gui.add_markdown(self.nav_missing or "the navigate artifact has no subtasks")
+                return
+            n = self.nav
+            methods = [m for m in n.methods if m in set(n.subtasks["method"])]
+            self._nav_method = gui.add_dropdown("method", options=methods, initial_value=methods[0])
+            eps = [str(e) for e in n.episodes(methods[0])]
+            self._nav_episode = gui.add_dropdown("episode", options=eps, initial_value=eps[0])
+            subs = [str(t) for t in n.subtask_ids(methods[0], int(eps[0]))]
+            self._nav_subtask = gui.add_dropdown("subtask", options=subs, initial_value=subs[0])
+            self._nav_step = gui.add_slider("step", min=0, max=1, step=1, initial_value=0)
+            play, pause = gui.add_button("Play"), gui.add_button("Pause")
+            self._nav_md = gui.add_markdown("-")
+
+        def load() -> None:
+            pb = self.select_subtask(str(self._nav_method.value), int(self._nav_episode.value), int(self._nav_subtask.value))
+            self._nav_step.max = max(pb.n_poses - 1, 1)
+            self._nav_step.value = 0
+
+        @self._nav_method.on_update
+        def _(event) -> None:
+            e = [str(x) for x in n.episodes(str(self._nav_method.value))]
+            self._nav_episode.options = e
+            if self._nav_episode.value not in e:
+                self._nav_episode.value = e[0]
+            self._nav_subtask_options()
+            self._safe(load)
+
+        @self._nav_episode.on_update
+        def _(event) -> None:
+            self._nav_subtask_options()
+            self._safe(load)
+
+        @self._nav_subtask.on_update
+        def _(event) -> None:
+            self._safe(load)
+
+        @self._nav_step.on_update
+        def _(event) -> None:
+            if self.playback is not None:
+                self._safe(lambda: self.show_step(int(self._nav_step.value)))
+
+        @play.on_click
+        def _(event) -> None:
+            self.play()
+
+        @pause.on_click
+        def _(event) -> None:
+            self._play_stop.set()
+
+        self._safe(load)
+
+    def _nav_subtask_options(self) -> None:
+        s = [str(t) for t in self.nav.subtask_ids(str(self._nav_method.value), int(self._nav_episode.value))]
+        self._nav_subtask.options = s
+        if self._nav_subtask.value not in s:
+            self._nav_subtask.value = s[0]
+
     # ----------------------------------------------------------------------------- GUI
     def _goal_choices(self) -> list[str]:
         g = self.data.goals
@@ -405,6 +585,8 @@ class Viewer:
         def _(event) -> None:
             self._safe(lambda: self.pick_entry(int(self._entry_id.value)))
 
+        self._build_nav_gui()
+
     def _safe(self, fn) -> None:
         """GUI callbacks: a UserError becomes a line in the result panel, never a traceback."""
         try:
@@ -421,7 +603,19 @@ def open_viewer(cfg, overrides: list[str] | None = None) -> Viewer:
     arts = resolve_artifacts(cfg, overrides)
     data = load_scene(cfg, arts)
     engine = QueryEngine(cfg, arts, data.goals, data.top_k, data.radius_m)
-    return Viewer(cfg, data, engine)
+    nav, missing = open_navigation(cfg, overrides)
+    return Viewer(cfg, data, engine, nav, missing)
+
+
+def open_navigation(cfg, overrides: list[str] | None = None) -> tuple[NavData | None, str]:
+    """(NavData, "") when the navigate artifact exists at the current keys, else (None, the line naming the
+    command that makes it). Navigation is optional: its absence is not an error."""
+    from pipeline.viewer.nav import load_navigation, nav_command, resolve_navigation
+
+    arts, why = resolve_navigation(cfg)
+    if arts is None:
+        return None, f"{why}; make it with `{nav_command(cfg, overrides)}`"
+    return load_navigation(cfg, arts), ""
 
 
 def serve(cfg, overrides: list[str] | None = None) -> None:

@@ -19,6 +19,7 @@ class ViewConfig:
     n_thumbnails: int = 3          # mask crops shown for a picked entry
     thumbnail_px: int = 96         # thumbnail size, pixels
     disc_segments: int = 48        # polygon segments of a success disc
+    nav_fps: float = 10.0          # navigation playback: agent steps per second
     serve_seconds: float = 0.0     # > 0: stop after this many seconds (scripts, benchmarks); 0 = until Ctrl-C
 
 
@@ -33,6 +34,6 @@ def validate_view(cfg) -> None:
     for k in ("max_gaussians", "frustum_every", "n_labels", "n_thumbnails", "thumbnail_px", "disc_segments"):
         if int(cfg[k]) < (0 if k in ("n_labels", "n_thumbnails") else 1):
             raise UserError(f"view.{k}={cfg[k]} must be positive")
-    for k in ("frustum_scale", "entry_radius_m", "marker_radius_m"):
+    for k in ("frustum_scale", "entry_radius_m", "marker_radius_m", "nav_fps"):
         if float(cfg[k]) <= 0:
-            raise UserError(f"view.{k}={cfg[k]} must be > 0 (metres)")
+            raise UserError(f"view.{k}={cfg[k]} must be > 0" + (" (steps per second)" if k == "nav_fps" else " (metres)"))

@@ -50,6 +50,22 @@ def resolve_artifacts(cfg, overrides: list[str] | None = None) -> dict:
     return arts
 
 
+def _entry_centres(cfg, memory, entries: np.ndarray, entry: np.ndarray) -> np.ndarray:
+    """[E, 3] world location of each codebook row ``entries`` under the query rule ``localize.lagmemo``
+    (memory v4 stores no location: it is computed at query time, as localize does)."""
+    import torch
+
+    from pipeline.memory.query import entry_locations, query_config
+
+    q = query_config(cfg.localize.get("lagmemo") if "localize" in cfg else None)
+    fz = memory.zarr("features")
+    n_e = int(max(entries.max(initial=-1), entry.max(initial=-1))) + 1
+    loc = entry_locations(torch.from_numpy(entry), torch.from_numpy(np.asarray(fz["means"][:], np.float32)),
+                          torch.from_numpy(np.asarray(fz["opacity"][:], np.float32)), n_e, float(q.min_opacity),
+                          str(q.location), float(q.mode_cell_m))
+    return loc[entries]
+
+
 def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-x))
 
@@ -102,7 +118,8 @@ def load_scene(cfg, arts: dict) -> SceneData:
     cb = arts["memory"].arrow("codebook")
     keep = np.asarray(cb.column("keep").to_numpy(zero_copy_only=False), bool) if "keep" in cb.column_names \
         else np.ones(cb.num_rows, bool)
-    cent = fixed_list_to_numpy(cb.column("centroid"))
+    cent = _entry_centres(cfg, arts["memory"], np.asarray(cb.column("entry").to_numpy()).astype(np.int64), entry)
+    keep &= np.isfinite(cent).all(axis=1)
     lang = fixed_list_to_numpy(cb.column("feature"))
     norms = np.linalg.norm(lang, axis=1)
     keep &= norms > 0
