@@ -64,7 +64,12 @@ def resolve_navigation(cfg) -> tuple[dict | None, str]:
     from pipeline.runner import compute_keys, load_registry, store_for
 
     scene = str(cfg.scene.name)
-    keys = compute_keys(load_registry(), cfg, "score_nav")
+    from pipeline.errors import UserError
+
+    try:
+        keys = compute_keys(load_registry(), cfg, "score_nav")
+    except UserError as e:          # navigation is optional: a config it cannot key is a line, not an error
+        return None, f"navigation unavailable ({e})"
     store = store_for(cfg)
     nav = store.get(scene, "navigate", keys["navigate"])
     if nav is None:
@@ -81,10 +86,11 @@ def load_navigation(cfg, arts: dict) -> NavData:
 
 
 def _points(value, width: int) -> np.ndarray:
-    """A list-of-lists cell (candidates [[x, y, z]], scan points [[x, z]]) -> [K, width] float64."""
+    """A list cell (candidates [[x, y, z]], scan points [[x, z]], accepted [x, z]) -> [K, width] float64."""
     if value is None:
         return np.zeros((0, width))
-    return np.asarray([list(p) for p in value], np.float64).reshape(-1, width)
+    flat = [float(c) for p in value for c in (np.ravel(p) if np.ndim(p) else [p])]   # nested or flat ([x, z])
+    return np.asarray(flat, np.float64).reshape(-1, width)
 
 
 @dataclass

@@ -114,3 +114,38 @@ def test_picking_an_entry_shows_its_info(viewer):
         same = ids == ids[0]
         assert (c[same] == c[0]).all()                                  # one colour per cluster
         assert len(np.unique(c, axis=0)) == len(np.unique(ids))
+
+
+def test_navigation_panel_absent_then_playing_tinys_navigate_artifact(tiny, viewer):
+    """Without navigate artifacts the panel names the command; with them (built by the real pipeline, one
+    method, one episode, two subtasks) the scene holds the trajectory nodes and the slider moves the agent
+    along the logged poses."""
+    ov, _ = tiny
+    assert viewer.nav is None and "make navigate SCENE=tiny" in viewer.nav_missing
+    assert viewer._nav_md.content == viewer.nav_missing
+    nav_ov = ["nav.method=lagmemo", "nav.max_episodes=1", "nav.max_subtasks=2"]
+    arts = run_target(compose(ov + nav_ov), "score_nav", report=lambda s: None)
+    sub, steps = arts["navigate"].table("subtasks"), arts["navigate"].table("steps")
+    per = arts["score_nav"].table("per_subtask")
+    assert len(sub) == 2
+    v = open_viewer(compose(ov + nav_ov + ["view.port=0"]), ov + nav_ov)
+    try:
+        v.start()
+        assert v.nav is not None and v.playback is not None                 # the first subtask is loaded
+        names = set(v.state.nav["nodes"])
+        assert {"path", "trail", "agent", "heading", "stop"} <= names
+        row = sub.iloc[0]
+        assert sum(n.startswith("candidate/") and not n.endswith("_label") for n in names) == len(row["candidates"])
+        assert sum(n.startswith("scan/") for n in names) == len(row["scan_points"])
+        assert any(n.startswith("target/") for n in names)
+        s = steps[steps["goal_id"] == row["goal_id"]].sort_values("step")
+        k = len(s) // 2
+        v._nav_step.value = k                                              # the GUI slider
+        assert v.state.nav["agent"][:2] == (float(s["x"].iloc[k - 1]), float(s["z"].iloc[k - 1]))
+        ok = bool(per[per["goal_id"] == row["goal_id"]]["success"].iloc[0])
+        assert ("SUCCESS" if ok else "MISS") in v.state.nav["line"]
+        v._nav_subtask.value = str(int(sub.iloc[1]["subtask"]))           # the subtask picker
+        assert v.state.nav["goal_id"] == sub.iloc[1]["goal_id"] and v.state.nav["step"] == 0
+        assert v.state.nav["agent"][:2] == (float(sub.iloc[1]["start_x"]), float(sub.iloc[1]["start_z"]))
+    finally:
+        v.stop()
