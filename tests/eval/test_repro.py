@@ -45,11 +45,13 @@ def test_missing_reference_is_one_line(tmp_path, capsys):
 
 def test_committed_references_are_complete():
     from pipeline.eval.repro import RESULTS
-    from pipeline.runner import STAGE_NAMES
+    from pipeline.runner import load_registry, upstream_order
 
     refs = sorted(RESULTS.glob("repro_*.json"))
     assert refs
+    closure = set(upstream_order(load_registry(), "score"))   # what check-repro runs
+    assert {"explore", "memory", "vlmaps", "localize", "score"} <= closure
     for f in refs:
         ref = json.loads(f.read_text())
-        assert set(ref["stages"]) == set(STAGE_NAMES) and ref["numerics"]["torch"]
+        assert set(ref["stages"]) == closure and ref["numerics"]["torch"]
         assert all(len(r["key"]) == 16 and r["files"] for r in ref["stages"].values())
