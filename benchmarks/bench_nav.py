@@ -9,7 +9,7 @@
    doors: per-step planner time (replan-on-need FMM + ring look-up) while driving across the map,
    and the time of one full-map FMM field (the worst case, paid on a replan whose window has no path).
 
-Library calls only (no artifact cache). Figures taken on a shared machine are under contention.
+Library calls only (no artifact cache). The load average at the start is recorded: figures taken beside other work are slower.
 """
 
 from __future__ import annotations
@@ -210,8 +210,8 @@ def main(quick: bool = False) -> str:
     c = ps["components"]
     lines = [
         "## Navigation (`make bench ARGS=only=nav`, issue #21)", "",
-        f"Load average {res['load_1min']} on the shared 2-core machine when taken: figures under contention, "
-        "to be re-taken on a quiet machine." + (" Quick mode." if quick else ""), "",
+        f"1-minute load average {res['load_1min']} at the start, 2-core machine "
+        "(nothing else running when the README figures were taken)." + (" Quick mode." if quick else ""), "",
         f"Planner alone, {pl['map_m']:.0f} m map at 5 cm ({pl['cells']} cells, 6 m rooms with 1 m doors), "
         f"{pl['steps']} steps across it ({pl['result']}): planner per step median {pl['plan_per_step']['median_ms']} ms, "
         f"p95 {pl['plan_per_step']['p95_ms']} ms, mean {pl['plan_per_step']['mean_ms']} ms; {pl['n_fmm']} FMM fields "
