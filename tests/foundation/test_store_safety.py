@@ -6,7 +6,6 @@ checksums of large files read through the Artifact API.
 
 from __future__ import annotations
 
-import errno
 import json
 import logging
 import os
@@ -21,6 +20,7 @@ import pytest
 from pipeline.errors import UserError
 from pipeline.runner import Stage, StageSpec, run_target, status
 from pipeline.store import Artifact, DamagedArtifact, Store
+from tests.foundation.readonly import read_only_root
 from tests.foundation.toy_pipeline import REGISTRY, make_cfg
 
 REPO = Path(__file__).resolve().parents[2]
@@ -252,44 +252,6 @@ def test_latest_json_that_is_not_an_object(tmp_path):
 # ------------------------------------------------------------------ 6. status changes nothing; checksums of large files
 
 
-def _read_only(monkeypatch, root):
-    """Every write under ``root`` fails with EROFS (as on a read-only mount; root ignores chmod)."""
-    import builtins
-    import io
-
-    real_open, real_os_open, real_mkdir, real_replace = builtins.open, os.open, os.mkdir, os.replace
-
-    def under(p) -> bool:
-        return str(os.path.abspath(p)).startswith(str(root))
-
-    def ro(p):
-        return OSError(errno.EROFS, "Read-only file system", str(p))
-
-    def open_(file, mode="r", *a, **k):
-        if under(file) and any(c in mode for c in "wax+"):
-            raise ro(file)
-        return real_open(file, mode, *a, **k)
-
-    def os_open(path, flags, *a, **k):
-        if under(path) and flags & (os.O_WRONLY | os.O_RDWR | os.O_CREAT):
-            raise ro(path)
-        return real_os_open(path, flags, *a, **k)
-
-    def mkdir(path, *a, **k):
-        if under(path):
-            raise ro(path)
-        return real_mkdir(path, *a, **k)
-
-    def replace(src, dst, *a, **k):
-        if under(src) or under(dst):
-            raise ro(dst)
-        return real_replace(src, dst, *a, **k)
-
-    for mod, name, fn in ((builtins, "open", open_), (io, "open", open_), (os, "open", os_open),
-                          (os, "mkdir", mkdir), (os, "replace", replace)):
-        monkeypatch.setattr(mod, name, fn)
-
-
 @pytest.mark.parametrize("read_only", [False, True])
 def test_status_shows_damaged_and_changes_nothing(tmp_path, monkeypatch, capsys, read_only):
     from pipeline.cli import _print_status
@@ -302,7 +264,7 @@ def test_status_shows_damaged_and_changes_nothing(tmp_path, monkeypatch, capsys,
     (tmp_path / "toy" / "b" / f"{arts['b'].key}.lock").unlink(missing_ok=True)
     before = {p: p.stat().st_mtime_ns for p in tmp_path.rglob("*")}
     if read_only:
-        _read_only(monkeypatch, tmp_path)
+        read_only_root(monkeypatch, tmp_path)
     rows, left = status(make_cfg(str(tmp_path), **{"a.n": 5000}), registry=REGISTRY)
     assert [r["cached"] for r in rows] == ["damaged", True, True]
     assert [r["kind"] for r in left] == ["tmp"]

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from pipeline.errors import StageError, UserError
 from pipeline.runner import Stage, StageSpec, compute_keys, fingerprint, run_target, status
 from pipeline.store import REQUIRED_FIELDS, ArtifactWriter, Store
+from tests.foundation.readonly import read_only_root
 from tests.foundation.toy_pipeline import REGISTRY, make_cfg
 
 
@@ -215,42 +216,8 @@ def test_failed_commit_removes_its_tmp_dir(tmp_path, monkeypatch):
 def test_read_only_store_serves_a_cached_run(cached, monkeypatch, caplog):
     """Every write under the root fails (EROFS): a fully cached run still returns its artifacts and
     warns that latest.json was not updated; a run that needs to compute fails in one line."""
-    import builtins
-    import io
-    import os
-
     root, arts = cached
-    real_open, real_os_open, real_mkdir, real_replace = builtins.open, os.open, os.mkdir, os.replace
-
-    def under(p) -> bool:
-        return str(os.path.abspath(p)).startswith(str(root))
-
-    def ro(p):
-        return OSError(errno.EROFS, "Read-only file system", str(p))
-
-    def open_(file, mode="r", *a, **k):
-        if under(file) and any(c in mode for c in "wax+"):
-            raise ro(file)
-        return real_open(file, mode, *a, **k)
-
-    def os_open(path, flags, *a, **k):
-        if under(path) and flags & (os.O_WRONLY | os.O_RDWR | os.O_CREAT):
-            raise ro(path)
-        return real_os_open(path, flags, *a, **k)
-
-    def mkdir(path, *a, **k):
-        if under(path):
-            raise ro(path)
-        return real_mkdir(path, *a, **k)
-
-    def replace(src, dst, *a, **k):
-        if under(src) or under(dst):
-            raise ro(dst)
-        return real_replace(src, dst, *a, **k)
-
-    for mod, name, fn in ((builtins, "open", open_), (io, "open", open_), (os, "open", os_open),
-                          (os, "mkdir", mkdir), (os, "replace", replace)):
-        monkeypatch.setattr(mod, name, fn)
+    read_only_root(monkeypatch, root)
     before = (root / "toy" / "latest.json").read_text()
     with caplog.at_level("WARNING"):
         again = _run(root, **{"a.n": 5000})
