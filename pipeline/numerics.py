@@ -22,8 +22,8 @@ NUMBA_CPU_FEATURES      "" (empty)   ... with exactly that level's features (def
 OPENBLAS_CORETYPE       Haswell      NumPy's OpenBLAS kernels (default: by CPU, e.g. SkylakeX)
 ======================  ===========  =============================================================
 
-x86-64-v3 (AVX2, FMA, BMI2; every x86 server since 2013-2015) is the common level: a machine without it
-cannot run the pinned kernels (torch falls back to its default path and the fingerprint says so). Other
+x86-64-v3 (AVX2, FMA, BMI2; every x86 server since 2013-2015) is the common level: a CPU whose flags show no
+AVX2 / FMA could not run the pinned kernels, so it gets no pins (its fingerprint keeps its artifacts apart). Other
 architectures (aarch64) get no pins; their ``machine`` in the fingerprint keeps their artifacts apart.
 
 Overrides: set any variable yourself (it is never overwritten), or ``LAGMEMO_NUMERICS=native`` to pin nothing
@@ -74,9 +74,25 @@ def _is_x86() -> bool:
     return platform.machine().lower() in ("x86_64", "amd64", "x86-64")
 
 
+def _cpu_flags() -> set[str] | None:
+    """The CPU's feature flags from /proc/cpuinfo (Linux), or None where they cannot be read."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        return None
+    return None
+
+
 def pins() -> dict[str, str]:
-    """The pins this process applies (empty in ``native`` mode or off x86-64)."""
+    """The pins this process applies: empty in ``native`` mode, off x86-64, and on an x86-64 CPU whose flags
+    show no AVX2 / FMA (the pinned x86-64-v3 kernels would not run there; its fingerprint keeps it apart)."""
     if os.environ.get(MODE_VAR, "pinned").strip().lower() == "native" or not _is_x86():
+        return {}
+    flags = _cpu_flags()
+    if flags is not None and not {"avx2", "fma"} <= flags:
         return {}
     return dict(X86_PINS)
 

@@ -9,7 +9,6 @@
 # (association views, k2, the distance) or one of today's defaults; `current-default` is today's
 # default memory (96 x 10, association over every frame, L1-mean, 1 m NMS), so the study can keep it
 # or move back towards the paper. Ties go to the earlier configuration, i.e. to the paper.
-# Override paths: localize.lagmemo.* moves to localize's config with issue #24; rename them after that merge.
 method: lagmemo
 scene: eval_house
 houses: [2, 3, 4]          # dev seeds (pipeline/world/splits.py: 0-999); never test seeds

@@ -5,7 +5,6 @@
 # for every configuration.
 # `paper` = VLMaps' original label-set query (mode=labels, closing 3 iterations, VLMaps' mp3dcat
 # vocabulary), which is also today's default. Ties go to the earlier configuration, i.e. to the paper.
-# Override paths: localize.vlmaps.* moves to localize's config with issue #24; rename them after that merge.
 method: vlmaps
 scene: eval_house          # size and layout drawn from each seed, demo quality settings
 houses: [2, 3, 4]          # dev seeds (pipeline/world/splits.py: 0-999); never test seeds

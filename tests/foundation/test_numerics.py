@@ -61,6 +61,7 @@ def test_pins_are_defaults_and_native_pins_nothing(monkeypatch):
         monkeypatch.delenv(k, raising=False)
     monkeypatch.setenv("ATEN_CPU_CAPABILITY", "default")        # the user's own choice is kept
     monkeypatch.delenv(numerics.MODE_VAR, raising=False)
+    monkeypatch.setattr(numerics, "_cpu_flags", lambda: {"sse2", "avx", "avx2", "fma"})
     applied = numerics.pin_environment()
     assert applied["NUMBA_CPU_NAME"] == "x86-64-v3" and os.environ["NUMBA_CPU_NAME"] == "x86-64-v3"
     assert os.environ["ATEN_CPU_CAPABILITY"] == "default" and os.environ["NUMBA_CPU_FEATURES"] == ""
@@ -68,6 +69,20 @@ def test_pins_are_defaults_and_native_pins_nothing(monkeypatch):
         monkeypatch.delenv(k, raising=False)
     monkeypatch.setenv(numerics.MODE_VAR, "native")
     assert numerics.pin_environment() == {} and not any(k in os.environ for k in numerics.NUMERICS_VARS)
+
+
+def test_no_pins_on_a_cpu_without_avx2(monkeypatch):
+    """The pinned x86-64-v3 kernels would not run on an older x86 CPU: it gets no pins (its own numerics,
+    kept apart by the fingerprint); unreadable flags keep the pins."""
+    if not numerics._is_x86():
+        pytest.skip("pins are x86-64 only")
+    monkeypatch.delenv(numerics.MODE_VAR, raising=False)
+    monkeypatch.setattr(numerics, "_cpu_flags", lambda: {"sse2", "sse4_2", "avx"})
+    assert numerics.pins() == {}
+    monkeypatch.setattr(numerics, "_cpu_flags", lambda: {"sse2", "avx", "avx2", "fma"})
+    assert numerics.pins() == numerics.X86_PINS
+    monkeypatch.setattr(numerics, "_cpu_flags", lambda: None)
+    assert numerics.pins() == numerics.X86_PINS
 
 
 _PROBE = """
