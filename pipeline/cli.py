@@ -151,7 +151,6 @@ def _stop_zarr_io_thread(timeout_s: float = 10.0) -> None:
         pass
 
 
-
 @hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")
 def app(cfg: DictConfig) -> None:
     logging.getLogger().setLevel(str(cfg.runtime.log_level).upper())

@@ -25,7 +25,8 @@ evaluate:                # `make evaluate` (pipeline/eval/evaluate.py); docs/eva
   perm_n_mc: 100000
   perm_seed: 0
   power:                 # pipeline/eval/stats.py houses_for_power (paired t over house gaps)
-    sd: 0.087            # per-house sd of the LagMemo - VLMaps gap on 13 test houses
+    sd: 0.087            # per-house sd of the LagMemo - VLMaps gap on the 13 test houses of issue #15 (as issue #22
+                         # asks): it sizes the evaluation only and chooses no setting of any method
     delta: 0.05
     alpha: 0.05
     power: 0.8

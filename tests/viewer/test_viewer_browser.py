@@ -4,6 +4,7 @@ Slow (``make test-slow``): the module builds the tiny house's artifacts with the
 (about a minute on 2 cores) and software WebGL needs tens of seconds for the first frame.
 """
 
+import os
 import time
 from pathlib import Path
 
@@ -51,8 +52,13 @@ def wait_for(pred, timeout_s: float = 30.0) -> bool:
     return False
 
 
-@pytest.mark.skipif(chromium_path() is None, reason="no system Chromium (apt-get install -y chromium)")
 def test_browser_draws_splats_and_a_typed_query_draws_top5(viewer):
+    if chromium_path() is None:
+        # `make install` as root installs Debian's chromium, so there its absence is a failure; a non-root
+        # install cannot, and the browser check is skipped with the command that fixes it
+        if os.geteuid() == 0:
+            pytest.fail("no system Chromium although `make install` installs it as root: apt-get install -y chromium")
+        pytest.skip("no system Chromium: sudo apt-get install -y chromium")
     assert viewer.url.startswith("http://127.0.0.1:")
     with browser_page() as page:
         first, _ = open_viewer_page(page, viewer.url)
