@@ -7,10 +7,10 @@ SCENE ?= demo
 ARGS ?=
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test test-slow localize navigate status clean view view-shot sweep ablate bench calibrate evaluate tune train-sensor sensor-card check-repro help
+.PHONY: install test test-slow localize navigate status clean view view-shot sweep ablate bench calibrate evaluate tune train-sensor sensor-card check-repro diagnose help
 
 help:
-	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | navigate SCENE=demo | status | clean | view SCENE=demo | sweep | ablate | bench | evaluate | tune METHOD=vlmaps | train-sensor | sensor-card | check-repro SCENE=tiny"
+	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | navigate SCENE=demo | status | clean | view SCENE=demo | sweep | ablate | bench | evaluate | tune METHOD=vlmaps | diagnose | train-sensor | sensor-card | check-repro SCENE=tiny"
 
 install: $(VENV)/.installed
 
@@ -71,6 +71,10 @@ evaluate: install
 METHOD ?= vlmaps
 tune: install
 	$(BIN)/python -m pipeline.eval.tune method=$(METHOD) $(ARGS)
+
+# Why LagMemo misses on the dev houses of its study (reads ground truth; a scorer-side analysis).
+diagnose: install
+	$(BIN)/python -m pipeline.eval.diagnose $(ARGS)
 
 # The offline vision-language model: retrain its image tower (train houses only) / measure its card (test houses).
 train-sensor: install

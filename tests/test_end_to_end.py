@@ -226,3 +226,31 @@ def test_thread_count_gives_the_same_bytes(run, tmp_path):
             assert sorted(a) == sorted(b), stage
             bad = [f for f in a if a[f] != b[f]]
             assert not bad, f"{stage}: {main_threads} vs {threads} threads differ in {bad}"
+
+
+def test_diagnosis_rebuilds_the_memory_and_explains_every_miss(run, tmp_path):
+    from pipeline.eval.diagnose import CAUSES, diagnose_house, picture
+
+    arts, _, root = run
+    cfg = compose(fast_overrides() + [f"paths.artifacts={root}", "runtime.progress=false"])
+    pg = arts["score"].table("per_goal")
+    missed = set(pg.loc[(pg["method"] == "lagmemo") & ~pg["success"].astype(bool), "goal_id"])
+    assert missed, "the tiny house should give LagMemo some misses to diagnose"
+    rows, ctx = diagnose_house(arts, cfg, 5)        # raises if the rebuilt memory differs from the stored one
+    assert {r["goal_id"] for r in rows} == missed
+    for r in rows:
+        assert r["cause"] in CAUSES
+        assert r["to_main"] + r["to_other"] + r["unmatched"] == r["n_target_masks"]
+        assert 0.0 <= r["purity"] <= 1.0 and 0.0 <= r["language_purity"] <= 1.0
+        parts = r["purity"] + r["share_structure"] + r["share_other_objects"] + r["share_unseen"]
+        assert r["main_entry"] < 0 or abs(parts - 1.0) < 1e-9
+        assert r["rank"] == -1 or 1 <= r["rank"] <= r["n_entries_ranked"]
+    # the recovered pairs are the memory's own: a kept entry's language feature is the mean of its masks' features
+    pe, pr = ctx["pairs"]
+    cb = ctx["codebook"].to_pandas()
+    assert cfg.memory.association.weighting == "mean"
+    for e, f in zip(cb["entry"][cb["keep"]].head(20), cb["feature"][cb["keep"]].head(20)):
+        mean = ctx["mask_features"][pr[pe == e]].mean(0)
+        np.testing.assert_allclose(mean / np.linalg.norm(mean), np.asarray(f, np.float64), atol=2e-3)
+    png = picture(tmp_path / "miss.png", {**rows[0], "house": "tiny"}, ctx)
+    assert png.stat().st_size > 10_000

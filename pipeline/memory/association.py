@@ -42,6 +42,8 @@ class Association:
     n_matches: torch.Tensor    # [E] int64 accepted (view, mask) pairs
     keep: torch.Tensor         # [E] bool occupancy >= min_occupancy
     mask_matched: torch.Tensor  # [R] bool rows of the mask table matched to some entry
+    pair_entry: torch.Tensor   # [A] int64 entry of every accepted (view, mask) pair, in view order
+    pair_row: torch.Tensor     # [A] int64 mask-table row of the same pair (diagnostics: pipeline/eval/diagnose.py)
 
 
 def pair_scores(sil: torch.Tensor, labels: torch.Tensor, n_masks: int, inst: torch.Tensor, mask_inst: torch.Tensor,
@@ -96,6 +98,7 @@ def associate(render_fn: RenderFn, entry: torch.Tensor, n_entries: int, inst: to
     occupancy = torch.zeros(e_count, dtype=torch.long)
     n_matches = torch.zeros(e_count, dtype=torch.long)
     mask_matched = torch.zeros(mask_features.shape[0], dtype=torch.bool)
+    pairs_e, pairs_r = [], []
     for view in tqdm(views, desc="memory: association", disable=not progress, leave=False):
         with torch.no_grad():
             if sparse:
@@ -129,6 +132,13 @@ def associate(render_fn: RenderFn, entry: torch.Tensor, n_entries: int, inst: to
         n_matches.index_add_(0, ei, torch.ones_like(ei))
         occupancy[torch.unique(ei)] += 1
         mask_matched[rows] = True
+        pairs_e.append(ei)
+        pairs_r.append(rows)
     language = F.normalize(lang_sum / w_sum.clamp_min(1e-12)[:, None], dim=1)
     language[w_sum == 0] = 0
-    return Association(language, occupancy, n_matches, occupancy >= cfg.min_occupancy, mask_matched)
+    return Association(language, occupancy, n_matches, occupancy >= cfg.min_occupancy, mask_matched,
+                       _cat(pairs_e), _cat(pairs_r))
+
+
+def _cat(parts: list[torch.Tensor]) -> torch.Tensor:
+    return torch.cat(parts).long() if parts else torch.zeros(0, dtype=torch.long)

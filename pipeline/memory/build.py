@@ -16,7 +16,7 @@ import torch
 import torch.nn.functional as F
 
 from pipeline.errors import UserError
-from pipeline.memory.association import associate
+from pipeline.memory.association import Association, associate
 from pipeline.memory.autoencoder import learn_latents, train_autoencoder
 from pipeline.memory.codebook import build_codebook
 from pipeline.memory.data import MemoryInputs
@@ -38,6 +38,7 @@ class MemoryBuild:
     extra_arrays: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)  # e.g. decoder.zarr
     extra_attrs: dict[str, dict] = field(default_factory=dict)                     # zarr attrs of extra_arrays
     history: dict[str, list] = field(default_factory=dict)
+    association: Association | None = None   # the codebook path's 2D-3D association (not written; diagnostics)
 
 
 def _plain(cfg) -> dict:
@@ -169,7 +170,7 @@ def _build_codebook(inputs: MemoryInputs, cache, cfg, gen, progress, timings) ->
     }
     summary = {"entries_kept": counts["entries_kept"], "final_cohesion": hist[-1]["cohesion"] if hist else None}
     return MemoryBuild(arrays, table, {"counts": counts}, summary, entry_colours(entry.numpy(), keep),
-                       history={"features": hist})
+                       history={"features": hist}, association=assoc)
 
 
 def _build_autoencoder(inputs: MemoryInputs, cache, cfg, gen, progress, timings) -> MemoryBuild:

@@ -61,20 +61,26 @@ class View:
         return int(self.rows.shape[0])
 
 
-def resample_labels(labels: np.ndarray, src: Intrinsics, dst: Intrinsics) -> np.ndarray:
-    """Nearest-neighbour resampling of a label map [H, W] from ``src`` to ``dst`` resolution.
+def resample_nearest(a: np.ndarray, h: int, w: int) -> np.ndarray:
+    """Nearest-neighbour resampling of [..., H0, W0] buffers (labels, instance ids) to (h, w).
 
     Pixel centres follow :meth:`Intrinsics.scaled`: dst pixel u' sits at source coordinate
-    (u' + 0.5) * W / W' - 0.5.
+    (u' + 0.5) * W0 / w - 0.5 (rounded half to even).
     """
+    h0, w0 = a.shape[-2:]
+    if (h0, w0) == (h, w):
+        return a
+    u = np.clip(np.round((np.arange(w) + 0.5) * w0 / w - 0.5), 0, w0 - 1).astype(np.int64)
+    v = np.clip(np.round((np.arange(h) + 0.5) * h0 / h - 0.5), 0, h0 - 1).astype(np.int64)
+    return a[..., v[:, None], u[None, :]]
+
+
+def resample_labels(labels: np.ndarray, src: Intrinsics, dst: Intrinsics) -> np.ndarray:
+    """A label map [H, W] at ``src`` resolution resampled to ``dst`` (:func:`resample_nearest`)."""
     h, w = labels.shape
     if (h, w) != (src.height, src.width):
         raise UserError(f"label map is {w}x{h} but the explore intrinsics say {src.width}x{src.height}; rerun perceive")
-    if (dst.width, dst.height) == (w, h):
-        return labels
-    u = np.clip(np.round((np.arange(dst.width) + 0.5) * w / dst.width - 0.5), 0, w - 1).astype(np.int64)
-    v = np.clip(np.round((np.arange(dst.height) + 0.5) * h / dst.height - 0.5), 0, h - 1).astype(np.int64)
-    return labels[v[:, None], u[None, :]]
+    return resample_nearest(labels, dst.height, dst.width)
 
 
 def make_view(frame: int, c2w: np.ndarray, intr: Intrinsics, labels: np.ndarray, mask_ids: np.ndarray,
