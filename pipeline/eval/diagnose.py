@@ -235,7 +235,8 @@ def diagnose_house(arts, cfg, top_k: int) -> tuple[list[dict], dict]:
     ctx = {"inputs": inputs, "cache": cache, "entry": entry, "g_inst": g_inst, "m_inst": m_inst, "masks": masks,
            "frames": frames_z, "mz": mz, "pics": pics, "lag": lag, "pred": loc.table("predictions"),
            "map": explore.zarr("map"), "instances": instances,
-           "pairs": (pe, pr), "mask_features": mask_feats, "codebook": cb}
+           "pairs": (pe, pr), "mask_features": mask_feats, "codebook": cb,
+           "silhouette": float(cfg.memory.association.entry_silhouette)}
     return rows, ctx
 
 
@@ -267,7 +268,7 @@ def picture(path: Path, row: dict, ctx: dict, dpi: int = 110) -> Path:
     ax[1].imshow(rgb, alpha=0.45)
     if pic["main"] >= 0:
         lab = torch.from_numpy((ctx["entry"] == pic["main"]).astype(np.int64) - 1)     # 0 = main entry, -1 other
-        pix, _ = ctx["cache"].label_pairs(best, lab, 1, 0.5)
+        pix, _ = ctx["cache"].label_pairs(best, lab, 1, ctx["silhouette"])
         sil = np.zeros(h * w, bool)
         sil[pix.numpy()] = True
         ax[1].imshow(np.ma.masked_where(~sil.reshape(h, w), sil.reshape(h, w)), cmap="autumn", alpha=0.5)
