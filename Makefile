@@ -7,7 +7,7 @@ SCENE ?= demo
 ARGS ?=
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test test-slow localize navigate status clean view view-shot sweep ablate bench calibrate evaluate tune train-sensor sensor-card check-repro diagnose help
+.PHONY: install test test-slow localize navigate status clean view view-shot sweep ablate bench calibrate calibrate-verify evaluate tune train-sensor sensor-card check-repro diagnose help
 
 help:
 	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | navigate SCENE=demo | status | clean | view SCENE=demo | sweep | ablate | bench | evaluate | tune METHOD=vlmaps | diagnose | train-sensor | sensor-card | check-repro SCENE=tiny"
@@ -62,6 +62,10 @@ check-repro: install
 
 calibrate: install
 	$(BIN)/python -m pipeline.perception.calibrate $(ARGS)
+
+# Dev-house calibration of the navigation verifier's thresholds and image mode (pipeline/nav/calibrate.py).
+calibrate-verify: install
+	$(BIN)/python -m pipeline.nav.calibrate $(ARGS)
 
 # Evaluation over the test houses (eval.evaluate in conf/eval/default.yaml; docs/evaluation.md).
 evaluate: install

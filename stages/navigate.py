@@ -18,7 +18,7 @@ from pipeline.runner import StageContext, StageSpec
 SPEC = StageSpec(name="navigate", version=1, inputs=("explore", "goals", "localize"),
                  config=("nav", "scene", "explore", "perception"),
                  ignore=("nav.plot_subtasks", "nav.success_m", "nav.success_strict_m", "nav.view_radius_m",
-                         "nav.view_samples", "nav.indexing_m"))
+                         "nav.view_samples", "nav.indexing_m", "nav.calibrate"))
 
 
 def preflight(cfg) -> None:

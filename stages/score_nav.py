@@ -10,7 +10,7 @@ from __future__ import annotations
 from pipeline.runner import StageContext, StageSpec
 
 SPEC = StageSpec(name="score_nav", version=1, inputs=("navigate", "goals", "explore"),
-                 config=("nav", "scene", "explore"))
+                 config=("nav", "scene", "explore"), ignore=("nav.calibrate",))
 
 
 def preflight(cfg) -> None:

@@ -54,3 +54,15 @@ view_radius_m: 1.0
 view_samples: 9
 indexing_m: 1.5
 plot_subtasks: 3
+# The verifier's dev-house calibration study (python -m pipeline.nav.calibrate; not part of any stage key).
+calibrate:
+  pos_frames: 3
+  neg_instances: 3
+  room_frames: 1
+  dist_min_m: 0.9
+  dist_max_m: 1.6
+  min_visible_frac: 0.01
+  max_target_frac: 0.0
+  tries: 24
+  max_goals: 0
+  seed: 0

@@ -79,6 +79,25 @@ class VerifyConfig:
 
 
 @dataclass
+class CalibrateConfig:
+    """Dev-house calibration study of the verifier (``python -m pipeline.nav.calibrate``, a scorer-side
+    analysis: ground truth places the camera and labels frames, the scores are the verifier's own).
+    Frames are rendered by the navigation simulator from navigable cells ``dist_min_m``-``dist_max_m``
+    from an instance's centre (ground plane), facing it."""
+
+    pos_frames: int = 3               # positive frames per goal (views of its target instances)
+    neg_instances: int = 3            # negatives: one view of each of this many nearest other-category instances
+    room_frames: int = 1              # negatives: this many frames of the target's room not showing any target
+    dist_min_m: float = 0.9           # camera distance from the viewed instance's centre (ground plane) ...
+    dist_max_m: float = 1.6           # ... up to this
+    min_visible_frac: float = 0.01    # a view "shows" an instance with at least this share of its pixels
+    max_target_frac: float = 0.0      # a negative frame shows at most this share of target pixels
+    tries: int = 24                   # candidate cells rendered per wanted view before giving up
+    max_goals: int = 0                # calibrate on the first n goals of each house (0 = all)
+    seed: int = 0                     # cell / heading sampling
+
+
+@dataclass
 class NavConfig:
     """Memory-guided multi-goal navigation (see pipeline/nav/__init__.py)."""
 
@@ -100,6 +119,7 @@ class NavConfig:
     map: MapConfig = field(default_factory=MapConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     verify: VerifyConfig = field(default_factory=VerifyConfig)
+    calibrate: CalibrateConfig = field(default_factory=CalibrateConfig)   # the verifier's dev-house study only
     # scoring (score_nav; the ground truth is read there only)
     success_m: float = 1.0            # LagMemo: stop within this geodesic distance of a view point
     success_strict_m: float = 0.25    # GOAT-Bench's radius, also reported

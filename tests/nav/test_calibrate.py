@@ -1,0 +1,200 @@
+"""The verifier's calibration study: AUC and threshold choice on hand-made scores, the image-mode rule,
+the study end to end on the tiny house (its scores are the verifier's own), and refused seeds."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from omegaconf import OmegaConf
+
+from pipeline.nav.calibrate import best_threshold, floor_to, main, rates, replay_view, roc_auc, study, summarize
+from pipeline.nav.config import VerifyConfig
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+# -- AUC -------------------------------------------------------------------------------------------------
+
+def test_auc_hand_cases():
+    assert roc_auc([3, 4], [1, 2]) == 1.0
+    assert roc_auc([1, 2], [3, 4]) == 0.0
+    assert roc_auc([1], [1]) == 0.5
+    assert roc_auc([1, 3], [2]) == 0.5
+    # pairs (2,1) (2,2) (2,1) (2,2): wins 1 + 0.5 + 1 + 0.5 of 4
+    assert roc_auc([2, 2], [1, 2]) == 0.75
+    # pos 0.9 beats all three; 0.4 beats 0.1 and ties 0.4: (3 + 1.5) / 6
+    assert roc_auc([0.9, 0.4], [0.1, 0.4, 0.6]) == pytest.approx(4.5 / 6)
+    assert np.isnan(roc_auc([], [1.0])) and np.isnan(roc_auc([1.0], []))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.integers(-5, 5), min_size=1, max_size=12), st.lists(st.integers(-5, 5), min_size=1, max_size=12))
+def test_auc_equals_pairwise_count(pos, neg):
+    p, n = np.asarray(pos, float)[:, None], np.asarray(neg, float)[None, :]
+    brute = ((p > n).sum() + 0.5 * (p == n).sum()) / (p.size * n.size)
+    assert roc_auc(pos, neg) == pytest.approx(brute)
+    assert roc_auc(neg, pos) == pytest.approx(1.0 - brute)
+
+
+# -- threshold -------------------------------------------------------------------------------------------
+
+def test_best_threshold_hand_case():
+    # t=0.1: (1, 1) .5; 0.5: (1, .5) .75; 0.6: (2/3, .5) .583; 0.7: (2/3, 0) .833; 0.9: (1/3, 0) .667
+    t, bal, tpr, fpr = best_threshold([0.5, 0.7, 0.9], [0.1, 0.6])
+    assert t == 0.7 and bal == pytest.approx(5 / 6) and tpr == pytest.approx(2 / 3) and fpr == 0.0
+
+
+def test_best_threshold_ties_go_to_the_lower():
+    # t=2: (1, .5) .75 and t=4: (.5, 0) .75 tie; t=1 and t=3 give .5
+    t, bal, tpr, fpr = best_threshold([2, 4], [1, 3])
+    assert (t, bal, tpr, fpr) == (2.0, 0.75, 1.0, 0.5)
+    # no separation at all: every threshold gives 0.5, the lowest wins (accept everything)
+    assert best_threshold([1, 1], [1])[0] == 1.0
+
+
+def test_rates_and_rounding():
+    assert rates([0.2, 0.3, 0.4], [0.1, 0.3], 0.3) == (pytest.approx(2 / 3), 0.5)
+    assert floor_to(0.19349, 4) == 0.1934 and floor_to(0.3, 4) == 0.3 and floor_to(-0.12341, 4) == -0.1235
+    df = pd.DataFrame({"positive": [True, True, False], "s": [0.123456, 0.5, 0.1]})
+    r = summarize(df, "s", 4)
+    assert r["threshold"] == 0.1234 and r["tpr"] == 1.0 and r["fpr"] == 0.0 and r["auc"] == 1.0
+
+
+def _frames(mod, sensor, orb, positive):
+    return pd.DataFrame({"modality": mod, "kind": ["target" if p else "other" for p in positive],
+                         "positive": positive, "sensor": sensor, "orb_inliers": orb})
+
+
+def test_image_mode_goes_to_the_higher_auc():
+    cur = OmegaConf.structured(VerifyConfig)
+    lab = [True, True, False, False]
+    emb_wins = pd.concat([_frames("image", [0.9, 0.8, 0.1, 0.2], [3, 9, 5, 7], lab),
+                          _frames("object", [0.5, 0.6, 0.2, 0.1], np.nan, lab)])
+    r = study(emb_wins, cur)
+    assert r["scores"]["image/embedding"]["auc"] == 1.0 and r["scores"]["image/orb"]["auc"] == 0.5
+    assert r["chosen"]["image_mode"] == "embedding" and r["chosen"]["image_threshold"] == 0.8
+    assert r["chosen"]["text_threshold"] == 0.5
+    orb_wins = _frames("image", [0.1, 0.8, 0.9, 0.2], [30, 20, 5, 7], lab)
+    r = study(orb_wins, cur)
+    assert r["chosen"]["image_mode"] == "orb" and r["chosen"]["orb_min_inliers"] == 20
+    tie = _frames("image", [0.9, 0.8, 0.1, 0.2], [30, 20, 5, 7], lab)
+    assert study(tie, cur)["chosen"]["image_mode"] == "orb"          # a tie keeps orb
+
+
+# -- end to end on the tiny house -------------------------------------------------------------------------
+
+TINY = ["scene=tiny", "perception=fast", "explore=fast", "nav.calibrate.max_goals=6", "nav.calibrate.pos_frames=2",
+        "nav.calibrate.neg_instances=2", "runtime.progress=false"]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("calibrate")
+    argv = TINY + [f"out={root}", f"paths.artifacts={root / 'artifacts'}"]
+    assert main(argv) == 0
+    from pipeline.runner import compose
+
+    cfg = compose([a for a in TINY if not a.startswith("out=")] + [f"paths.artifacts={root / 'artifacts'}"])
+    return root, cfg
+
+
+def test_tiny_calibration_structure(tiny):
+    root, cfg = tiny
+    res = json.loads((root / "verify_calibration.json").read_text())
+    df = pd.read_parquet(root / "verify_calibration.parquet")
+    assert (root / "verify_calibration.md").read_text().startswith("## Verifier calibration")
+    assert res["houses"] == [0] and res["resolution"] == "80x60"
+    s = res["study"]["scores"]
+    assert set(s) == {"object/sensor", "text/sensor", "object+text/sensor", "image/embedding", "image/orb"}
+    assert res["study"]["chosen"]["image_mode"] in ("orb", "embedding")
+    assert df["goal_id"].nunique() == 6
+    rows = df[df["kind"] != "none"]
+    per = res["per_house"]["0"]
+    assert sum(v["pos"] for v in per.values()) == int(rows["positive"].sum())
+    assert sum(v["neg_other"] + v["neg_room"] for v in per.values()) == int((~rows["positive"]).sum())
+    assert (rows.groupby("goal_id")["positive"].sum() <= 2).all()
+    assert (rows[rows["kind"] == "other"].groupby("goal_id").size() <= 2).all()
+    img = rows[rows["modality"] == "image"]
+    assert len(img) and img["orb_inliers"].notna().all() and rows.loc[rows["modality"] != "image", "orb_inliers"].isna().all()
+    assert res["orb_keypoints"]["frames"]["n"] > 0 and res["orb_keypoints"]["pictures"]["n"] > 0
+    # the numbers in the table are the ones recomputed from the per-frame scores
+    ot = rows[rows["modality"].isin(["object", "text"])]
+    assert s["object+text/sensor"]["auc"] == pytest.approx(
+        roc_auc(ot.loc[ot["positive"], "sensor"], ot.loc[~ot["positive"], "sensor"]))
+
+
+def test_tiny_positives_score_higher_on_some_score(tiny):
+    root, _ = tiny
+    rows = pd.read_parquet(root / "verify_calibration.parquet")
+    rows = rows[rows["kind"] != "none"]
+    gaps = []
+    for mod, col in (("object", "sensor"), ("text", "sensor"), ("image", "sensor"), ("image", "orb_inliers")):
+        d = rows[rows["modality"] == mod]
+        if d["positive"].any() and (~d["positive"]).any():
+            gaps.append(d.loc[d["positive"], col].mean() - d.loc[~d["positive"], col].mean())
+    assert max(gaps) > 0
+
+
+def test_tiny_scores_are_the_verifiers_and_labels_hold(tiny):
+    """Replay recorded frames (the simulator is deterministic) and score them with a fresh Verifier and fresh
+    perception backends: the same numbers. Positives show the viewed target; negatives show no target pixel."""
+    from pipeline.eval.localize import encode_goals
+    from pipeline.nav.verify import GoalQuery, Verifier
+    from pipeline.perception import build_encoder, build_segmenter
+    from pipeline.runner import run_target
+
+    root, cfg = tiny
+    rows = pd.read_parquet(root / "verify_calibration.parquet")
+    goals_art = run_target(cfg, "goals", report=lambda s: None)["goals"]
+    goals = goals_art.table("goals").set_index("goal_id")
+    gimg = goals_art.zarr("goal_images")
+    checked = set()
+    for _, r in rows[rows["kind"].isin(["target", "other"])].iterrows():
+        key = (r["modality"], r["kind"])
+        if key in checked:
+            continue
+        checked.add(key)
+        obs, sim = replay_view(cfg, r["cam_x"], r["cam_z"], int(r["viewed_instance"]))
+        g = goals.loc[r["goal_id"]]
+        targets = [int(i) for i in g["instance_ids"]]
+        if r["kind"] == "target":
+            assert (obs.instance == int(r["viewed_instance"])).mean() >= cfg.nav.calibrate.min_visible_frac
+            assert int(r["viewed_instance"]) in targets
+        else:
+            assert not np.isin(obs.instance, targets).any()
+        seg, enc = build_segmenter(cfg.perception, intrinsics=sim.intrinsics), build_encoder(cfg.perception)
+        one = goals.reset_index().loc[lambda d: d["goal_id"] == r["goal_id"]]
+        emb = encode_goals(one, gimg, enc, str(cfg.localize.object_template)).embedding[0]
+        pic = np.asarray(gimg["rgb"][int(g["image_index"])]) if r["modality"] == "image" else None
+        q = GoalQuery(r["goal_id"], r["modality"], emb, pic)
+        if r["modality"] == "image":
+            for mode, col in (("orb", "orb_inliers"), ("embedding", "sensor")):
+                v = Verifier(seg, enc, OmegaConf.merge(cfg.nav.verify, {"image_mode": mode}))
+                assert v.check(obs.rgb, obs.depth, q).score == r[col]
+        else:
+            assert Verifier(seg, enc, cfg.nav.verify).check(obs.rgb, obs.depth, q).score == r["sensor"]
+    assert {("object", "target"), ("image", "target"), ("image", "other")} <= checked
+
+
+# -- refused input --------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("arg, words", [("houses=1000", ["1000", "dev"]), ("houses=3,1500", ["1500", "dev"]),
+                                        ("houses=two", ["houses", "seeds"])])
+def test_non_dev_or_bad_houses_one_line(arg, words, capsys, tmp_path):
+    assert main([arg, f"out={tmp_path}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: calibrate:") and all(w in err[0] for w in words)
+    assert not list(tmp_path.iterdir())                                 # nothing written
+
+
+def test_non_dev_seed_exit_2_from_the_command_line(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "pipeline.nav.calibrate", "houses=1234", f"out={tmp_path}"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    assert len(p.stderr.strip().splitlines()) == 1 and "1234" in p.stderr and "Traceback" not in p.stderr
