@@ -61,7 +61,7 @@ calibrate:
   room_frames: 1
   dist_min_m: 0.9
   dist_max_m: 1.6
-  min_visible_frac: 0.01
+  min_visible_frac: 0.004
   max_target_frac: 0.0
   tries: 24
   max_goals: 0

@@ -344,13 +344,13 @@ def summary_markdown(res: dict) -> str:
         lines.append(f"| {name} | {r['n_pos']} | {r['n_neg']} | {_fmt(r['auc'])} | {_fmt(r['threshold'], nd if nd else 0)} | "
                      f"{_fmt(r['balanced_accuracy'])} | {_fmt(r['tpr'])} | {_fmt(r['fpr'])} | "
                      f"{_fmt(r['pos_median'], nd or 1)} / {_fmt(r['neg_median'], nd or 1)} | "
-                     f"{_fmt(r['current_tpr'], 2)} / {_fmt(r['current_fpr'], 2)} (at {_fmt(r['current_threshold'], 2)}) |")
+                     f"{_fmt(r['current_tpr'], 2)} / {_fmt(r['current_fpr'], 2)} (at {_fmt(r['current_threshold'], 0 if nd == 0 else 2)}) |")
     lines += ["", f"Chosen (conf/nav/default.yaml `verify:`): text_threshold = {ch['text_threshold']} (object + text "
               f"pooled: the verifier has one threshold for both), image_mode = **{ch['image_mode']}** (higher AUC), "
               f"image_threshold = {ch['image_threshold']}, orb_min_inliers = {ch['orb_min_inliers']}.", "",
               f"ORB keypoints at {res['resolution']} (upscaled {res['orb_upscale']}x): frames median "
               f"{_fmt(kp['frames']['median'], 0)} (10-90 %: {_fmt(kp['frames']['p10'], 0)}-{_fmt(kp['frames']['p90'], 0)}, "
-              f"n = {kp['frames']['n']}), goal pictures median {_fmt(kp['pictures']['median'], 0)} "
+              f"n = {kp['frames']['n']}; ORB stops at nav.verify.orb_features = {res['orb_features']}), goal pictures median {_fmt(kp['pictures']['median'], 0)} "
               f"({_fmt(kp['pictures']['p10'], 0)}-{_fmt(kp['pictures']['p90'], 0)}, n = {kp['pictures']['n']}).", "",
               "The same verifier (and so this one calibration) serves every navigation method (lagmemo, vlmaps, "
               "frontier, oracle): the same budget for all.", "",
@@ -436,7 +436,7 @@ def main(argv: list[str]) -> int:
     res = {"scene": scene, "houses": houses, "overrides": extra,
            "resolution": f"{int(cfg.scene.camera.width * cfg.scene.camera.resolution_scale)}x"
                          f"{int(cfg.scene.camera.height * cfg.scene.camera.resolution_scale)}",
-           "orb_upscale": float(cfg.nav.verify.orb_upscale),
+           "orb_upscale": float(cfg.nav.verify.orb_upscale), "orb_features": int(cfg.nav.verify.orb_features),
            "calibrate": OmegaConf.to_container(cfg.nav.calibrate, resolve=True),
            "verify_start": OmegaConf.to_container(cfg.nav.verify, resolve=True),
            "study": study(df, cfg.nav.verify),

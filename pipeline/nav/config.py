@@ -90,7 +90,7 @@ class CalibrateConfig:
     room_frames: int = 1              # negatives: this many frames of the target's room not showing any target
     dist_min_m: float = 0.9           # camera distance from the viewed instance's centre (ground plane) ...
     dist_max_m: float = 1.6           # ... up to this
-    min_visible_frac: float = 0.01    # a view "shows" an instance with at least this share of its pixels
+    min_visible_frac: float = 0.004   # a view "shows" an instance with at least this share of its pixels (= verify.min_mask_frac)
     max_target_frac: float = 0.0      # a negative frame shows at most this share of target pixels
     tries: int = 24                   # candidate cells rendered per wanted view before giving up
     max_goals: int = 0                # calibrate on the first n goals of each house (0 = all)
