@@ -1,6 +1,6 @@
 # Memory-guided multi-goal navigation (pipeline/nav/config.py: NavConfig). nav.method=all runs every
-# method in `compare`; nav.method=<name> one of `methods`. Thresholds: placeholders until the
-# dev-house study (issue #21) picks them.
+# method in `compare`; nav.method=<name> one of `methods`. The verify thresholds and image mode come from
+# the dev-house calibration study (issue #21; `make calibrate-verify`, benchmarks/results/verify_calibration.md).
 method: all
 compare: [lagmemo, vlmaps, frontier, lagmemo_noverify, oracle]
 methods:
@@ -36,17 +36,20 @@ planner:
   crop_margin_m: 3.0
   stuck_collisions: 3
   recovery_turn_deg: 90.0
+# text_threshold, image_mode, image_threshold, orb_min_inliers: chosen by the dev-house study (eval_house
+# seeds 2, 3, 4; python -m pipeline.nav.calibrate; docs/navigation.md "Calibration"): balanced-accuracy
+# thresholds, object + text pooled; embedding over ORB by AUC (0.73 vs 0.54). Were 0.3 / orb / 0.3 / 15.
 verify:
-  text_threshold: 0.3
+  text_threshold: 0.1417
   min_mask_frac: 0.004
   max_depth_m: 3.5
-  image_mode: orb
-  image_threshold: 0.3
+  image_mode: embedding
+  image_threshold: 0.5034
   orb_features: 500
   orb_upscale: 4.0
   orb_patch: 15
   orb_ratio: 0.75
-  orb_min_inliers: 15
+  orb_min_inliers: 12
   ransac_px: 4.0
 success_m: 1.0
 success_strict_m: 0.25

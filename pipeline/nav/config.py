@@ -63,18 +63,20 @@ class PlannerConfig:
 
 @dataclass
 class VerifyConfig:
-    """On-site verification of a goal on scan frames (no ground truth: pixels, depth, the query)."""
+    """On-site verification of a goal on scan frames (no ground truth: pixels, depth, the query). The
+    thresholds and ``image_mode`` are the dev-house study's (``python -m pipeline.nav.calibrate``,
+    benchmarks/results/verify_calibration.md)."""
 
-    text_threshold: float = 0.3       # object / text goals: min cosine(mask feature, query embedding)
+    text_threshold: float = 0.1417    # object / text goals: min cosine(mask feature, query embedding)
     min_mask_frac: float = 0.004      # masks smaller than this fraction of the frame are ignored
     max_depth_m: float = 3.5          # a match must lie this close (median mask depth)
-    image_mode: str = "orb"           # image goals: orb (local features + RANSAC) | embedding (tinyvlm)
-    image_threshold: float = 0.3      # image goals, embedding mode: min cosine(mask feature, goal image embedding)
+    image_mode: str = "embedding"     # image goals: orb (local features + RANSAC) | embedding (tinyvlm)
+    image_threshold: float = 0.5034   # image goals, embedding mode: min cosine(mask feature, goal image embedding)
     orb_features: int = 500           # ORB keypoints per image
     orb_upscale: float = 4.0          # both images are resized by this before ORB (low-res renders)
     orb_patch: int = 15               # ORB patch size = edge threshold (pixels after upscaling)
     orb_ratio: float = 0.75           # Lowe ratio test
-    orb_min_inliers: int = 15         # homography RANSAC inliers needed to accept
+    orb_min_inliers: int = 12         # homography RANSAC inliers needed to accept
     ransac_px: float = 4.0            # RANSAC reprojection threshold (pixels after upscaling)
 
 

@@ -12,7 +12,8 @@
 
 Masks smaller than ``min_mask_frac`` of the frame or farther than ``max_depth_m`` (median depth) are
 never accepted. A verdict carries the matched pixels so that the policy can project them through
-depth onto the map. The thresholds are config values, to be chosen on dev houses.
+depth onto the map. The thresholds are config values chosen on dev houses by
+:mod:`pipeline.nav.calibrate` (which scores frames with this class, unchanged).
 """
 
 from __future__ import annotations

@@ -40,6 +40,9 @@ def test_orb_image_goal_same_instance_accepted_other_rejected(setup):
     near = _view(sim, a, shift=0.05)                   # the agent 5 cm beside that viewpoint
     other = _view(sim, b)                              # a view of a different instance
     goal = GoalQuery("g_cabinet", "image", np.zeros(384, np.float32), goal_img)
+    from omegaconf import OmegaConf
+
+    ver = Verifier(ver.segmenter, ver.encoder, OmegaConf.merge(cfg.nav.verify, {"image_mode": "orb"}))   # the ORB path
     va, vb = ver.check(near.rgb, near.depth, goal), ver.check(other.rgb, other.depth, goal)
     assert va.accepted and va.score >= cfg.nav.verify.orb_min_inliers
     assert not vb.accepted and vb.score < va.score
