@@ -117,6 +117,23 @@ def summarize(df: pd.DataFrame, score: str, decimals: int | None) -> dict:
             "neg_median": float(np.median(neg)) if len(neg) else None}
 
 
+def validate_calibrate(c) -> None:
+    """One-line UserError for ``nav.calibrate`` values the study cannot use."""
+    checks = [
+        (int(c.pos_frames) >= 1, f"nav.calibrate.pos_frames={c.pos_frames} must be >= 1"),
+        (int(c.neg_instances) >= 0 and int(c.room_frames) >= 0, "nav.calibrate.neg_instances / room_frames must be >= 0"),
+        (int(c.neg_instances) + int(c.room_frames) >= 1, "nav.calibrate needs at least one negative (neg_instances + room_frames >= 1)"),
+        (0 < float(c.dist_min_m) <= float(c.dist_max_m), "nav.calibrate.dist_min_m must satisfy 0 < dist_min_m <= dist_max_m"),
+        (0 < float(c.min_visible_frac) <= 1, f"nav.calibrate.min_visible_frac={c.min_visible_frac} must be in (0, 1]"),
+        (0 <= float(c.max_target_frac) < float(c.min_visible_frac),
+         "nav.calibrate.max_target_frac must satisfy 0 <= max_target_frac < min_visible_frac"),
+        (int(c.tries) >= 1 and int(c.max_goals) >= 0, "nav.calibrate.tries must be >= 1 and max_goals >= 0"),
+    ]
+    for ok, msg in checks:
+        if not ok:
+            raise UserError(f"calibrate: {msg} (set it in conf/nav/default.yaml or on the command line)")
+
+
 # -- frames -------------------------------------------------------------------------------------------
 
 class FrameBank:
@@ -389,6 +406,7 @@ def main(argv: list[str]) -> int:
     from pipeline.config import resolve_path
     from pipeline.eval.results import machine
     from pipeline.eval.tune import load_study
+    from pipeline.nav.config import validate_nav
     from pipeline.world.splits import check_split
 
     opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv if a.split("=", 1)[0] in CLI_OPTS}
@@ -415,9 +433,8 @@ def main(argv: list[str]) -> int:
         frames, kp_f, kp_p, per_house, cfg = [], [], [], {}, None
         for h in houses:
             cfg = runner.compose([f"scene={scene}", f"scene.seed={h}", *extra, "runtime.progress=false"])
-            from pipeline.nav.config import validate_nav
-
             validate_nav(cfg.nav)
+            validate_calibrate(cfg.nav.calibrate)
             runner.configure_threads(cfg)
             arts = runner.run_target(cfg, "goals", report=lambda s: None)
             df, kp = calibrate_house(cfg, arts)

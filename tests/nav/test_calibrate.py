@@ -193,6 +193,13 @@ def test_non_dev_or_bad_houses_one_line(arg, words, capsys, tmp_path):
     assert not list(tmp_path.iterdir())                                 # nothing written
 
 
+def test_bad_calibrate_value_one_line(capsys, tmp_path):
+    assert main(["scene=tiny", "nav.calibrate.dist_min_m=2.0", "nav.calibrate.dist_max_m=1.0", f"out={tmp_path}",
+                 f"paths.artifacts={tmp_path / 'a'}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "dist_min_m" in err[0] and not (tmp_path / "verify_calibration.json").exists()
+
+
 def test_non_dev_seed_exit_2_from_the_command_line(tmp_path):
     p = subprocess.run([sys.executable, "-m", "pipeline.nav.calibrate", "houses=1234", f"out={tmp_path}"],
                        cwd=ROOT, capture_output=True, text=True, timeout=120)
