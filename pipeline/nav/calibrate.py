@@ -354,7 +354,7 @@ def summary_markdown(res: dict) -> str:
              "with localize's goal embedding. Ground truth only places the camera and labels frames. "
              f"Run on {res['machine']}; {res['seconds']} s.", "",
              "| modality / score | pos | neg | AUC | threshold | bal. acc. | TPR | FPR | median pos / neg | "
-             "TPR / FPR at the previous placeholder |",
+             "TPR / FPR at the thresholds configured when run |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name, r in s.items():
         nd = 0 if name.endswith("orb") else 3
