@@ -7,10 +7,10 @@ SCENE ?= demo
 ARGS ?=
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test test-slow localize navigate status clean view view-shot sweep ablate bench calibrate evaluate tune train-sensor sensor-card check-repro diagnose help
+.PHONY: install test test-slow localize navigate status clean view view-shot sweep ablate bench calibrate evaluate evaluate-nav tune train-sensor sensor-card check-repro diagnose help
 
 help:
-	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | navigate SCENE=demo | status | clean | view SCENE=demo | sweep | ablate | bench | evaluate | tune METHOD=vlmaps | diagnose | train-sensor | sensor-card | check-repro SCENE=tiny"
+	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | navigate SCENE=demo | status | clean | view SCENE=demo | sweep | ablate | bench | evaluate | evaluate-nav | tune METHOD=vlmaps | diagnose | train-sensor | sensor-card | check-repro SCENE=tiny"
 
 install: $(VENV)/.installed
 
@@ -66,6 +66,10 @@ calibrate: install
 # Evaluation over the test houses (eval.evaluate in conf/eval/default.yaml; docs/evaluation.md).
 evaluate: install
 	$(BIN)/python -m pipeline.eval.evaluate $(ARGS)
+
+# Navigation half of the evaluation: score_nav over the first 13 test houses (eval.evaluate.nav_*; docs/evaluation.md).
+evaluate-nav: install
+	$(BIN)/python -m pipeline.eval.evaluate_nav $(ARGS)
 
 # Dev-house tuning study of one method (conf/tune/$(METHOD).yaml), same budget for every method.
 METHOD ?= vlmaps

@@ -32,3 +32,10 @@ evaluate:                # `make evaluate` (pipeline/eval/evaluate.py); docs/eva
     power: 0.8
   chance_points: 5
   layout_iters: 50
+  # navigation half: `make evaluate-nav` (pipeline/eval/evaluate_nav.py; docs/evaluation.md "Navigation evaluation")
+  nav_n_houses: 13       # the first 13 test houses (issue #21)
+  nav_seeds: []          # explicit seeds instead (must lie in `split`)
+  nav_methods: [lagmemo, vlmaps, frontier]     # the first is A of every paired gap A - baseline
+  nav_ablations: [lagmemo_noverify, oracle]    # run on the first nav_ablation_houses houses only
+  nav_ablation_houses: 4
+  nav_sweep: []          # extra overrides of both navigation multiruns

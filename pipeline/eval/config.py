@@ -75,6 +75,13 @@ class EvaluationConfig:
     power: PowerConfig = field(default_factory=PowerConfig)
     chance_points: int = 5             # points of both chance baselines (= top_k)
     layout_iters: int = 50             # Lloyd iterations of the fixed layout (k-means of the navigable cells)
+    # navigation half (`make evaluate-nav`, pipeline/eval/evaluate_nav.py): score_nav over the test houses
+    nav_n_houses: int = 13             # the first 13 test houses (issue #21) ...
+    nav_seeds: List[int] = field(default_factory=list)  # ... or these explicit seeds (must lie in `split`)
+    nav_methods: List[str] = field(default_factory=lambda: ["lagmemo", "vlmaps", "frontier"])  # first = A of every pair
+    nav_ablations: List[str] = field(default_factory=lambda: ["lagmemo_noverify", "oracle"])   # on fewer houses
+    nav_ablation_houses: int = 4       # the first this many of the navigation houses (0 = no ablation run)
+    nav_sweep: List[str] = field(default_factory=list)  # extra multirun overrides of both navigation multiruns
 
 
 @dataclass

@@ -59,11 +59,14 @@ def evaluation_seeds(ecfg) -> list[int]:
     return seeds
 
 
-def multirun_command(ecfg, overrides: list[str], sweep_dir: Path) -> list[str]:
-    """The ``python -m pipeline -m ...`` command line of the evaluation multirun."""
-    seeds = ",".join(str(s) for s in evaluation_seeds(ecfg))
-    return [sys.executable, "-m", "pipeline", "-m", "stage=score", f"scene={ecfg.scene}", f"scene.seed={seeds}",
-            f"hydra/launcher={ecfg.launcher}", f"hydra.sweep.dir={sweep_dir}", *ecfg.sweep, *overrides]
+def multirun_command(ecfg, overrides: list[str], sweep_dir: Path, stage: str = "score",
+                     seeds: list[int] | None = None, sweep: list[str] | None = None) -> list[str]:
+    """The ``python -m pipeline -m ...`` command line of the evaluation multirun (``stage`` over ``seeds``,
+    default :func:`evaluation_seeds`, with the ``sweep`` overrides, default ``ecfg.sweep``)."""
+    seeds = ",".join(str(s) for s in (evaluation_seeds(ecfg) if seeds is None else seeds))
+    sweep = list(ecfg.sweep) if sweep is None else list(sweep)
+    return [sys.executable, "-m", "pipeline", "-m", f"stage={stage}", f"scene={ecfg.scene}", f"scene.seed={seeds}",
+            f"hydra/launcher={ecfg.launcher}", f"hydra.sweep.dir={sweep_dir}", *sweep, *overrides]
 
 
 def _house_seed(explore) -> int:

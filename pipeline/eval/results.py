@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[2]
 BENCH_DIR = REPO / "benchmarks"
 RESULTS_DIR = BENCH_DIR / "results"
 #: section order of RESULTS.md (sections of other names follow, sorted)
-ORDER = ["world", "perception", "raster", "recon", "memory", "eval", "heldout", "evaluation", "tune", "pipeline"]
+ORDER = ["world", "perception", "raster", "recon", "memory", "eval", "heldout", "evaluation", "evaluation_nav", "tune", "pipeline"]
 
 
 def machine() -> str:
