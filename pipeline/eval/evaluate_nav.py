@@ -128,7 +128,8 @@ def _interval(house_values: np.ndarray, labels: np.ndarray, ecfg) -> dict:
     """Mean of per-house values with the house bootstrap (primary here, as issue #21 asks) and the t-interval."""
     b = bootstrap_pooled(house_values, labels, n_boot=int(ecfg.n_boot), ci=float(ecfg.ci), seed=int(ecfg.boot_seed))
     _, tlo, thi = t_interval(house_values, float(ecfg.ci))
-    return {"value": b.value, "lo": b.lo, "hi": b.hi, "t_lo": tlo, "t_hi": thi, "n_houses": b.n_houses}
+    lo, hi = (b.lo, b.hi) if b.n_houses >= 2 else (float("nan"), float("nan"))   # one house: no interval
+    return {"value": b.value, "lo": lo, "hi": hi, "t_lo": tlo, "t_hi": thi, "n_houses": b.n_houses}
 
 
 def summarise_nav(long: pd.DataFrame, ecfg) -> dict:
@@ -271,7 +272,7 @@ def plot_failures(summary: dict, path: Path, dpi: int = 110) -> None:
     """One stacked bar per method: success and the three failure types, percent of its subtasks."""
     plt = _plt()
     f = summary["failures"]
-    fig, ax = plt.subplots(figsize=(1.6 + 1.1 * len(f), 3.6))
+    fig, ax = plt.subplots(figsize=(3.0 + 1.1 * len(f), 3.6))
     x = np.arange(len(f))
     bottom = np.zeros(len(f))
     colours = {"success": "tab:green", "memory_indexing": "tab:orange", "verification": "tab:purple",
@@ -283,7 +284,7 @@ def plot_failures(summary: dict, path: Path, dpi: int = 110) -> None:
     ax.set_xticks(x, [r["method"] for r in f], rotation=20)
     ax.set_ylabel("% of subtasks")
     ax.set_ylim(0, 100)
-    ax.legend(fontsize=7, loc="upper right")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.set_title("Navigation outcomes by type")
     fig.tight_layout()
     fig.savefig(path, dpi=dpi)

@@ -59,7 +59,8 @@ def test_sr_spl_per_house_then_pooled(ecfg):
     assert lag["spl"]["value"] == pytest.approx((0.5 + 0.375) / 2)
     assert (lag["success"]["lo"], lag["success"]["hi"]) == (0.5, 1.0)      # two houses: resamples give .5, .75, 1
     assert lag["success"]["n_houses"] == 2 and lag["n_subtasks"] == 8
-    assert np.isnan(pooled[("frontier", "average")]["success"]["t_lo"])    # one house: no t-interval
+    fr = pooled[("frontier", "average")]["success"]                       # one house: no interval at all
+    assert fr["value"] == 0.0 and np.isnan(fr["t_lo"]) and np.isnan(fr["lo"]) and np.isnan(fr["hi"])
     assert pooled[("vlmaps", "image")]["success"]["value"] == pytest.approx(0.5)   # house 1000: 0, house 1001: 1
 
 
