@@ -69,8 +69,14 @@ def nav_seeds(ecfg) -> list[int]:
     return seeds
 
 
-def plan(ecfg) -> list[dict]:
-    """The multiruns: [{part, methods, seeds}] (main on every house, ablation on the first few)."""
+def plan(ecfg, known: list[str] | None = None) -> list[dict]:
+    """The multiruns: [{part, methods, seeds}] (main on every house, ablation on the first few); every
+    method must be one of ``known`` (the names under ``nav.methods``) when given."""
+    if known is not None:
+        bad = [str(m) for m in [*ecfg.nav_methods, *ecfg.nav_ablations] if str(m) not in known]
+        if bad:
+            raise UserError(f"eval.evaluate.nav_methods / nav_ablations name unknown navigation methods {bad}; "
+                            f"choose from {', '.join(known)} (nav.methods in conf/nav/default.yaml)")
     seeds = nav_seeds(ecfg)
     parts = [{"part": "main", "methods": [str(m) for m in ecfg.nav_methods], "seeds": seeds}]
     k = int(ecfg.nav_ablation_houses)
@@ -156,7 +162,7 @@ def summarise_nav(long: pd.DataFrame, ecfg) -> dict:
                            **{k: _interval(hm[k].to_numpy(), hm.index.to_numpy(), ecfg) for k in METRICS}})
     a = str(ecfg.nav_methods[0]) if len(ecfg.nav_methods) else methods[0]
     gaps, mcnemar = [], []
-    for b in [m for m in methods if m != a]:
+    for b in [m for m in methods if m != a and a in methods]:
         wide = df[df["method"].isin([a, b])].pivot_table(index=PAIR_KEYS, columns="method", values=list(METRICS))
         wide = wide.dropna().reset_index()
         if wide.empty:
@@ -208,7 +214,8 @@ def markdown(summary: dict, timing: dict, note: str = "", reads_gt: tuple = ("or
     if timing:
         wall = (f"aggregated from existing multiruns (their jobs ran {timing.get('job_seconds', float('nan')):.0f} s "
                 "in all)") if timing.get("aggregated_only") else \
-            f"navigation part {timing['seconds']:.0f} s wall for the multiruns and aggregation"
+            f"navigation part {timing['seconds']:.0f} s wall for the multiruns and aggregation" + \
+            "".join(f"; {k} multirun {v:.0f} s" for k, v in (timing.get("parts") or {}).items())
         lines += [f"Run on {timing.get('machine', '-')}: {wall} ({timing['nav_seconds']:.0f} s inside `navigate` over "
                   f"{timing['nav_steps']} agent steps; the rest is upstream stages not yet cached, scoring and "
                   "pictures). Other work on the machine slows it.", ""]
@@ -347,7 +354,7 @@ def main(argv: list[str]) -> int:
         cfg = runner.compose(overrides)
         ecfg = cfg.eval.evaluate
         root = resolve_path(cfg.paths.artifacts)
-        parts = plan(ecfg)
+        parts = plan(ecfg, [str(m) for m in cfg.nav.methods])
         t0 = time.perf_counter()
         if "sweep_dir" in opts:
             base = resolve_path(opts["sweep_dir"])
@@ -359,7 +366,9 @@ def main(argv: list[str]) -> int:
             for p in parts:
                 cmd = nav_command(ecfg, p, job_overrides, dirs[p["part"]])
                 print("evaluate-nav:", " ".join(cmd), flush=True)
+                t1 = time.perf_counter()
                 rc = subprocess.run(cmd, cwd=REPO).returncode
+                p["seconds"] = round(time.perf_counter() - t1, 1)
                 if rc != 0:
                     raise UserError(f"the navigation multirun '{p['part']}' failed (exit {rc}); fix it and rerun "
                                     f"(finished jobs are cached), or aggregate what finished with sweep_dir={base}")
@@ -371,7 +380,8 @@ def main(argv: list[str]) -> int:
         seconds = round(time.perf_counter() - t0, 1)
         timing = {"machine": machine(), "seconds": seconds, "nav_seconds": round(float(jobs["nav_seconds"].sum()), 1),
                   "nav_steps": int(jobs["nav_steps"].sum()),
-                  "job_seconds": round(float(jobs["seconds"].sum()), 1), "aggregated_only": "sweep_dir" in opts}
+                  "job_seconds": round(float(jobs["seconds"].sum()), 1),
+                  "parts": {p["part"]: p["seconds"] for p in parts if "seconds" in p}, "aggregated_only": "sweep_dir" in opts}
         meta = {"sweep_dirs": {k: str(v) for k, v in dirs.items()}, "overrides": overrides, "timing": timing,
                 "note": opts.get("note", ""), "parts": parts}
         md = write_outputs(long, jobs, summary, resolve_path(opts.get("out", DEFAULT_OUT)), meta)

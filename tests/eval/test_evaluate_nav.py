@@ -145,6 +145,18 @@ def test_a_dev_seed_among_test_seeds_is_refused(capsys):
     assert len(err.splitlines()) == 1 and err.startswith("error: ") and "nav_seeds" in err
 
 
+def test_an_unknown_navigation_method_is_refused_before_any_run(capsys):
+    assert main(["eval.evaluate.nav_ablations=[oracle,teleport]"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "teleport" in err and "nav.methods" in err
+
+
+def test_no_gap_without_the_reference_method(ecfg):
+    t = subtask_table()
+    s = summarise_nav(t[t["method"] != "lagmemo"], ecfg)
+    assert s["gap"] == [] and s["mcnemar"] == [] and {f["method"] for f in s["failures"]} == {"vlmaps", "frontier", "oracle"}
+
+
 @pytest.mark.slow
 def test_make_evaluate_nav_quick_end_to_end(tmp_path):
     """The whole `make evaluate-nav` path on one tiny test house, fast profiles and nav=fast; one ablation."""
