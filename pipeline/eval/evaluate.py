@@ -65,8 +65,11 @@ def multirun_command(ecfg, overrides: list[str], sweep_dir: Path, stage: str = "
     default :func:`evaluation_seeds`, with the ``sweep`` overrides, default ``ecfg.sweep``)."""
     seeds = ",".join(str(s) for s in (evaluation_seeds(ecfg) if seeds is None else seeds))
     sweep = list(ecfg.sweep) if sweep is None else list(sweep)
-    return [sys.executable, "-m", "pipeline", "-m", f"stage={stage}", f"scene={ecfg.scene}", f"scene.seed={seeds}",
-            f"hydra/launcher={ecfg.launcher}", f"hydra.sweep.dir={sweep_dir}", *sweep, *overrides]
+    # The sweep (e.g. memory.seed=0,1) comes before scene.seed: Hydra's product takes the first swept key as
+    # the outer loop, so consecutive jobs (the ones the launcher runs side by side) are different houses and
+    # do not wait on each other's upstream locks; the second pass over the houses finds their upstream cached.
+    return [sys.executable, "-m", "pipeline", "-m", f"stage={stage}", f"scene={ecfg.scene}", *sweep,
+            f"scene.seed={seeds}", f"hydra/launcher={ecfg.launcher}", f"hydra.sweep.dir={sweep_dir}", *overrides]
 
 
 def _house_seed(explore) -> int:

@@ -103,6 +103,24 @@ def test_evaluation_uses_test_houses_only():
         evaluation_seeds(compose(["eval.evaluate.seeds=[0,1]"]).eval.evaluate)
 
 
+def test_jobs_side_by_side_are_different_houses():
+    """Hydra's job order for the evaluation command: the house varies fastest, so two parallel jobs never
+    share (and wait on) one house's upstream stages."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    ecfg = compose(["eval.evaluate.seeds=[1000,1001,1002]"]).eval.evaluate
+    assert list(ecfg.sweep) == ["memory.seed=0,1"]
+    cmd = multirun_command(ecfg, [], Path("/tmp/x"))
+    swept = [a for a in cmd if a.startswith(("scene.seed=", "memory.seed="))]
+    parsed = OverridesParser.create().parse_overrides(swept)
+    jobs = BasicSweeper.split_arguments(parsed, None)[0]
+    houses = [next(o for o in j if o.startswith("scene.seed=")) for j in jobs]
+    assert len(jobs) == 6
+    assert all(a != b for a, b in zip(houses, houses[1:3]))
+    assert houses[:3] == ["scene.seed=1000", "scene.seed=1001", "scene.seed=1002"]
+
+
 def test_eval_house_size_is_drawn_from_the_seed():
     sizes = {}
     sc = compose(["scene=eval_house"]).scene
