@@ -63,19 +63,40 @@ class PlannerConfig:
 
 @dataclass
 class VerifyConfig:
-    """On-site verification of a goal on scan frames (no ground truth: pixels, depth, the query)."""
+    """On-site verification of a goal on scan frames (no ground truth: pixels, depth, the query). The
+    thresholds and ``image_mode`` are the dev-house study's (``python -m pipeline.nav.calibrate``,
+    benchmarks/results/verify_calibration.md)."""
 
-    text_threshold: float = 0.3       # object / text goals: min cosine(mask feature, query embedding)
+    text_threshold: float = 0.1417    # object / text goals: min cosine(mask feature, query embedding)
     min_mask_frac: float = 0.004      # masks smaller than this fraction of the frame are ignored
     max_depth_m: float = 3.5          # a match must lie this close (median mask depth)
-    image_mode: str = "orb"           # image goals: orb (local features + RANSAC) | embedding (tinyvlm)
-    image_threshold: float = 0.3      # image goals, embedding mode: min cosine(mask feature, goal image embedding)
+    image_mode: str = "embedding"     # image goals: orb (local features + RANSAC) | embedding (tinyvlm)
+    image_threshold: float = 0.5034   # image goals, embedding mode: min cosine(mask feature, goal image embedding)
     orb_features: int = 500           # ORB keypoints per image
     orb_upscale: float = 4.0          # both images are resized by this before ORB (low-res renders)
     orb_patch: int = 15               # ORB patch size = edge threshold (pixels after upscaling)
     orb_ratio: float = 0.75           # Lowe ratio test
-    orb_min_inliers: int = 15         # homography RANSAC inliers needed to accept
+    orb_min_inliers: int = 12         # homography RANSAC inliers needed to accept
     ransac_px: float = 4.0            # RANSAC reprojection threshold (pixels after upscaling)
+
+
+@dataclass
+class CalibrateConfig:
+    """Dev-house calibration study of the verifier (``python -m pipeline.nav.calibrate``, a scorer-side
+    analysis: ground truth places the camera and labels frames, the scores are the verifier's own).
+    Frames are rendered by the navigation simulator from navigable cells ``dist_min_m``-``dist_max_m``
+    from an instance's centre (ground plane), facing it."""
+
+    pos_frames: int = 3               # positive frames per goal (views of its target instances)
+    neg_instances: int = 3            # negatives: one view of each of this many nearest other-category instances
+    room_frames: int = 1              # negatives: this many frames of the target's room not showing any target
+    dist_min_m: float = 0.9           # camera distance from the viewed instance's centre (ground plane) ...
+    dist_max_m: float = 1.6           # ... up to this
+    min_visible_frac: float = 0.004   # a view "shows" an instance with at least this share of its pixels (= verify.min_mask_frac)
+    max_target_frac: float = 0.0      # a negative frame shows at most this share of target pixels
+    tries: int = 24                   # candidate cells rendered per wanted view before giving up
+    max_goals: int = 0                # calibrate on the first n goals of each house (0 = all)
+    seed: int = 0                     # cell / heading sampling
 
 
 @dataclass
@@ -100,6 +121,7 @@ class NavConfig:
     map: MapConfig = field(default_factory=MapConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     verify: VerifyConfig = field(default_factory=VerifyConfig)
+    calibrate: CalibrateConfig = field(default_factory=CalibrateConfig)   # the verifier's dev-house study only
     # scoring (score_nav; the ground truth is read there only)
     success_m: float = 1.0            # LagMemo: stop within this geodesic distance of a view point
     success_strict_m: float = 0.25    # GOAT-Bench's radius, also reported
