@@ -30,5 +30,5 @@ vlmaps:
   margin_growth: 1.6
   exclusion_m: 0.5
   closing_iters: 3
-  min_component_cells: 4
+  min_component_cells: 1   # the issue-22 dev-house study (conf/tune/vlmaps.yaml) chose 1 over 4 (37.2 vs 36.7 %)
   connectivity: 2

@@ -19,11 +19,12 @@ features:
   separation_rank_decay: 0.5
   max_pixels_per_mask: 256
 codebook:
-  # k1 x k2 = 96 x 10 and sizing=fixed kept by the dev-house study conf/tune/lagmemo.yaml (pooled top-5 over
-  # 180 dev goals: 96 x 10 53.9 %, k1 = 64 51.1, k1 = 128 52.2, paper 32 x 5 46.1, auto 48.9).
+  # sizing=auto chosen by the issue-22 dev-house study conf/tune/lagmemo.yaml (from the paper's defaults, budget 10,
+  # pooled top-5 over 180 dev goals: auto 42.8 %, fixed 96 x 10 41.7, paper 32 x 5 28.9; benchmarks/results/tune_lagmemo.md).
+  # k1 x k2 are used by sizing=fixed only.
   k1: 96                   # paper: 32 (160 entries); 960 entries, see docs/memory.md "Codebook size"
   k2: 10                   # paper: 5
-  sizing: fixed            # fixed (k1 x k2 above) | auto (from the scene; docs/evaluation.md "Codebook sizing rule")
+  sizing: auto             # auto (from the scene; docs/evaluation.md "Codebook sizing rule") | fixed (k1 x k2 above)
   area_per_coarse_m2: 2.0  # auto: ~96 coarse cells on the demo house (dev seed 0), not tuned on scores
   area_cell_m: 0.5
   fine_per_mask: 1.0

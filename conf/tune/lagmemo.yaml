@@ -9,6 +9,9 @@
 # (association views, k2, the distance) or one of today's defaults; `current-default` is today's
 # default memory (96 x 10, association over every frame, L1-mean, 1 m NMS), so the study can keep it
 # or move back towards the paper. Ties go to the earlier configuration, i.e. to the paper.
+# Run 2026-12-18: `current-auto-size` was selected (42.8 % vs 41.7 % for the then default) and became the
+# default (memory.codebook.sizing=auto), so the configurations now pin sizing=fixed where the run used it
+# (the default then) and `current-auto-size` has no overrides; every configuration means what it meant in the run.
 method: lagmemo
 scene: eval_house
 houses: [2, 3, 4]          # dev seeds (pipeline/world/splits.py: 0-999); never test seeds
@@ -17,21 +20,21 @@ metric: average
 start: paper
 selection: highest pooled success over all goals of the study houses; ties go to the earlier configuration
 configs:
-  - {name: paper, overrides: [memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
+  - {name: paper, overrides: [memory.codebook.sizing=fixed, memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
       memory.association.max_views=120, memory.association.distance=l1, localize.lagmemo.nms_radius=0.0]}
-  - {name: paper-l1-mean, overrides: [memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
+  - {name: paper-l1-mean, overrides: [memory.codebook.sizing=fixed, memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
       memory.association.max_views=120, memory.association.distance=l1_mean, localize.lagmemo.nms_radius=0.0]}
-  - {name: paper-all-views, overrides: [memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=1,
+  - {name: paper-all-views, overrides: [memory.codebook.sizing=fixed, memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=1,
       memory.association.max_views=0, memory.association.distance=l1, localize.lagmemo.nms_radius=0.0]}
-  - {name: paper-k2-10, overrides: [memory.codebook.k1=32, memory.codebook.k2=10, memory.association.frame_stride=2,
+  - {name: paper-k2-10, overrides: [memory.codebook.sizing=fixed, memory.codebook.k1=32, memory.codebook.k2=10, memory.association.frame_stride=2,
       memory.association.max_views=120, memory.association.distance=l1, localize.lagmemo.nms_radius=0.0]}
-  - {name: paper-k1-96, overrides: [memory.codebook.k1=96, memory.codebook.k2=5, memory.association.frame_stride=2,
+  - {name: paper-k1-96, overrides: [memory.codebook.sizing=fixed, memory.codebook.k1=96, memory.codebook.k2=5, memory.association.frame_stride=2,
       memory.association.max_views=120, memory.association.distance=l1, localize.lagmemo.nms_radius=0.0]}
-  - {name: paper-nms-1, overrides: [memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
+  - {name: paper-nms-1, overrides: [memory.codebook.sizing=fixed, memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
       memory.association.max_views=120, memory.association.distance=l1, localize.lagmemo.nms_radius=1.0]}
-  - {name: paper-assoc-0.3, overrides: [memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
+  - {name: paper-assoc-0.3, overrides: [memory.codebook.sizing=fixed, memory.codebook.k1=32, memory.codebook.k2=5, memory.association.frame_stride=2,
       memory.association.max_views=120, memory.association.distance=l1, localize.lagmemo.nms_radius=0.0,
       memory.association.threshold=0.3]}
-  - {name: current-default, overrides: []}
-  - {name: current-training-views, overrides: [memory.association.frame_stride=2, memory.association.max_views=120]}
-  - {name: current-auto-size, overrides: [memory.codebook.sizing=auto]}
+  - {name: current-default, overrides: [memory.codebook.sizing=fixed]}
+  - {name: current-training-views, overrides: [memory.codebook.sizing=fixed, memory.association.frame_stride=2, memory.association.max_views=120]}
+  - {name: current-auto-size, overrides: []}

@@ -4,7 +4,9 @@
 # Results: benchmarks/results/tune_vlmaps.{json,md}, with per-house and per-modality success stored
 # for every configuration.
 # `paper` = VLMaps' original label-set query (mode=labels, closing 3 iterations, VLMaps' mp3dcat
-# vocabulary), which is also today's default. Ties go to the earlier configuration, i.e. to the paper.
+# vocabulary), which was also the default when the study ran. Ties go to the earlier configuration, i.e. to the paper.
+# Run 2026-12-18: `labels-min-cells-1` was selected (37.2 % vs 36.7 %) and became the default
+# (localize.vlmaps.min_component_cells=1), so the configurations now pin min_component_cells=4 where the run used it.
 method: vlmaps
 scene: eval_house          # size and layout drawn from each seed, demo quality settings
 houses: [2, 3, 4]          # dev seeds (pipeline/world/splits.py: 0-999); never test seeds
@@ -13,13 +15,13 @@ metric: average            # modality of the score used for the selection
 start: paper
 selection: highest pooled success over all goals of the study houses; ties go to the earlier configuration
 configs:
-  - {name: paper, overrides: [localize.vlmaps.mode=labels, localize.vlmaps.closing_iters=3]}
-  - {name: labels-no-closing, overrides: [localize.vlmaps.mode=labels, localize.vlmaps.closing_iters=0]}
-  - {name: labels-min-cells-1, overrides: [localize.vlmaps.mode=labels, localize.vlmaps.min_component_cells=1]}
-  - {name: labels-same-0.9, overrides: [localize.vlmaps.mode=labels, localize.vlmaps.same_label_cos=0.9]}
-  - {name: threshold, overrides: [localize.vlmaps.mode=threshold]}
-  - {name: threshold-margin-0.10, overrides: [localize.vlmaps.mode=threshold, localize.vlmaps.threshold_margin=0.10]}
-  - {name: threshold-smooth-2, overrides: [localize.vlmaps.mode=threshold, localize.vlmaps.smooth_sigma_cells=2.0]}
-  - {name: contrast, overrides: [localize.vlmaps.mode=contrast]}
-  - {name: contrast-smooth-2, overrides: [localize.vlmaps.mode=contrast, localize.vlmaps.smooth_sigma_cells=2.0]}
-  - {name: current-default, overrides: []}
+  - {name: paper, overrides: [localize.vlmaps.mode=labels, localize.vlmaps.closing_iters=3, localize.vlmaps.min_component_cells=4]}
+  - {name: labels-no-closing, overrides: [localize.vlmaps.mode=labels, localize.vlmaps.closing_iters=0, localize.vlmaps.min_component_cells=4]}
+  - {name: labels-min-cells-1, overrides: []}
+  - {name: labels-same-0.9, overrides: [localize.vlmaps.mode=labels, localize.vlmaps.same_label_cos=0.9, localize.vlmaps.min_component_cells=4]}
+  - {name: threshold, overrides: [localize.vlmaps.mode=threshold, localize.vlmaps.min_component_cells=4]}
+  - {name: threshold-margin-0.10, overrides: [localize.vlmaps.mode=threshold, localize.vlmaps.threshold_margin=0.10, localize.vlmaps.min_component_cells=4]}
+  - {name: threshold-smooth-2, overrides: [localize.vlmaps.mode=threshold, localize.vlmaps.smooth_sigma_cells=2.0, localize.vlmaps.min_component_cells=4]}
+  - {name: contrast, overrides: [localize.vlmaps.mode=contrast, localize.vlmaps.min_component_cells=4]}
+  - {name: contrast-smooth-2, overrides: [localize.vlmaps.mode=contrast, localize.vlmaps.smooth_sigma_cells=2.0, localize.vlmaps.min_component_cells=4]}
+  - {name: current-default, overrides: [localize.vlmaps.min_component_cells=4]}

@@ -45,7 +45,7 @@ class CodebookConfig:
     # fixed: k1 x k2 as above. auto: sized from the scene itself, no score involved
     # (pipeline.memory.codebook.auto_size): k1 = ground-plane area covered by the Gaussians /
     # area_per_coarse_m2, k2 = mean masks per training view x fine_per_mask, each clipped to its range.
-    sizing: str = "fixed"
+    sizing: str = "auto"
     area_per_coarse_m2: float = 2.0  # ~ the demo house's 96 coarse cells over ~200 m^2 (dev house 0)
     area_cell_m: float = 0.5         # ground-plane cell for measuring the covered area
     fine_per_mask: float = 1.0       # fine entries per mask seen in a typical view
