@@ -73,7 +73,8 @@ def test_a_study_with_a_test_house_or_wrong_budget_is_rejected():
     with pytest.raises(UserError, match="paper"):
         check_study({**good, "configs": good["configs"][::-1]})
     with pytest.raises(UserError, match="today's default"):
-        check_study({**good, "configs": good["configs"][:-1] + [{"name": "x", "overrides": ["a=1"]}]})
+        check_study({**good, "configs": [c if c["overrides"] else {"name": "x", "overrides": ["a=1"]}
+                                         for c in good["configs"]]})
 
 
 def test_tuning_studies_start_from_the_paper_and_cover_the_untested_options():
