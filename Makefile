@@ -47,7 +47,7 @@ view-shot: install
 
 # Example sweep: three codebook sizes, two local parallel jobs, upstream stages shared through the cache.
 sweep: install
-	$(BIN)/python -m pipeline -m scene=$(SCENE) memory.codebook.k1=32,64,96 hydra/launcher=local_parallel $(ARGS)
+	$(BIN)/python -m pipeline -m scene=$(SCENE) memory.codebook.sizing=fixed memory.codebook.k1=32,64,96 hydra/launcher=local_parallel $(ARGS)
 
 ablate: install
 	$(BIN)/python -m pipeline.eval.ablate scene=$(SCENE) $(ARGS)

@@ -5,7 +5,7 @@
 * ``python -m pipeline clean [clean.unreferenced=true]`` removes incomplete tmp directories
   (and, optionally, artifacts the latest run does not reference).
 * ``python -m pipeline view scene=demo [view.port=8080]`` serves the browser viewer (pipeline/viewer/).
-* ``python -m pipeline -m memory.codebook.k1=32,64,96`` sweeps (Hydra multirun).
+* ``python -m pipeline -m memory.codebook.sizing=fixed memory.codebook.k1=32,64,96`` sweeps (Hydra multirun).
 """
 
 from __future__ import annotations

@@ -10,7 +10,9 @@ runs first (``python -m pipeline``) and raises a one-line :class:`~pipeline.erro
 * a key the structured schema (:class:`pipeline.config.Config`) does not have, with or without
   ``+`` / ``++`` (``foo=1``, ``+memory.codebook.k1_typo=5``): the nearest valid key (difflib);
 * a value the schema's type refuses (``memory.codebook.k1=abc``), every value of a sweep included;
-* an unsafe ``scene.name`` (it names a folder under the artifact root, :data:`pipeline.store.NAME_RE`).
+* an unsafe ``scene.name`` (it names a folder under the artifact root, :data:`pipeline.store.NAME_RE`);
+* ``memory.codebook.k1`` / ``k2`` on the default memory without ``memory.codebook.sizing``: the default
+  sizes the codebook from the scene (``sizing=auto``) and would ignore them.
 
 ``hydra.*`` and ``hydra/*`` overrides are left to Hydra. Whatever else Hydra would still refuse is
 caught by :func:`trial_compose` (single runs) and reported as one line too.
@@ -166,9 +168,25 @@ def check_override(arg: str) -> None:
 
 
 def check_overrides(args: list[str]) -> None:
-    """:func:`check_override` for each override argument, in order (the first problem is raised)."""
+    """:func:`check_override` for each override argument, in order (the first problem is raised), then the
+    rules that read several overrides together (:func:`check_codebook_sizing`)."""
     for a in args:
         check_override(a)
+    check_codebook_sizing(args)
+
+
+def check_codebook_sizing(args: list[str]) -> None:
+    """Refuse ``memory.codebook.k1`` / ``k2`` that the default memory (``sizing=auto``) would silently ignore:
+    they need ``memory.codebook.sizing=fixed`` (or a ``memory=`` profile, which sets its own sizing)."""
+    keys = {a.lstrip("+~").split("=", 1)[0] for a in args if "=" in a}
+    sizes = sorted(k for k in keys if k in ("memory.codebook.k1", "memory.codebook.k2"))
+    if sizes and "memory.codebook.sizing" not in keys and "memory" not in keys:
+        from pipeline.memory.config import CodebookConfig
+
+        if CodebookConfig().sizing == "auto":
+            raise UserError(f"{' / '.join(sizes)} only apply with memory.codebook.sizing=fixed; the default "
+                            "memory.codebook.sizing=auto sizes the codebook from the scene: add "
+                            "memory.codebook.sizing=fixed")
 
 
 def trial_compose(args: list[str]) -> None:

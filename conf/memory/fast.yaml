@@ -8,6 +8,7 @@ views:
 features:
   iters: 300
 codebook:
+  sizing: fixed            # the test profile keeps its small fixed codebook (the default sizes from the scene)
   k1: 16
   k2: 3
   kmeans_iters: 15

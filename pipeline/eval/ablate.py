@@ -28,7 +28,7 @@ VARIANTS = {
     "full": [],
     "no-keyframes": ["recon.keyframes=false"],
     "autoencoder": ["memory.quantizer=autoencoder"],
-    "paper-codebook": ["memory.codebook.k1=32", "memory.codebook.k2=5", "memory.association.frame_stride=2",
+    "paper-codebook": ["memory.codebook.sizing=fixed", "memory.codebook.k1=32", "memory.codebook.k2=5", "memory.association.frame_stride=2",
                        "memory.association.max_views=120", "memory.label=paper-codebook"],
 }
 RESULTS_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "results"

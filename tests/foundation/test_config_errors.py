@@ -92,3 +92,16 @@ def test_camera_validator_does_not_crash_on_nan():
     cam.resolution_scale = float("nan")
     with pytest.raises(UserError, match="cam.resolution_scale=nan must be a finite number"):
         validate_camera(cam, "cam")
+
+
+def test_codebook_sizes_without_fixed_sizing_are_refused():
+    from pipeline.overrides import check_overrides
+
+    for args in (["memory.codebook.k1=32"], ["memory.codebook.k1=32,64", "scene=tiny"], ["memory.codebook.k2=5"]):
+        with pytest.raises(UserError, match="memory.codebook.sizing=fixed"):
+            check_overrides(args)
+    # with fixed sizing, or a memory profile that sets its own, the sizes are taken
+    check_overrides(["memory.codebook.sizing=fixed", "memory.codebook.k1=32"])
+    check_overrides(["memory=fast", "memory.codebook.k1=8"])
+    assert compose(["memory=fast"]).memory.codebook.sizing == "fixed"
+    assert compose([]).memory.codebook.sizing == "auto"

@@ -13,7 +13,7 @@ def small_config(**over) -> MemoryConfig:
     cfg.render_backend = "dense"
     cfg.views.min_mask_pixels = 1
     cfg.views.min_weight = 0.0
-    cfg.codebook.k1, cfg.codebook.k2 = 2, 2
+    cfg.codebook.sizing, cfg.codebook.k1, cfg.codebook.k2 = "fixed", 2, 2
     cfg.features.iters = 60
     cfg.codebook.st_iters = 10
     cfg.codebook.reassign_every = 5

@@ -40,8 +40,8 @@ def test_auto_size_by_hand():
 
 
 def test_fixed_sizing_ignores_the_scene_and_bad_names_fail():
-    cfg = CodebookConfig()
-    assert cfg.sizing == "fixed" and codebook_size(floor(10, 20, 0.5), views([3]), cfg) == (96, 10)
+    cfg = CodebookConfig(sizing="fixed")
+    assert codebook_size(floor(10, 20, 0.5), views([3]), cfg) == (96, 10)
     cfg.sizing = "guess"
     with pytest.raises(UserError, match="sizing"):
         codebook_size(floor(1, 1), views([3]), cfg)
