@@ -44,9 +44,11 @@ from pipeline.world.splits import check_split, default_seeds
 
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = REPO / "benchmarks" / "results"
-LONG_COLUMNS = ["house", "run", "method", "goal_id", "modality", "n_instances", "success"]
+LONG_COLUMNS = ["house", "run", "method", "goal_id", "modality", "n_instances", "split", "success"]
 # report groups beyond the modalities: goals with one ground-truth instance (the hard ones) and with several
 INSTANCE_GROUPS = ("1 instance", "2+ instances")
+# and the open-vocabulary split of the goal's category (issue #22: unseen = never named in the sensor's training)
+SPLIT_GROUPS = ("seen", "synonym", "unseen")
 
 
 def evaluation_seeds(ecfg) -> list[int]:
@@ -107,6 +109,8 @@ def collect(sweep_dir: Path, artifacts_root: Path, ecfg, radius_m: float) -> tup
         n_inst = {g: len(list(p)) for g, p in zip(goals["goal_id"], goals["positions"])}   # one position per instance
         both = pd.concat([pg, chance], ignore_index=True).assign(house=house, run=run)
         both["n_instances"] = both["goal_id"].map(n_inst).fillna(1).astype(int)
+        split = dict(zip(goals["goal_id"], goals["split"])) if "split" in goals else {}
+        both["split"] = both["goal_id"].map(split).fillna("").astype(str)
         long.append(both[LONG_COLUMNS])
         a = arts["explore"].attrs
         houses.append({"house": house, "run": run, "job": f.parent.name, "scene": scene,
@@ -118,7 +122,8 @@ def collect(sweep_dir: Path, artifacts_root: Path, ecfg, radius_m: float) -> tup
 
 
 def _group(df: pd.DataFrame, name: str) -> pd.DataFrame:
-    """Rows of one report group: a modality, ``average`` (all goals) or an :data:`INSTANCE_GROUPS` entry."""
+    """Rows of one report group: a modality, ``average`` (all goals), an :data:`INSTANCE_GROUPS` or a
+    :data:`SPLIT_GROUPS` entry (the goal's open-vocabulary split)."""
     if name == "average":
         return df
     if name in INSTANCE_GROUPS:
@@ -126,11 +131,13 @@ def _group(df: pd.DataFrame, name: str) -> pd.DataFrame:
             return df.iloc[0:0]
         multi = df["n_instances"] >= 2
         return df[multi] if name == "2+ instances" else df[~multi]
+    if name in SPLIT_GROUPS:
+        return df[df["split"] == name] if "split" in df else df.iloc[0:0]
     return df[df["modality"] == name]
 
 
 def groups() -> tuple[str, ...]:
-    return (*MODALITIES, "average", *INSTANCE_GROUPS)
+    return (*MODALITIES, "average", *INSTANCE_GROUPS, *SPLIT_GROUPS)
 
 
 def summarise(long: pd.DataFrame, ecfg) -> dict:
@@ -140,7 +147,7 @@ def summarise(long: pd.DataFrame, ecfg) -> dict:
     pair = [str(m) for m in ecfg.methods]
     kw = {"n_boot": int(ecfg.n_boot), "ci": float(ecfg.ci), "seed": int(ecfg.boot_seed)}
     ci = float(ecfg.ci)
-    keys = ["house", "method", "goal_id", "modality"] + (["n_instances"] if "n_instances" in long else [])
+    keys = ["house", "method", "goal_id", "modality"] + [c for c in ("n_instances", "split") if c in long]
     per_goal = long.groupby(keys, as_index=False)["success"].mean()         # runs (seeds) averaged per goal
     methods = [m for m in dict.fromkeys(per_goal["method"]) if m not in CHANCE_METHODS] + \
         [m for m in CHANCE_METHODS if m in set(per_goal["method"])]
@@ -226,14 +233,17 @@ def markdown(summary: dict, houses: pd.DataFrame, note: str = "") -> str:
              f"radius on the ground plane: the mean over houses of each house's success, with a {ci} % t-interval "
              "over the house means (the house is the unit; docs/evaluation.md). "
              "`1 instance` / `2+ instances`: goals by their number of ground-truth instances (several instances "
-             "make a goal easier). chance-random: 5 uniform navigable points (exact expectation); chance-room: "
+             "make a goal easier); `seen` / `synonym` / `unseen`: the open-vocabulary split of the goal's category "
+             "(synonym: asked by another word; unseen: never named in the sensor's training). chance-random: 5 uniform navigable points (exact expectation); chance-room: "
              "5 uniform points in the rooms of the type the query names (anywhere when it names none); "
              "chance-layout: a fixed 5-point layout per house from its navigable map alone (k-means).", ""]
     if note:
         lines += [note, ""]
     if summary.get("machine"):
-        lines += [f"Run on {summary['machine']}; {summary['seconds']:.0f} s wall for the multirun and aggregation "
-                  "(the launcher sets each job's threads to cores / n_jobs; other work on the machine slows it).", ""]
+        what = ("for aggregating an existing multirun (`sweep_dir=`; the multirun's own time is not measured here)"
+                if summary.get("aggregated_only") else "for the multirun and aggregation (the launcher sets each job's "
+                "threads to cores / n_jobs; other work on the machine slows it)")
+        lines += [f"Run on {summary['machine']}; {summary['seconds']:.0f} s wall {what}.", ""]
     lines += [f"| Method | {' | '.join(g.capitalize() for g in cols)} | goals | houses |",
               "|---|" + "---:|" * (len(cols) + 2)]
     for m in summary["methods"]:
@@ -371,7 +381,7 @@ def main(argv: list[str]) -> int:
         summary = summarise(long, ecfg)
         from pipeline.eval.results import machine
 
-        summary.update(machine=machine(), seconds=round(time.perf_counter() - t0, 1))
+        summary.update(machine=machine(), seconds=round(time.perf_counter() - t0, 1), aggregated_only="sweep_dir" in opts)
         meta = {"sweep_dir": str(sweep_dir), "overrides": overrides, "seconds": round(time.perf_counter() - t0, 1),
                 "note": opts.get("note", ""), "radius_m": float(cfg.eval.success_radius_m)}
         md = write_outputs(long, houses, summary, resolve_path(opts.get("out", DEFAULT_OUT)), meta)

@@ -166,3 +166,18 @@ def test_single_and_multi_instance_groups_and_seed_variance(ecfg):
     assert v["runs_per_house"] == 2 and v["sd_seed"] == pytest.approx(0.125)
     assert s["variance"]["vlmaps"]["sd_seed"] == pytest.approx(0.0)
     assert "gap" in s["variance"]
+
+
+def test_open_vocabulary_split_groups(ecfg):
+    t = long_table()
+    t["split"] = t["goal_id"].map({"g0": "seen", "g1": "seen", "g2": "unseen", "g3": "synonym"})
+    s = summarise(t, ecfg)
+    pooled = {(p["method"], p["modality"]): p for p in s["pooled"]}
+    # lagmemo: seen goals g0, g1 solved in both houses; unseen g2 only in house 1000; synonym g3 the same
+    assert pooled[("lagmemo", "seen")]["value"] == pytest.approx(1.0)
+    assert pooled[("lagmemo", "unseen")]["value"] == pytest.approx(0.5)
+    assert pooled[("vlmaps", "unseen")]["value"] == pytest.approx(0.5) and pooled[("vlmaps", "synonym")]["value"] == 0
+    assert pooled[("lagmemo", "seen")]["n_goals"] == 4 and pooled[("lagmemo", "seen")]["n_houses"] == 2
+    gap = {g["modality"]: g for g in s["gap"]}
+    assert gap["seen"]["value"] == pytest.approx(0.25) and gap["synonym"]["value"] == pytest.approx(0.5)
+    assert "seen" not in {p["modality"] for p in summarise(long_table(), ecfg)["pooled"]}   # no column, no rows
