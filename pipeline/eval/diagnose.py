@@ -173,6 +173,7 @@ def diagnose_house(arts, cfg, top_k: int) -> tuple[list[dict], dict]:
     entry = build.features["entry"].astype(np.int64)                                  # [N]
     assoc = build.association
     pe, pr = assoc.pair_entry.numpy(), assoc.pair_row.numpy()                          # [A]
+    accepted = set(pr.tolist())                                                        # rows matched to any entry
     cb = build.codebook
     keep = np.asarray(cb.column("keep").to_numpy(zero_copy_only=False), bool)
     cb_entry = np.asarray(cb.column("entry").to_numpy()).astype(np.int64)[keep]
@@ -211,7 +212,6 @@ def diagnose_house(arts, cfg, top_k: int) -> tuple[list[dict], dict]:
         tmask = in_assoc & np.isin(m_inst, list(target)) & (m_pur >= MASK_PURITY)       # [R]
         t_rows = np.flatnonzero(tmask)
         to_main = set(pr[pe == main].tolist()) if main >= 0 else set()
-        accepted = set(pr.tolist())
         r["n_target_masks"] = int(len(t_rows))
         r["to_main"] = int(sum(1 for x in t_rows if x in to_main))
         r["to_other"] = int(sum(1 for x in t_rows if x not in to_main and x in accepted))
@@ -272,11 +272,11 @@ def picture(path: Path, row: dict, ctx: dict, dpi: int = 110) -> Path:
         sil = np.zeros(h * w, bool)
         sil[pix.numpy()] = True
         ax[1].imshow(np.ma.masked_where(~sil.reshape(h, w), sil.reshape(h, w)), cmap="autumn", alpha=0.5)
-        rows = set(pic["main_pairs"].tolist())
+        rows, t_rows = set(pic["main_pairs"].tolist()), set(pic["t_rows"].tolist())
         local = best.labels.numpy()
         for li, grow in enumerate(best.rows.numpy()):
             if grow in rows:
-                colour = "lime" if grow in set(pic["t_rows"].tolist()) else "red"
+                colour = "lime" if grow in t_rows else "red"
                 ax[1].contour(local == li, levels=[0.5], colors=colour, linewidths=1.0)
     ax[1].set_title("main entry silhouette (orange); its masks here:\ntarget (green) / other (red)", fontsize=9)
     mp = ctx["map"]
