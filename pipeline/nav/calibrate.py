@@ -41,11 +41,13 @@ import pandas as pd
 from tqdm import tqdm
 
 from pipeline.errors import UserError
+from pipeline.nav.config import SCAN_DECISIONS as SCAN_RULES
 
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = REPO / "benchmarks" / "results"
 CLI_OPTS = ("houses", "out", "scene")
 THRESHOLD_DECIMALS = 4    # thresholds written to the config are rounded down to this many decimals
+
 
 
 # -- statistics ---------------------------------------------------------------------------------------
@@ -117,6 +119,64 @@ def summarize(df: pd.DataFrame, score: str, decimals: int | None) -> dict:
             "neg_median": float(np.median(neg)) if len(neg) else None}
 
 
+# -- scan-level statistics ------------------------------------------------------------------------------
+
+def scan_matrix(rows: pd.DataFrame, score: str, on_target: str, turns: int) -> tuple[np.ndarray, np.ndarray]:
+    """([S, F] scores in scan order, [S, F] bool "the frame's matched pixels lie on a target") of the scan
+    rows (one per frame, columns ``scan``, ``frame`` 1..F); non-finite scores become -inf."""
+    if len(rows) == 0:
+        return np.zeros((0, turns)), np.zeros((0, turns), bool)
+    r = rows.sort_values(["scan", "frame"])
+    n = r["scan"].nunique()
+    sc = r[score].to_numpy(np.float64).reshape(n, turns)
+    sc = np.where(np.isfinite(sc), sc, -np.inf)
+    return sc, r[on_target].to_numpy(bool).reshape(n, turns)
+
+
+def scan_rates(s_pos: np.ndarray, t_pos: np.ndarray, s_neg: np.ndarray, thresholds, rule: str):
+    """(TPR [T], FPR [T]) of scans under "accept when a frame scores >= t". A positive scan ([P, F] scores,
+    [P, F] on-target flags, frames in scan order) counts when it is accepted *and* the frame the rule takes
+    lies on a target (``first``: the first passing frame; ``best``: the best-scoring frame); a negative scan
+    ([N, F]) counts as a false positive when any frame passes (both rules)."""
+    t = np.asarray(thresholds, np.float64).reshape(-1)                      # [T]
+    if len(s_neg):
+        fpr = (s_neg.max(axis=1)[None, :] >= t[:, None]).mean(axis=1)
+    else:
+        fpr = np.full(len(t), np.nan)
+    if len(s_pos) == 0:
+        return np.full(len(t), np.nan), fpr
+    if rule == "best":
+        k = np.argmax(s_pos, axis=1)                                         # [P] the best frame
+        hit = t_pos[np.arange(len(s_pos)), k]                                # [P]
+        ok = (s_pos.max(axis=1)[None, :] >= t[:, None]) & hit[None, :]       # [T, P]
+        return ok.mean(axis=1), fpr
+    if rule != "first":
+        raise ValueError(f"unknown scan rule {rule!r}")
+    tpr = np.empty(len(t))
+    for a in range(0, len(t), 256):                                          # [t, P, F] in chunks
+        passing = s_pos[None, :, :] >= t[a:a + 256, None, None]
+        k = np.argmax(passing, axis=2)                                       # first passing frame
+        hit = np.take_along_axis(np.broadcast_to(t_pos, passing.shape), k[..., None], axis=2)[..., 0]
+        tpr[a:a + 256] = (passing.any(axis=2) & hit).mean(axis=1)
+    return tpr, fpr
+
+
+def best_scan_threshold(s_pos, t_pos, s_neg, rule: str, decimals: int | None = THRESHOLD_DECIMALS):
+    """(threshold, balanced accuracy, TPR, FPR) of :func:`scan_rates` maximising the scan-level balanced
+    accuracy over the observed frame scores as thresholds (rounded down to ``decimals``; ties go to the
+    lowest). NaNs when either side has no scan."""
+    if len(s_pos) == 0 or len(s_neg) == 0:
+        return float("nan"), float("nan"), float("nan"), float("nan")
+    v = np.concatenate([s_pos.ravel(), s_neg.ravel()])
+    cand = np.unique(v[np.isfinite(v)])
+    if decimals is not None:
+        cand = np.unique([floor_to(float(c), decimals) for c in cand])
+    tpr, fpr = scan_rates(s_pos, t_pos, s_neg, cand, rule)
+    bal = (tpr + 1.0 - fpr) / 2.0
+    i = int(np.argmax(bal))
+    return float(cand[i]), float(bal[i]), float(tpr[i]), float(fpr[i])
+
+
 def validate_calibrate(c) -> None:
     """One-line UserError for ``nav.calibrate`` values the study cannot use."""
     checks = [
@@ -128,6 +188,7 @@ def validate_calibrate(c) -> None:
         (0 <= float(c.max_target_frac) < float(c.min_visible_frac),
          "nav.calibrate.max_target_frac must satisfy 0 <= max_target_frac < min_visible_frac"),
         (int(c.tries) >= 1 and int(c.max_goals) >= 0, "nav.calibrate.tries must be >= 1 and max_goals >= 0"),
+        (int(c.scan_pos) >= 1 and int(c.scan_neg) >= 1, "nav.calibrate.scan_pos / scan_neg must be >= 1"),
     ]
     for ok, msg in checks:
         if not ok:
@@ -177,6 +238,12 @@ class FrameBank:
             self._views[iid] = out
         return self._views[iid]
 
+    def scan(self, x: float, z: float, yaw0: float, turns: int) -> list:
+        """The frames of an in-place scan as the agent makes it: ``turns`` left turns from heading ``yaw0``
+        (frame k at ``yaw0 + k * turn_deg``, k = 1..turns; the last one faces ``yaw0`` again)."""
+        turn = float(self.sim.turn_deg)
+        return [self._observe(x, z, float(yaw0) + turn * k) for k in range(1, int(turns) + 1)]
+
     def room(self, name: str) -> list:
         """Up to ``tries`` frames from random navigable cells of room ``name`` at random headings."""
         k = self.room_index.get(name, -1)
@@ -220,11 +287,55 @@ def goal_frames(bank: FrameBank, goal, ccfg) -> tuple[list, list]:
     return pos, neg
 
 
+def goal_scans(bank: FrameBank, goal, ccfg, turns: int, wrong_m: float) -> list[tuple]:
+    """[(frames, positive, kind, viewed instance id)] scans of one goal row (frames in scan order).
+    Positives: ``scan_pos`` scans from target views (the arrival heading faces the target, as when the
+    agent drives to a candidate at it). Negatives: scans from views of the nearest other-category
+    instances whose centre lies farther than ``wrong_m`` (``nav.indexing_m``: a wrong candidate) from
+    every target, kept only when no frame shows ``min_visible_frac`` of target pixels (up to ``scan_neg``)."""
+    from pipeline.nav.planner import yaw_towards
+
+    targets = [int(i) for i in np.asarray(goal["instance_ids"]).reshape(-1) if int(i) in bank.inst]
+    if not targets:
+        return []
+    tset = set(targets)
+    out = []
+    views = [(o, t) for t in targets for o in bank.views(t)]
+    for obs, t in views[: int(ccfg.scan_pos)]:
+        x, z, c = float(obs.c2w[0, 3]), float(obs.c2w[2, 3]), bank.inst[t].center
+        out.append((bank.scan(x, z, yaw_towards(x, z, c[0], c[2]), turns), True, "target", t))
+    tc = np.stack([bank.inst[t].center for t in targets])                      # [T, 3]
+    cat = str(goal["category"])
+
+    def dist(i):
+        return float(np.min(np.hypot(tc[:, 0] - i.center[0], tc[:, 2] - i.center[2])))
+
+    others = [i for i in bank.inst.values() if not i.is_structure and i.category != cat
+              and int(i.instance_id) not in tset and dist(i) > float(wrong_m)]
+    others.sort(key=lambda i: (dist(i), i.instance_id))
+    n_neg = 0
+    for o in others:
+        if n_neg >= int(ccfg.scan_neg):
+            break
+        v = next(iter(bank.views(int(o.instance_id))), None)
+        if v is None:
+            continue
+        x, z = float(v.c2w[0, 3]), float(v.c2w[2, 3])
+        frames = bank.scan(x, z, yaw_towards(x, z, o.center[0], o.center[2]), turns)
+        if max(float(np.isin(f.instance, targets).mean()) for f in frames) >= float(ccfg.min_visible_frac):
+            continue                                                           # the target is in sight: no clean negative
+        out.append((frames, False, "other", int(o.instance_id)))
+        n_neg += 1
+    return out
+
+
 # -- one house ------------------------------------------------------------------------------------------
 
-def calibrate_house(cfg, arts, progress: bool = True) -> tuple[pd.DataFrame, dict]:
-    """Per-frame scores of every goal of one house (rows: house-independent columns of the module doc)
-    and the house's ORB keypoint counts {frames: [..], pictures: [..]}."""
+def calibrate_house(cfg, arts, progress: bool = True) -> tuple[pd.DataFrame, dict, pd.DataFrame]:
+    """Per-frame scores of every goal of one house (rows: house-independent columns of the module doc),
+    the house's ORB keypoint counts {frames: [..], pictures: [..]} and its scan table (one row per scan
+    frame: ``scan``, ``frame`` 1..scan_turns, the scores and whether the frame's matched pixels lie on a
+    target, ``sensor_on_target`` / ``orb_on_target``; :func:`goal_scans`)."""
     from omegaconf import OmegaConf
 
     from pipeline.eval.localize import encode_goals, one_blas_thread
@@ -251,7 +362,7 @@ def calibrate_house(cfg, arts, progress: bool = True) -> tuple[pd.DataFrame, dic
     base = OmegaConf.to_container(cfg.nav.verify, resolve=True)
     ver = {m: Verifier(segmenter, encoder, OmegaConf.create({**base, "image_mode": m})) for m in ("orb", "embedding")}
     bank = FrameBank(sim, ccfg)
-    rows, kp_frames, kp_pics, seen = [], [], [], set()
+    rows, kp_frames, kp_pics, seen, scan_rows, n_scans = [], [], [], set(), [], 0
     for _, goal in tqdm(g.iterrows(), total=len(g), desc=f"calibrate {cfg.scene.name}", disable=not progress):
         gid, mod = str(goal["goal_id"]), str(goal["modality"])
         picture = np.asarray(gimg["rgb"][int(goal["image_index"])]) if mod == "image" else None
@@ -277,8 +388,23 @@ def calibrate_house(cfg, arts, progress: bool = True) -> tuple[pd.DataFrame, dic
                 r["sensor"] = ver["orb"].check(obs.rgb, obs.depth, q).score     # object / text: the sensor path
                 r["orb_inliers"] = np.nan
             rows.append(r)
+        for obs_list, label, kind, iid in goal_scans(bank, goal, ccfg, int(cfg.nav.scan_turns), float(cfg.nav.indexing_m)):
+            targets = np.asarray(goal["instance_ids"]).reshape(-1).astype(int)
+            for k, obs in enumerate(obs_list, start=1):
+                r = {"goal_id": gid, "modality": mod, "scan": n_scans, "frame": k, "positive": label, "kind": kind,
+                     "viewed_instance": iid, "cam_x": float(obs.c2w[0, 3]), "cam_z": float(obs.c2w[2, 3]),
+                     "target_frac": float(np.isin(obs.instance, targets).mean())}
+                paths = (("embedding", "sensor"), ("orb", "orb_inliers")) if mod == "image" else (("orb", "sensor"),)
+                r["orb_inliers"], r["orb_on_target"] = np.nan, False
+                for mode, col in paths:
+                    v = ver[mode].check(obs.rgb, obs.depth, q)
+                    r[col] = v.score
+                    hit = v.pixels is not None and bool(np.isin(obs.instance[v.pixels], targets).mean() >= 0.5)
+                    r["sensor_on_target" if col == "sensor" else "orb_on_target"] = hit
+                scan_rows.append(r)
+            n_scans += 1
     df = pd.DataFrame(rows)
-    return df, {"frames": kp_frames, "pictures": kp_pics, "n_rendered": bank.n_rendered}
+    return df, {"frames": kp_frames, "pictures": kp_pics, "n_rendered": bank.n_rendered}, pd.DataFrame(scan_rows)
 
 
 def replay_view(cfg, cam_x: float, cam_z: float, iid: int):
@@ -295,9 +421,13 @@ def replay_view(cfg, cam_x: float, cam_z: float, iid: int):
 
 # -- the study ------------------------------------------------------------------------------------------
 
-def study(df: pd.DataFrame, current) -> dict:
+def study(df: pd.DataFrame, current, scans: pd.DataFrame | None = None, turns: int = 12,
+          current_rule: str = "first") -> dict:
     """Figures of the module doc over the per-frame table ``df`` (goals without a positive view dropped);
-    ``current`` = the verify config the study started from (TPR / FPR at its thresholds are reported too)."""
+    ``current`` = the verify config the study started from (TPR / FPR at its thresholds are reported too).
+    With the scan table ``scans`` (``turns`` frames a scan) the thresholds and the scan rule are chosen at
+    the scan level (:func:`scan_study`; the per-frame choice stays in ``chosen_per_frame``): the image mode
+    is still the per-frame AUC's."""
     d = df[df["kind"] != "none"]
     ot = d[d["modality"].isin(["object", "text"])]
     im = d[d["modality"] == "image"]
@@ -320,7 +450,55 @@ def study(df: pd.DataFrame, current) -> dict:
     chosen = {"text_threshold": out["object+text/sensor"]["threshold"], "image_mode": mode,
               "image_threshold": out["image/embedding"]["threshold"],
               "orb_min_inliers": int(out["image/orb"]["threshold"]) if np.isfinite(out["image/orb"]["threshold"]) else None}
-    return {"scores": out, "chosen": chosen}
+    res = {"scores": out, "chosen": chosen}
+    if scans is not None and len(scans):
+        res["scans"], res["chosen"] = scan_study(scans, current, mode, int(turns), str(current_rule))
+        res["chosen_per_frame"] = chosen
+    return res
+
+
+SCAN_GROUPS = {"object/sensor": (("object",), "sensor"), "text/sensor": (("text",), "sensor"),
+               "object+text/sensor": (("object", "text"), "sensor"), "image/embedding": (("image",), "sensor"),
+               "image/orb": (("image",), "orb_inliers")}
+
+
+def scan_study(scans: pd.DataFrame, current, image_mode: str, turns: int, current_rule: str) -> tuple[dict, dict]:
+    """Scan-level figures ({group: {rule: ...}}) and the choice made on them: per rule and group the
+    threshold maximising scan balanced accuracy (:func:`best_scan_threshold`), with TPR / FPR at the
+    configured thresholds and rule beside it; the rule is the one with the higher mean balanced accuracy
+    over object + text and the image goals' mode (a tie keeps ``first``)."""
+    cur_t = {"sensor": None, "orb_inliers": float(current.orb_min_inliers)}
+    out = {}
+    for name, (mods, col) in SCAN_GROUPS.items():
+        sub = scans[scans["modality"].isin(mods)]
+        onc = "sensor_on_target" if col == "sensor" else "orb_on_target"
+        s_pos, t_pos = scan_matrix(sub[sub["positive"]], col, onc, turns)
+        s_neg, _ = scan_matrix(sub[~sub["positive"]], col, onc, turns)
+        cur = cur_t[col] if col == "orb_inliers" else float(current.image_threshold if mods == ("image",) else current.text_threshold)
+        dec = None if col == "orb_inliers" else THRESHOLD_DECIMALS
+        per = {"n_pos": int(len(s_pos)), "n_neg": int(len(s_neg)),
+               "pos_on_target_best": float(t_pos[np.arange(len(s_pos)), np.argmax(s_pos, axis=1)].mean()) if len(s_pos) else None,
+               "auc_max": roc_auc(s_pos.max(axis=1) if len(s_pos) else [], s_neg.max(axis=1) if len(s_neg) else [])}
+        for rule in SCAN_RULES:
+            t, bal, tpr, fpr = best_scan_threshold(s_pos, t_pos, s_neg, rule, dec)
+            ctpr, cfpr = scan_rates(s_pos, t_pos, s_neg, [cur], rule) if len(s_pos) and len(s_neg) else ([np.nan], [np.nan])
+            per[rule] = {"threshold": t, "balanced_accuracy": bal, "tpr": tpr, "fpr": fpr, "current_threshold": cur,
+                         "current_tpr": float(ctpr[0]), "current_fpr": float(cfpr[0])}
+        out[name] = per
+    img = "image/embedding" if image_mode == "embedding" else "image/orb"
+
+    def score(rule):
+        v = [out[g][rule]["balanced_accuracy"] for g in ("object+text/sensor", img)]
+        return float(np.mean(v)) if all(np.isfinite(v)) else -np.inf
+
+    rule = "best" if score("best") > score("first") else "first"
+    ot, im = out["object+text/sensor"][rule], out[img][rule]
+    chosen = {"scan_decision": rule, "text_threshold": ot["threshold"], "image_mode": image_mode,
+              "image_threshold": im["threshold"] if image_mode == "embedding" else float(current.image_threshold),
+              "orb_min_inliers": int(im["threshold"]) if image_mode == "orb" and np.isfinite(im["threshold"])
+              else int(current.orb_min_inliers)}
+    out["current_rule"] = current_rule
+    return out, chosen
 
 
 def house_counts(df: pd.DataFrame) -> dict:
@@ -362,9 +540,38 @@ def summary_markdown(res: dict) -> str:
                      f"{_fmt(r['balanced_accuracy'])} | {_fmt(r['tpr'])} | {_fmt(r['fpr'])} | "
                      f"{_fmt(r['pos_median'], nd or 1)} / {_fmt(r['neg_median'], nd or 1)} | "
                      f"{_fmt(r['current_tpr'], 2)} / {_fmt(r['current_fpr'], 2)} (at {_fmt(r['current_threshold'], 0 if nd == 0 else 2)}) |")
-    lines += ["", f"Chosen (conf/nav/default.yaml `verify:`): text_threshold = {ch['text_threshold']} (object + text "
-              f"pooled: the verifier has one threshold for both), image_mode = **{ch['image_mode']}** (higher AUC), "
-              f"image_threshold = {ch['image_threshold']}, orb_min_inliers = {ch['orb_min_inliers']}.", "",
+    sc = res["study"].get("scans")
+    if sc:
+        lines += ["", "### Scan level (the decision the agent makes)", "",
+                  f"Per goal: up to {c['scan_pos']} scans from target views (positives) and {c['scan_neg']} from views of "
+                  f"the nearest other-category instances farther than {res['indexing_m']} m (nav.indexing_m) from every "
+                  f"target, whose frames show no target (negatives); a scan is {res['scan_turns']} left turns from the "
+                  "heading that faces the viewed instance, so the frame facing it comes last, as when the agent arrives "
+                  "at a candidate. A positive scan counts when it is accepted and the frame the rule takes has its "
+                  "matched pixels on a target (half of them or more); a negative one counts as a false positive when "
+                  "any frame passes. Rules: `first` = the first passing frame (the scan stops there), `best` = the "
+                  "best-scoring frame of the whole scan. Threshold: the one maximising scan balanced accuracy.", "",
+                  "| group | rule | pos / neg scans | AUC (scan max) | threshold | bal. acc. | TPR | FPR | "
+                  "TPR / FPR at the thresholds configured when run |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+        for name in SCAN_GROUPS:
+            g = sc[name]
+            for rule in SCAN_RULES:
+                r = g[rule]
+                nd = 0 if name.endswith("orb") else 4
+                lines.append(f"| {name} | {rule} | {g['n_pos']} / {g['n_neg']} | {_fmt(g['auc_max'])} | "
+                             f"{_fmt(r['threshold'], nd)} | {_fmt(r['balanced_accuracy'])} | {_fmt(r['tpr'])} | "
+                             f"{_fmt(r['fpr'])} | {_fmt(r['current_tpr'], 2)} / {_fmt(r['current_fpr'], 2)} "
+                             f"(at {_fmt(r['current_threshold'], nd)}) |")
+        lines += ["", f"Chosen (conf/nav/default.yaml): scan_decision = **{ch['scan_decision']}** (higher mean "
+                  f"scan balanced accuracy over object + text and image/{ch['image_mode']}), verify.text_threshold = "
+                  f"{ch['text_threshold']}, image_mode = **{ch['image_mode']}** (per-frame AUC), image_threshold = "
+                  f"{ch['image_threshold']}, orb_min_inliers = {ch['orb_min_inliers']}."]
+    fr = res["study"].get("chosen_per_frame") or ch
+    lines += ["", f"{'Per-frame choice (for reference, not used)' if sc else 'Chosen (conf/nav/default.yaml `verify:`)'}: "
+              f"text_threshold = {fr['text_threshold']} (object + text pooled: the verifier has one threshold for both), "
+              f"image_mode = **{ch['image_mode']}** (higher AUC), image_threshold = {fr['image_threshold']}, "
+              f"orb_min_inliers = {fr['orb_min_inliers']}.", "",
               f"ORB keypoints at {res['resolution']} (upscaled {res['orb_upscale']}x): frames median "
               f"{_fmt(kp['frames']['median'], 0)} (10-90 %: {_fmt(kp['frames']['p10'], 0)}-{_fmt(kp['frames']['p90'], 0)}, "
               f"n = {kp['frames']['n']}; ORB stops at nav.verify.orb_features = {res['orb_features']}), goal pictures median {_fmt(kp['pictures']['median'], 0)} "
@@ -430,20 +637,25 @@ def main(argv: list[str]) -> int:
         out = resolve_path(opts.get("out", DEFAULT_OUT))
         out.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()
-        frames, kp_f, kp_p, per_house, cfg = [], [], [], {}, None
+        frames, scans, kp_f, kp_p, per_house, cfg = [], [], [], [], {}, None
         for h in houses:
             cfg = runner.compose([f"scene={scene}", f"scene.seed={h}", *extra, "runtime.progress=false"])
             validate_nav(cfg.nav)
             validate_calibrate(cfg.nav.calibrate)
             runner.configure_threads(cfg)
             arts = runner.run_target(cfg, "goals", report=lambda s: None)
-            df, kp = calibrate_house(cfg, arts)
+            df, kp, sc = calibrate_house(cfg, arts)
             df.insert(0, "house", int(h))
             frames.append(df)
+            if len(sc):
+                sc.insert(0, "house", int(h))
+                sc["scan"] += sum(int(x["scan"].nunique()) for x in scans)     # unique over houses
+                scans.append(sc)
             kp_f += kp["frames"]
             kp_p += kp["pictures"]
             per_house[str(h)] = house_counts(df)
         df = pd.concat(frames, ignore_index=True)
+        scans = pd.concat(scans, ignore_index=True) if scans else pd.DataFrame()
         if not (df["kind"] != "none").any():
             raise UserError("calibrate: no goal got a positive view; lower nav.calibrate.min_visible_frac or widen "
                             "dist_min_m / dist_max_m")
@@ -456,13 +668,18 @@ def main(argv: list[str]) -> int:
            "orb_upscale": float(cfg.nav.verify.orb_upscale), "orb_features": int(cfg.nav.verify.orb_features),
            "calibrate": OmegaConf.to_container(cfg.nav.calibrate, resolve=True),
            "verify_start": OmegaConf.to_container(cfg.nav.verify, resolve=True),
-           "study": study(df, cfg.nav.verify),
+           "scan_turns": int(cfg.nav.scan_turns), "indexing_m": float(cfg.nav.indexing_m),
+           "study": study(df, cfg.nav.verify, scans, int(cfg.nav.scan_turns), str(cfg.nav.scan_decision)),
            "orb_keypoints": {"frames": quantiles(kp_f), "pictures": quantiles(kp_p)},
            "per_house": per_house, "machine": machine(), "seconds": round(time.perf_counter() - t0, 1)}
     md = summary_markdown(res)
     tmp = out / "verify_calibration.parquet.tmp"
     df.to_parquet(tmp, index=False)
     os.replace(tmp, out / "verify_calibration.parquet")
+    if len(scans):
+        tmp = out / "verify_calibration_scans.parquet.tmp"
+        scans.to_parquet(tmp, index=False)
+        os.replace(tmp, out / "verify_calibration_scans.parquet")
     _write(out / "verify_calibration.json", json.dumps(_plain(res), indent=1, allow_nan=False))
     _write(out / "verify_calibration.md", md)
     print(md)

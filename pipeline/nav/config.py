@@ -14,6 +14,8 @@ from typing import Dict, List
 CANDIDATE_SOURCES = ("lagmemo", "vlmaps", "none", "oracle")
 #: candidate sources that read ground truth (the oracle: the true goal position as its only candidate)
 GT_CANDIDATE_SOURCES = ("oracle",)
+#: how a scan decides: the first frame that passes, or the best-scoring passing frame of the whole scan
+SCAN_DECISIONS = ("first", "best")
 
 
 @dataclass
@@ -96,6 +98,8 @@ class CalibrateConfig:
     max_target_frac: float = 0.0      # a negative frame shows at most this share of target pixels
     tries: int = 24                   # candidate cells rendered per wanted view before giving up
     max_goals: int = 0                # calibrate on the first n goals of each house (0 = all)
+    scan_pos: int = 2                 # scan study: scans per goal from target views (positives) ...
+    scan_neg: int = 2                 # ... and from views of the nearest other-category instances > nav.indexing_m from every target
     seed: int = 0                     # cell / heading sampling
 
 
@@ -112,6 +116,7 @@ class NavConfig:
     approach_max_m: float = 1.5       # widen the approach ring up to this when no traversable cell is that close
     scan_m: float = 1.2               # within this of a candidate: scan
     scan_turns: int = 12              # the scan: this many turns of turn_deg
+    scan_decision: str = "first"      # first: accept the first passing scan frame | best: scan all, take the best passing one
     stop_near_m: float = 0.6          # verified goal: stop at a traversable cell this close to the matched object
     frontier_verify_every: int = 1    # frontier search: verify every n-th frame
     frontier_reached_m: float = 0.4   # a frontier goal counts as reached this close
@@ -160,6 +165,8 @@ def validate_nav(nav) -> None:
         (0 < float(nav.approach_m) <= float(nav.approach_max_m), "nav.approach_m must satisfy 0 < approach_m <= approach_max_m"),
         (float(nav.scan_m) > 0, f"nav.scan_m={nav.scan_m} must be > 0"),
         (int(nav.scan_turns) >= 1, f"nav.scan_turns={nav.scan_turns} must be >= 1"),
+        (str(nav.scan_decision) in SCAN_DECISIONS,
+         f"nav.scan_decision={nav.scan_decision!r} is unknown; choose one of {', '.join(SCAN_DECISIONS)}"),
         (int(nav.frontier_verify_every) >= 1, f"nav.frontier_verify_every={nav.frontier_verify_every} must be >= 1"),
         (int(nav.max_episodes) >= 0 and int(nav.max_subtasks) >= 0, "nav.max_episodes / max_subtasks must be >= 0"),
         (0 < float(nav.planner.ring_min_cells) <= float(nav.planner.ring_max_cells),

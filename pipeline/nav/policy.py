@@ -6,8 +6,9 @@ For the method's candidates (top-k for the query, in rank order; ground-plane x,
    to ``approach_max_m`` when none is that close); drive there with the FMM planner until within
    ``scan_m`` of the candidate (or the goal cells are reached);
 2. with verification: scan ``scan_turns`` x ``turn_deg`` in place and verify every scan frame
-   (nothing else is verified while a candidate is tried); on the first accepted frame, project its
-   matched pixels through depth onto the map, drive to the traversable cells within
+   (nothing else is verified while a candidate is tried); ``scan_decision=first`` takes the first
+   passing frame (the scan stops there), ``best`` scans all and takes the best-scoring passing frame;
+   project the taken frame's matched pixels through depth onto the map, drive to the traversable cells within
    ``stop_near_m`` of them, face the matched object, stop. Rejected: next candidate.
    Without verification (``lagmemo_noverify``): after driving, face the candidate and stop;
 3. no candidate left (or none given, the ``frontier`` method): frontier exploration on the online
@@ -175,13 +176,19 @@ class Navigator:
         x, z, _ = self.agent.pose()
         o.scan_points.append([float(x), float(z)])
         o.scanned.append(rank)
+        first = str(getattr(self.cfg, "scan_decision", "first")) == "first"
+        best = None                                   # (verdict, obs) of the best-scoring passing frame
         for _ in range(int(self.cfg.scan_turns)):
             obs = self._do("turn_left", "scan")
             v = self.verifier.check(obs.rgb, obs.depth, goal)
             o.verify_calls += 1
-            if v.accepted:
-                self._accept(v, obs, rank)
-                return True
+            if v.accepted and (best is None or v.score > best[0].score):
+                best = (v, obs)
+                if first:
+                    break
+        if best is not None:
+            self._accept(best[0], best[1], rank)
+            return True
         o.rejected.append(rank)
         return False
 

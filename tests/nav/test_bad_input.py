@@ -36,6 +36,9 @@ def test_validate_nav_rejects_bad_values():
     cfg = compose(["nav.methods.lagmemo.candidates=psychic"])
     with pytest.raises(UserError, match="candidates"):
         validate_nav(cfg.nav)
+    cfg = compose(["nav.scan_decision=vote"])
+    with pytest.raises(UserError, match="scan_decision"):
+        validate_nav(cfg.nav)
 
 
 def _queries(n=2):

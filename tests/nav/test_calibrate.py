@@ -13,7 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from omegaconf import OmegaConf
 
-from pipeline.nav.calibrate import best_threshold, floor_to, main, rates, replay_view, roc_auc, study, summarize
+from pipeline.nav.calibrate import (best_scan_threshold, best_threshold, floor_to, main, rates, replay_view, roc_auc,
+                                    scan_matrix, scan_rates, study, summarize)
 from pipeline.nav.config import VerifyConfig
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -87,6 +88,50 @@ def test_image_mode_goes_to_the_higher_auc():
     assert study(tie, cur)["chosen"]["image_mode"] == "orb"          # a tie keeps orb
 
 
+# -- scan level ------------------------------------------------------------------------------------------
+
+def test_scan_rates_first_and_best_by_hand():
+    # positive scan A: frame 1 scores 0.6 on a wrong object, frame 3 scores 0.9 on the target
+    # positive scan B: only frame 2 passes low thresholds (0.4, on target)
+    # negative scans: best frames 0.5 and 0.2
+    s_pos = np.array([[0.6, 0.1, 0.9], [0.1, 0.4, 0.0]])
+    t_pos = np.array([[False, False, True], [False, True, False]])
+    s_neg = np.array([[0.5, 0.1, 0.0], [0.2, 0.2, 0.1]])
+    tpr, fpr = scan_rates(s_pos, t_pos, s_neg, [0.3, 0.7], "first")
+    assert list(tpr) == [0.5, 0.5] and list(fpr) == [0.5, 0.0]     # at 0.3 A takes the wrong frame 1
+    tpr, fpr = scan_rates(s_pos, t_pos, s_neg, [0.3, 0.7], "best")
+    assert list(tpr) == [1.0, 0.5] and list(fpr) == [0.5, 0.0]
+    # best over observed scores: 'best' 0.4 -> TPR 1, FPR .5 (bal .75) ties 0.6 -> (.5, 0) .75: the lower wins
+    assert best_scan_threshold(s_pos, t_pos, s_neg, "best") == (0.4, 0.75, 1.0, 0.5)
+    # 'first': 0.4 -> A takes its wrong frame 1, B hits: (.5, .5) .5; 0.6 -> A still wrong, B out: (0, 0) .5;
+    # 0.9 -> A's first passing frame is the target: (.5, 0) .75
+    assert best_scan_threshold(s_pos, t_pos, s_neg, "first") == (0.9, 0.75, 0.5, 0.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2 ** 31 - 1))
+def test_scan_rates_match_a_loop(seed):
+    rng = np.random.default_rng(seed)
+    s_pos, s_neg = rng.integers(0, 6, (5, 4)).astype(float), rng.integers(0, 6, (3, 4)).astype(float)
+    t_pos = rng.random((5, 4)) < 0.5
+    for rule in ("first", "best"):
+        for t in (0.0, 2.0, 4.5, 6.0):
+            ok = []
+            for s, h in zip(s_pos, t_pos):
+                k = int(np.argmax(s >= t)) if rule == "first" else int(np.argmax(s))
+                ok.append(bool((s >= t).any() and h[k]))
+            tpr, fpr = scan_rates(s_pos, t_pos, s_neg, [t], rule)
+            assert tpr[0] == pytest.approx(np.mean(ok))
+            assert fpr[0] == pytest.approx(np.mean([(s >= t).any() for s in s_neg]))
+
+
+def test_scan_matrix_orders_frames():
+    rows = pd.DataFrame({"scan": [1, 0, 1, 0], "frame": [2, 2, 1, 1], "sensor": [4.0, 2.0, 3.0, np.nan],
+                         "hit": [True, False, False, True]})
+    sc, hit = scan_matrix(rows, "sensor", "hit", 2)
+    assert sc.tolist() == [[-np.inf, 2.0], [3.0, 4.0]] and hit.tolist() == [[True, False], [False, True]]
+
+
 # -- end to end on the tiny house -------------------------------------------------------------------------
 
 TINY = ["scene=tiny", "perception=fast", "explore=fast", "nav.calibrate.max_goals=6", "nav.calibrate.pos_frames=2",
@@ -127,6 +172,34 @@ def test_tiny_calibration_structure(tiny):
     ot = rows[rows["modality"].isin(["object", "text"])]
     assert s["object+text/sensor"]["auc"] == pytest.approx(
         roc_auc(ot.loc[ot["positive"], "sensor"], ot.loc[~ot["positive"], "sensor"]))
+
+
+def test_tiny_scan_table_and_choice(tiny):
+    """Scans: 12 frames each, 30 deg apart, the last facing the viewed instance; positives see a target,
+    negatives never show one; the chosen thresholds and rule are the ones recomputed from the table."""
+    root, cfg = tiny
+    res = json.loads((root / "verify_calibration.json").read_text())
+    sc = pd.read_parquet(root / "verify_calibration_scans.parquet")
+    turns = int(cfg.nav.scan_turns)
+    assert all(sorted(f) == list(range(1, turns + 1)) for f in sc.groupby("scan")["frame"].apply(list))
+    assert (sc.groupby("scan")[["cam_x", "cam_z"]].nunique() == 1).all().all()          # in place
+    per = sc.groupby("scan").agg(positive=("positive", "first"), vis=("target_frac", "max"))
+    assert (per.loc[~per["positive"], "vis"] < cfg.nav.calibrate.min_visible_frac).all() and (~per["positive"]).any()
+    last = sc[sc["frame"] == turns]
+    assert (last.loc[last["positive"], "target_frac"] >= cfg.nav.calibrate.min_visible_frac).all()
+    assert (sc.groupby(["goal_id", "positive"])["scan"].nunique() <= 2).all()
+    ch, sres = res["study"]["chosen"], res["study"]["scans"]
+    ot = sc[sc["modality"].isin(["object", "text"])]
+    rule = ch["scan_decision"]
+    s_pos, t_pos = scan_matrix(ot[ot["positive"]], "sensor", "sensor_on_target", turns)
+    s_neg, _ = scan_matrix(ot[~ot["positive"]], "sensor", "sensor_on_target", turns)
+    t, bal, _, _ = best_scan_threshold(s_pos, t_pos, s_neg, rule)
+    assert ch["text_threshold"] == t and sres["object+text/sensor"][rule]["balanced_accuracy"] == pytest.approx(bal)
+    other = "first" if rule == "best" else "best"
+    img = f"image/{ch['image_mode']}"
+    mean = {r: np.mean([sres[g][r]["balanced_accuracy"] for g in ("object+text/sensor", img)]) for r in (rule, other)}
+    assert mean[rule] > mean[other] or (rule == "first" and mean[rule] == mean[other])
+    assert res["study"]["chosen_per_frame"]["text_threshold"] == res["study"]["scores"]["object+text/sensor"]["threshold"]
 
 
 def test_tiny_positives_score_higher_on_some_score(tiny):

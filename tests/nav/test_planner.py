@@ -187,3 +187,43 @@ def test_replan_only_when_a_cell_on_the_way_gets_blocked():
     assert not p.needs_replan(x, z, far) and [20, 32] in p._pending.tolist()
     x2, z2 = cell_xz(20, 25)
     assert p.needs_replan(x2, z2, np.zeros((0, 2), int))   # ... and is caught once the agent gets near
+
+
+# -- the scan decision ----------------------------------------------------------------------------------
+
+class ScriptedVerifier:
+    """Verdicts from a script: call i returns scores[i], accepted when >= 0.5, matched pixel (0, i)."""
+
+    def __init__(self, scores):
+        self.scores, self.calls = list(scores), 0
+
+    def check(self, rgb, depth, goal):
+        from pipeline.nav.verify import Verdict
+
+        s = self.scores[self.calls]
+        px = np.zeros(depth.shape, bool)
+        px[0, self.calls % depth.shape[1]] = True
+        self.calls += 1
+        return Verdict(s >= 0.5, s, px)
+
+
+@pytest.mark.parametrize("rule, turns, taken", [("first", 2, 0.6), ("best", 12, 0.9)])
+def test_scan_decision_first_stops_best_takes_the_top_frame(rule, turns, taken, monkeypatch):
+    """Frames 2 and 5 pass (0.6, then 0.9): ``first`` accepts frame 2 after two turns, ``best`` scans all
+    twelve and accepts frame 5; a scan where nothing passes is rejected after twelve turns under both."""
+    from pipeline.nav.verify import GoalQuery
+
+    scores = [0.1, 0.6, 0.2, 0.3, 0.9, 0.1, 0.0, 0.2, 0.4, 0.1, 0.3, 0.2]
+    sim, m = scene(np.zeros((40, 40), bool))
+    sim.reset(*cell_xz(20, 20), 0.0)
+    nav = navigator(sim, m, scan_decision=rule)
+    nav.verifier = ScriptedVerifier(scores)
+    nav.agent.intrinsics = sim.intrinsics
+    seen = []
+    monkeypatch.setattr(nav, "_accept", lambda v, obs, rank: seen.append(v.score))
+    goal = GoalQuery("g", "object", np.zeros(4, np.float32))
+    assert nav._scan(goal, 1) is True
+    assert seen == [taken] and nav.out.steps == turns and nav.verifier.calls == turns
+    nav2 = navigator(sim, m, scan_decision=rule)
+    nav2.verifier = ScriptedVerifier([0.1] * 12)
+    assert nav2._scan(goal, 3) is False and nav2.out.rejected == [3] and nav2.out.steps == 12
