@@ -7,10 +7,10 @@ SCENE ?= demo
 ARGS ?=
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test test-slow localize navigate status clean view view-shot sweep ablate bench calibrate calibrate-verify evaluate evaluate-nav tune train-sensor sensor-card check-repro diagnose help
+.PHONY: install test test-slow localize navigate status clean view view-shot sweep ablate bench calibrate calibrate-verify evaluate evaluate-nav tune tune-nav train-sensor sensor-card check-repro diagnose help
 
 help:
-	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | navigate SCENE=demo | status | clean | view SCENE=demo | sweep | ablate | bench | evaluate | evaluate-nav | tune METHOD=vlmaps | diagnose | train-sensor | sensor-card | check-repro SCENE=tiny"
+	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | navigate SCENE=demo | status | clean | view SCENE=demo | sweep | ablate | bench | evaluate | evaluate-nav | tune METHOD=vlmaps | tune-nav | diagnose | train-sensor | sensor-card | check-repro SCENE=tiny"
 
 install: $(VENV)/.installed
 
@@ -79,6 +79,10 @@ evaluate-nav: install
 METHOD ?= vlmaps
 tune: install
 	$(BIN)/python -m pipeline.eval.tune method=$(METHOD) $(ARGS)
+
+# Dev-house navigation study of the verifier thresholds (conf/tune/nav/verify.yaml; pipeline/eval/tune_nav.py).
+tune-nav: install
+	$(BIN)/python -m pipeline.eval.tune_nav $(ARGS)
 
 # Why LagMemo misses on the dev houses of its study (reads ground truth; a scorer-side analysis).
 diagnose: install

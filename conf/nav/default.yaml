@@ -15,12 +15,14 @@ approach_m: 0.5
 approach_max_m: 1.5
 scan_m: 1.2
 scan_turns: 12
+scan_decision: first   # first passing scan frame (stop there) | best-scoring passing frame of the whole scan
 stop_near_m: 0.6
 frontier_verify_every: 1
 frontier_reached_m: 0.4
 revisit_m: 1.5
 max_episodes: 0
 max_subtasks: 0
+workers: 0           # processes over (method, episode) runs; 0 = runtime.workers; results do not depend on it
 map:
   ray_stride: 2
   collision_width_m: 0.2

@@ -6,3 +6,4 @@ max_episodes: 1
 max_subtasks: 3
 max_steps: 60
 plot_subtasks: 1
+workers: 1          # in process (the tests)

@@ -91,7 +91,8 @@ def plan(ecfg, known: list[str] | None = None) -> list[dict]:
 
 def nav_command(ecfg, part: dict, overrides: list[str], sweep_dir: Path) -> list[str]:
     """One ``score_nav`` multirun of ``part`` (its methods through ``nav.compare``)."""
-    sweep = [*ecfg.nav_sweep, "nav.method=all", f"nav.compare=[{','.join(part['methods'])}]"]
+    # nav.workers=1: the launcher already runs houses side by side (the workers setting changes no result)
+    sweep = [*ecfg.nav_sweep, "nav.method=all", f"nav.compare=[{','.join(part['methods'])}]", "nav.workers=1"]
     return multirun_command(ecfg, overrides, sweep_dir, stage="score_nav", seeds=part["seeds"], sweep=sweep)
 
 
@@ -202,7 +203,10 @@ def _cell(d: dict | None) -> str:
 def markdown(summary: dict, timing: dict, note: str = "", reads_gt: tuple = ("oracle",)) -> str:
     ci = round(100 * summary["ci"])
     pooled = {(p["method"], p["modality"]): p for p in summary["pooled"]}
-    lines = ["## Navigation evaluation over test houses (`make evaluate-nav`)", "",
+    from pipeline.world.splits import split_of
+
+    split = sorted({split_of(int(h)) for h in summary["all_houses"]})
+    lines = [f"## Navigation evaluation over {' + '.join(split)} houses (`make evaluate-nav`)", "",
              f"Houses: {', '.join(f'{m} {len(h)}' for m, h in summary['houses'].items())} "
              f"(seeds {', '.join(map(str, summary['all_houses']))}; ablations on the first houses only). Success: the "
              "agent stops within 1.0 m geodesic of the nearest view point of a target instance (LagMemo's rule; "

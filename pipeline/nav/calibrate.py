@@ -362,6 +362,7 @@ def calibrate_house(cfg, arts, progress: bool = True) -> tuple[pd.DataFrame, dic
     base = OmegaConf.to_container(cfg.nav.verify, resolve=True)
     ver = {m: Verifier(segmenter, encoder, OmegaConf.create({**base, "image_mode": m})) for m in ("orb", "embedding")}
     bank = FrameBank(sim, ccfg)
+    scan_bank = FrameBank(sim, ccfg)              # its own sampling, so the scans leave the frame study's draws alone
     rows, kp_frames, kp_pics, seen, scan_rows, n_scans = [], [], [], set(), [], 0
     for _, goal in tqdm(g.iterrows(), total=len(g), desc=f"calibrate {cfg.scene.name}", disable=not progress):
         gid, mod = str(goal["goal_id"]), str(goal["modality"])
@@ -388,7 +389,7 @@ def calibrate_house(cfg, arts, progress: bool = True) -> tuple[pd.DataFrame, dic
                 r["sensor"] = ver["orb"].check(obs.rgb, obs.depth, q).score     # object / text: the sensor path
                 r["orb_inliers"] = np.nan
             rows.append(r)
-        for obs_list, label, kind, iid in goal_scans(bank, goal, ccfg, int(cfg.nav.scan_turns), float(cfg.nav.indexing_m)):
+        for obs_list, label, kind, iid in goal_scans(scan_bank, goal, ccfg, int(cfg.nav.scan_turns), float(cfg.nav.indexing_m)):
             targets = np.asarray(goal["instance_ids"]).reshape(-1).astype(int)
             for k, obs in enumerate(obs_list, start=1):
                 r = {"goal_id": gid, "modality": mod, "scan": n_scans, "frame": k, "positive": label, "kind": kind,
@@ -404,7 +405,8 @@ def calibrate_house(cfg, arts, progress: bool = True) -> tuple[pd.DataFrame, dic
                 scan_rows.append(r)
             n_scans += 1
     df = pd.DataFrame(rows)
-    return df, {"frames": kp_frames, "pictures": kp_pics, "n_rendered": bank.n_rendered}, pd.DataFrame(scan_rows)
+    return (df, {"frames": kp_frames, "pictures": kp_pics, "n_rendered": bank.n_rendered + scan_bank.n_rendered},
+            pd.DataFrame(scan_rows))
 
 
 def replay_view(cfg, cam_x: float, cam_z: float, iid: int):

@@ -123,6 +123,7 @@ class NavConfig:
     revisit_m: float = 1.5            # no frontier left: drive to explored cells farther than this from the path so far
     max_episodes: int = 0             # run only the first n episodes (0 = all)
     max_subtasks: int = 0             # run only the first n subtasks of each episode (0 = all)
+    workers: int = 0                  # processes over (method, episode) runs; 0 = runtime.workers, 1 = in process (same results)
     map: MapConfig = field(default_factory=MapConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     verify: VerifyConfig = field(default_factory=VerifyConfig)
@@ -169,6 +170,7 @@ def validate_nav(nav) -> None:
          f"nav.scan_decision={nav.scan_decision!r} is unknown; choose one of {', '.join(SCAN_DECISIONS)}"),
         (int(nav.frontier_verify_every) >= 1, f"nav.frontier_verify_every={nav.frontier_verify_every} must be >= 1"),
         (int(nav.max_episodes) >= 0 and int(nav.max_subtasks) >= 0, "nav.max_episodes / max_subtasks must be >= 0"),
+        (int(nav.workers) >= 0, f"nav.workers={nav.workers} must be >= 0"),
         (0 < float(nav.planner.ring_min_cells) <= float(nav.planner.ring_max_cells),
          "nav.planner.ring_min_cells must satisfy 0 < ring_min_cells <= ring_max_cells"),
         (int(nav.map.ray_stride) >= 1, f"nav.map.ray_stride={nav.map.ray_stride} must be >= 1"),

@@ -96,7 +96,7 @@ def navigate(ctx, on_observe=None) -> dict:
                         f"{sim.intrinsics.width}x{sim.intrinsics.height}; rerun explore")
     verifier = Verifier(build_segmenter(perc, intrinsics=sim.intrinsics), build_encoder(perc), nav.verify)
 
-    subs, steps, timing, gt = [], [], {}, {}
+    gt, units = {}, []                     # units: (method, verify, queries of one episode, candidates)
     for name in method_names(nav):
         mc = nav.methods[name]
         src = str(mc.candidates)
@@ -107,15 +107,28 @@ def navigate(ctx, on_observe=None) -> dict:
             cands = oracle_candidates(goals)
         else:
             cands = candidate_table(pred, src, methods_run, int(nav.top_k))
-        t1 = time.perf_counter()
-        res = run_method(name, bool(mc.verify), queries, cands, embeddings, gimg, sim, base, start, nav,
-                         verifier if mc.verify else None, float(ex.turn_deg), int(ex.min_frontier_cells),
-                         progress=ctx.progress)
+        for _, q in queries.groupby("episode", sort=False):
+            units.append((name, bool(mc.verify), q, cands))
+    workers = min(int(nav.workers) or int(ctx.cfg.runtime.workers), len(units))
+    args = (embeddings, gimg, start, nav, float(ex.turn_deg), int(ex.min_frontier_cells))
+    t_all = time.perf_counter()
+    if workers <= 1 or on_observe is not None:         # in process (a hook cannot cross processes)
+        runs = [_timed(run_method, n, v, q, c, embeddings, gimg, sim, base, start, nav, verifier if v else None,
+                       float(ex.turn_deg), int(ex.min_frontier_cells), progress=ctx.progress)
+                for n, v, q, c in units]
+    else:
+        runs = _run_parallel(units, args, base, scene, ex, perc, workers, ctx.progress)
+    wall_s = time.perf_counter() - t_all
+    subs, steps, timing = [], [], {}
+    for name in method_names(nav):
+        mine = [r for (n, *_), r in zip(units, runs) if n == name]
+        res = _concat_runs([r for r, _ in mine])
         subs.append(res.subtasks)
         steps.append(res.steps)
         n_steps = int(res.subtasks["steps"].sum())
-        timing[name] = {"seconds": round(time.perf_counter() - t1, 3), "steps": n_steps,
-                        "ms_per_step": round((time.perf_counter() - t1) * 1e3 / max(n_steps, 1), 3),
+        secs = sum(s for _, s in mine)
+        timing[name] = {"seconds": round(secs, 3), "steps": n_steps,
+                        "ms_per_step": round(secs * 1e3 / max(n_steps, 1), 3),
                         "plan_ms_median": round(float(np.median(res.plan_ms)), 3) if len(res.plan_ms) else None,
                         "plan_ms_p95": round(float(np.percentile(res.plan_ms, 95)), 3) if len(res.plan_ms) else None,
                         "n_fmm": int(len(res.fmm_ms))}
@@ -124,9 +137,71 @@ def navigate(ctx, on_observe=None) -> dict:
     ctx.out.write_table("steps", pd.concat(steps, ignore_index=True))
     ctx.out.attrs.update({"methods": method_names(nav), "reads_ground_truth": gt, "start_pose": list(start),
                           "n_subtasks": int(len(queries)), "timing": timing, "map_rebuild_s": round(map_s, 3),
+                          "workers": max(workers, 1), "navigate_wall_s": round(wall_s, 3),
                           "localize_methods": methods_run})
     return {"n_subtasks": int(len(queries)), "methods": method_names(nav),
             "outcomes": sub.groupby("method")["outcome"].value_counts().unstack(fill_value=0).to_dict("index")}
+
+
+def _timed(fn, *a, **k):
+    t0 = time.perf_counter()
+    r = fn(*a, **k)
+    return r, time.perf_counter() - t0
+
+
+def _concat_runs(runs: list):
+    from pipeline.nav.episodes import MethodRun
+
+    return MethodRun(pd.concat([r.subtasks for r in runs], ignore_index=True),
+                     pd.concat([r.steps for r in runs], ignore_index=True),
+                     np.concatenate([r.plan_ms for r in runs]), np.concatenate([r.fmm_ms for r in runs]))
+
+
+_WORKER: dict = {}
+
+
+def _worker_init(scene, explore_cfg, perc, nav_verify, base) -> None:
+    """A navigation worker process: one thread, its own simulator and verifier (built as in process)."""
+    import torch
+
+    from pipeline.nav.verify import Verifier
+    from pipeline.perception import build_encoder, build_segmenter
+
+    torch.set_num_threads(1)
+    sim = build_sim(scene, explore_cfg)
+    _WORKER.update(sim=sim, base=base,
+                   verifier=Verifier(build_segmenter(perc, intrinsics=sim.intrinsics), build_encoder(perc), nav_verify))
+
+
+def _worker_run(name, verify, queries, cands, embeddings, gimg, start, nav, turn_deg, min_frontier_cells):
+    from pipeline.nav.episodes import run_method
+
+    w = _WORKER
+    return _timed(run_method, name, verify, queries, cands, embeddings, gimg, w["sim"], w["base"], start, nav,
+                  w["verifier"] if verify else None, turn_deg, min_frontier_cells)
+
+
+def _run_parallel(units, args, base, scene, explore_cfg, perc, workers: int, progress: bool) -> list:
+    """[(MethodRun, seconds)] of every (method, episode) unit, in ``units`` order, on ``workers`` spawned
+    processes. Each episode starts from its own copy of the start map and the start pose, so the
+    results are the in-process ones (a test compares the two)."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    from tqdm import tqdm
+
+    embeddings, gimg, start, nav, turn_deg, mfc = args
+    gimg = None if gimg is None else np.asarray(gimg[:])
+    out = [None] * len(units)
+    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                             initargs=(scene, explore_cfg, perc, nav.verify, base)) as ex:
+        futs = {ex.submit(_worker_run, n, v, q, c, embeddings, gimg, start, nav, turn_deg, mfc): i
+                for i, (n, v, q, c) in enumerate(units)}
+        from concurrent.futures import as_completed
+
+        for f in tqdm(as_completed(futs), total=len(futs), desc=f"navigate ({workers} workers)", disable=not progress):
+            out[futs[f]] = f.result()
+    return out
 
 
 def score_nav(ctx) -> dict:

@@ -126,6 +126,18 @@ def test_garbage_simulator_buffers_give_identical_trajectories(run, tmp_path, mo
     assert arts["navigate"].arrow("steps").equals(b["navigate"].arrow("steps"))
 
 
+def test_worker_processes_give_the_in_process_results(run, tmp_path):
+    """nav.workers=2 (spawned processes over (method, episode) runs): the same key and the same tables."""
+    arts, root, cfg = run
+    other = tmp_path / "parallel"
+    shutil.copytree(root / "tiny", other / "tiny", ignore=shutil.ignore_patterns("navigate", "score_nav"))
+    b = run_target(compose(overrides(other) + ["nav.workers=2"]), "navigate", report=lambda s: None)["navigate"]
+    assert b.key == arts["navigate"].key and b.attrs["workers"] == 2 and arts["navigate"].attrs["workers"] == 1
+    cols = lambda t: t.drop(columns=["seconds"])
+    assert cols(arts["navigate"].table("subtasks")).equals(cols(b.table("subtasks")))
+    assert arts["navigate"].arrow("steps").equals(b.arrow("steps"))
+
+
 def test_killed_navigate_run_leaves_no_complete_artifact(run, tmp_path):
     from pipeline.runner import store_for
 
