@@ -565,12 +565,14 @@ def summary_markdown(res: dict) -> str:
                              f"{_fmt(r['threshold'], nd)} | {_fmt(r['balanced_accuracy'])} | {_fmt(r['tpr'])} | "
                              f"{_fmt(r['fpr'])} | {_fmt(r['current_tpr'], 2)} / {_fmt(r['current_fpr'], 2)} "
                              f"(at {_fmt(r['current_threshold'], nd)}) |")
-        lines += ["", f"Chosen (conf/nav/default.yaml): scan_decision = **{ch['scan_decision']}** (higher mean "
-                  f"scan balanced accuracy over object + text and image/{ch['image_mode']}), verify.text_threshold = "
-                  f"{ch['text_threshold']}, image_mode = **{ch['image_mode']}** (per-frame AUC), image_threshold = "
-                  f"{ch['image_threshold']}, orb_min_inliers = {ch['orb_min_inliers']}."]
+        lines += ["", f"Scan-level optimum: scan_decision = **{ch['scan_decision']}** (higher mean scan balanced "
+                  f"accuracy over object + text and image/{ch['image_mode']}), text_threshold = {ch['text_threshold']}, "
+                  f"image_mode = **{ch['image_mode']}** (per-frame AUC), image_threshold = {ch['image_threshold']}, "
+                  f"orb_min_inliers = {ch['orb_min_inliers']}. The thresholds the agent uses are chosen by the "
+                  "dev-house navigation study `make tune-nav` (conf/tune/nav/verify.yaml), which compares settings "
+                  "taken from this table."]
     fr = res["study"].get("chosen_per_frame") or ch
-    lines += ["", f"{'Per-frame choice (for reference, not used)' if sc else 'Chosen (conf/nav/default.yaml `verify:`)'}: "
+    lines += ["", f"{'Per-frame optimum' if sc else 'Chosen (conf/nav/default.yaml `verify:`)'}: "
               f"text_threshold = {fr['text_threshold']} (object + text pooled: the verifier has one threshold for both), "
               f"image_mode = **{ch['image_mode']}** (higher AUC), image_threshold = {fr['image_threshold']}, "
               f"orb_min_inliers = {fr['orb_min_inliers']}.", "",
