@@ -45,7 +45,7 @@ class MapConfig:
     ray_stride: int = 2               # every n-th depth pixel (both axes) per navigation step
     collision_width_m: float = 0.2    # a blocked forward move marks this wide a strip ahead as an obstacle
     unknown_traversable: bool = True  # plan through unexplored cells (optimistic)
-    plan_margin_m: float = 0.05       # planning dilation = base radius + this (clearance)
+    plan_margin_m: float = 0.0        # planning dilation = base radius + this (clearance; dev study conf/tune/nav/planner.yaml)
     relaxed_radius_frac: float = 0.5  # fallback plan: obstacles dilated by this x the base radius only
 
 

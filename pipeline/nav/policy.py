@@ -176,7 +176,7 @@ class Navigator:
         x, z, _ = self.agent.pose()
         o.scan_points.append([float(x), float(z)])
         o.scanned.append(rank)
-        first = str(getattr(self.cfg, "scan_decision", "first")) == "first"
+        first = str(self.cfg.scan_decision) == "first"
         best = None                                   # (verdict, obs) of the best-scoring passing frame
         for _ in range(int(self.cfg.scan_turns)):
             obs = self._do("turn_left", "scan")

@@ -110,14 +110,14 @@ def navigate(ctx, on_observe=None) -> dict:
         for _, q in queries.groupby("episode", sort=False):
             units.append((name, bool(mc.verify), q, cands))
     workers = min(int(nav.workers) or int(ctx.cfg.runtime.workers), len(units))
-    args = (embeddings, gimg, start, nav, float(ex.turn_deg), int(ex.min_frontier_cells))
     t_all = time.perf_counter()
     if workers <= 1 or on_observe is not None:         # in process (a hook cannot cross processes)
         runs = [_timed(run_method, n, v, q, c, embeddings, gimg, sim, base, start, nav, verifier if v else None,
                        float(ex.turn_deg), int(ex.min_frontier_cells), progress=ctx.progress)
                 for n, v, q, c in units]
     else:
-        runs = _run_parallel(units, args, base, scene, ex, perc, workers, ctx.progress)
+        runs = _run_parallel(units, workers, (scene, ex, perc, nav.verify, base),
+                             (embeddings, gimg, start, nav, float(ex.turn_deg), int(ex.min_frontier_cells)), ctx.progress)
     wall_s = time.perf_counter() - t_all
     subs, steps, timing = [], [], {}
     for name in method_names(nav):
@@ -181,24 +181,22 @@ def _worker_run(name, verify, queries, cands, embeddings, gimg, start, nav, turn
                   w["verifier"] if verify else None, turn_deg, min_frontier_cells)
 
 
-def _run_parallel(units, args, base, scene, explore_cfg, perc, workers: int, progress: bool) -> list:
+def _run_parallel(units, workers: int, init_args: tuple, run_args: tuple, progress: bool) -> list:
     """[(MethodRun, seconds)] of every (method, episode) unit, in ``units`` order, on ``workers`` spawned
-    processes. Each episode starts from its own copy of the start map and the start pose, so the
-    results are the in-process ones (a test compares the two)."""
+    processes (``init_args`` for :func:`_worker_init`; ``run_args`` = embeddings, goal images, start pose,
+    nav config, turn, min frontier cells). Each episode starts from its own copy of the start map and the
+    start pose, so the results are the in-process ones (a test compares the two)."""
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     from tqdm import tqdm
 
-    embeddings, gimg, start, nav, turn_deg, mfc = args
-    gimg = None if gimg is None else np.asarray(gimg[:])
+    embeddings, gimg, *rest = run_args
+    gimg = None if gimg is None else np.asarray(gimg[:])        # the zarr array, read once for pickling
     out = [None] * len(units)
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                             initargs=(scene, explore_cfg, perc, nav.verify, base)) as ex:
-        futs = {ex.submit(_worker_run, n, v, q, c, embeddings, gimg, start, nav, turn_deg, mfc): i
-                for i, (n, v, q, c) in enumerate(units)}
-        from concurrent.futures import as_completed
-
+                             initargs=init_args) as ex:
+        futs = {ex.submit(_worker_run, n, v, q, c, embeddings, gimg, *rest): i for i, (n, v, q, c) in enumerate(units)}
         for f in tqdm(as_completed(futs), total=len(futs), desc=f"navigate ({workers} workers)", disable=not progress):
             out[futs[f]] = f.result()
     return out

@@ -18,10 +18,17 @@ def study(**over):
     return s
 
 
-def test_the_shipped_study_follows_the_rules():
-    s = load_nav_study("verify")
-    assert all(0 <= h < 1000 for h in s["houses"]) and len(s["configs"]) == s["budget"]
-    assert [c["name"] for c in s["configs"] if not c["overrides"]] == [s["configs"][0]["name"]]
+SHIPPED = sorted(p.stem for p in tune_nav.STUDIES.glob("*.yaml"))
+
+
+def test_the_shipped_studies_follow_the_rules_and_share_their_protocol():
+    assert {"verify", "planner"} <= set(SHIPPED)
+    studies = [load_nav_study(n) for n in SHIPPED]
+    for s in studies:
+        assert all(0 <= h < 1000 for h in s["houses"]) and len(s["configs"]) == s["budget"]
+        assert sum(1 for c in s["configs"] if not c["overrides"]) == 1
+    for k in ("scene", "houses", "episodes", "methods", "selection"):
+        assert len({str(s[k]) for s in studies}) == 1, k
 
 
 @pytest.mark.parametrize("over, words", [
