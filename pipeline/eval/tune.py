@@ -52,9 +52,11 @@ def load_study(method: str) -> dict:
     return study
 
 
-def check_study(study: dict, where: str = "study") -> None:
-    """Raise :class:`UserError` unless the study follows the rules (see module doc)."""
-    missing = [k for k in STUDY_KEYS if k not in study]
+def check_study_rules(study: dict, keys: tuple, where: str = "study") -> None:
+    """The rules every dev-house study follows (this module's and :mod:`pipeline.eval.tune_nav`'s):
+    all ``keys`` present, dev houses only, ``len(configs) == budget``, exactly one configuration without
+    overrides (today's default), unique names. Raises :class:`UserError`."""
+    missing = [k for k in keys if k not in study]
     if missing:
         raise UserError(f"{where}: missing keys {missing}")
     try:
@@ -64,14 +66,19 @@ def check_study(study: dict, where: str = "study") -> None:
     configs = study["configs"]
     if len(configs) != int(study["budget"]):
         raise UserError(f"{where}: {len(configs)} configurations but budget {study['budget']}")
-    if configs[0]["name"] != "paper" or study["start"] != "paper":
-        raise UserError(f"{where}: the first configuration must be the method's paper defaults, named 'paper' "
-                        "(start: paper), so that every study starts from the same place (issue #22)")
     if sum(1 for c in configs if not list(c["overrides"])) != 1:
         raise UserError(f"{where}: exactly one configuration must be today's default (no overrides)")
     names = [c["name"] for c in configs]
     if len(set(names)) != len(names):
         raise UserError(f"{where}: configuration names repeat: {names}")
+
+
+def check_study(study: dict, where: str = "study") -> None:
+    """Raise :class:`UserError` unless the study follows the rules (see module doc)."""
+    check_study_rules(study, STUDY_KEYS, where)
+    if study["configs"][0]["name"] != "paper" or study["start"] != "paper":
+        raise UserError(f"{where}: the first configuration must be the method's paper defaults, named 'paper' "
+                        "(start: paper), so that every study starts from the same place (issue #22)")
 
 
 def method_rows(per_goal, method: str):

@@ -24,7 +24,6 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from pipeline.errors import UserError
-from pipeline.world.splits import check_split
 
 REPO = Path(__file__).resolve().parents[2]
 STUDIES = REPO / "conf" / "tune" / "nav"
@@ -45,21 +44,9 @@ def load_nav_study(name: str) -> dict:
 def check_nav_study(study: dict, where: str = "study") -> None:
     """UserError unless: every key, dev houses only, ``len(configs) == budget``, exactly one configuration
     without overrides (today's default), unique names, episodes >= 1, at least one method."""
-    missing = [k for k in KEYS if k not in study]
-    if missing:
-        raise UserError(f"{where}: missing keys {missing}")
-    try:
-        check_split(study["houses"], "dev")
-    except ValueError as e:
-        raise UserError(f"{where}: {e}; tuning studies use dev houses only") from e
-    configs = study["configs"]
-    if len(configs) != int(study["budget"]):
-        raise UserError(f"{where}: {len(configs)} configurations but budget {study['budget']}")
-    if sum(1 for c in configs if not list(c["overrides"])) != 1:
-        raise UserError(f"{where}: exactly one configuration must be today's default (no overrides)")
-    names = [c["name"] for c in configs]
-    if len(set(names)) != len(names):
-        raise UserError(f"{where}: configuration names repeat: {names}")
+    from pipeline.eval.tune import check_study_rules
+
+    check_study_rules(study, KEYS, where)
     if int(study["episodes"]) < 1 or not list(study["methods"]):
         raise UserError(f"{where}: episodes must be >= 1 and methods non-empty")
 
