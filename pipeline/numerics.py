@@ -178,4 +178,13 @@ def late_pins() -> list[str]:
     if "NUMBA_CPU_NAME" in p and os.environ.get("NUMBA_CPU_NAME") == p["NUMBA_CPU_NAME"] \
             and fp.get("numba_cpu", p["NUMBA_CPU_NAME"]) != p["NUMBA_CPU_NAME"]:
         bad.append(f"numba targets {fp['numba_cpu']} (import pipeline before numba)")
+    if "NPY_DISABLE_CPU_FEATURES" in p and os.environ.get("NPY_DISABLE_CPU_FEATURES") == p["NPY_DISABLE_CPU_FEATURES"]:
+        over = sorted(set(p["NPY_DISABLE_CPU_FEATURES"].split()) & set(fp.get("numpy_dispatch", [])))
+        if over:
+            bad.append(f"NumPy dispatches {' '.join(over)} (import pipeline before numpy)")
+    if "OPENBLAS_CORETYPE" in p and os.environ.get("OPENBLAS_CORETYPE") == p["OPENBLAS_CORETYPE"]:
+        core = p["OPENBLAS_CORETYPE"].lower()
+        other = [b for b in fp.get("blas", []) if b.split()[-1].lower() != core]
+        if other:
+            bad.append(f"NumPy's BLAS runs {', '.join(other)} (import pipeline before numpy)")
     return bad

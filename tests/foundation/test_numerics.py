@@ -71,6 +71,30 @@ def test_pins_are_defaults_and_native_pins_nothing(monkeypatch):
     assert numerics.pin_environment() == {} and not any(k in os.environ for k in numerics.NUMERICS_VARS)
 
 
+def test_late_pins_names_numpy_imported_before_pipeline(monkeypatch):
+    """A process that imported NumPy before ``pipeline`` (a pytest plugin did, on an AVX-512 machine) keeps
+    NumPy's native dispatch and BLAS kernels; late_pins says so. Hand-made fingerprints, any CPU."""
+    monkeypatch.delenv(numerics.MODE_VAR, raising=False)
+    monkeypatch.setattr(numerics, "_is_x86", lambda: True)
+    monkeypatch.setattr(numerics, "_cpu_flags", lambda: {"avx2", "fma"})
+    for k, v in numerics.X86_PINS.items():
+        monkeypatch.setenv(k, v)
+    ok = {"torch_cpu_capability": "AVX2", "numba_cpu": "x86-64-v3", "numpy_dispatch": ["X86_V3"],
+          "blas": ["openblas 0.3.31 Haswell"]}
+    monkeypatch.setattr(numerics, "fingerprint", lambda: ok)
+    assert numerics.late_pins() == []
+    late = {**ok, "numpy_dispatch": ["AVX512_ICL", "X86_V3", "X86_V4"], "blas": ["openblas 0.3.31 SkylakeX"]}
+    monkeypatch.setattr(numerics, "fingerprint", lambda: late)
+    bad = numerics.late_pins()
+    assert len(bad) == 2 and "AVX512_ICL X86_V4" in bad[0] and "SkylakeX" in bad[1]
+
+
+def test_the_test_process_honours_every_pin():
+    """pytest loads ``pipeline`` with ``-p pipeline`` (pyproject addopts), before the plugins that import
+    NumPy (zarr's): the process the tests run in has the pins in effect."""
+    assert numerics.late_pins() == []
+
+
 def test_no_pins_on_a_cpu_without_avx2(monkeypatch):
     """The pinned x86-64-v3 kernels would not run on an older x86 CPU: it gets no pins (its own numerics,
     kept apart by the fingerprint); unreadable flags keep the pins."""
