@@ -171,20 +171,19 @@ def late_pins() -> list[str]:
     if not p:
         return []
     fp = fingerprint()
+
+    def held(var: str) -> bool:   # pinned by us, not overridden by the user
+        return var in p and os.environ.get(var) == p[var]
+
     bad = []
-    if "ATEN_CPU_CAPABILITY" in p and os.environ.get("ATEN_CPU_CAPABILITY") == p["ATEN_CPU_CAPABILITY"] \
-            and fp["torch_cpu_capability"].lower() not in (p["ATEN_CPU_CAPABILITY"], "default"):
+    if held("ATEN_CPU_CAPABILITY") and fp["torch_cpu_capability"].lower() not in (p["ATEN_CPU_CAPABILITY"], "default"):
         bad.append(f"torch runs {fp['torch_cpu_capability']} (import pipeline before torch)")
-    if "NUMBA_CPU_NAME" in p and os.environ.get("NUMBA_CPU_NAME") == p["NUMBA_CPU_NAME"] \
-            and fp.get("numba_cpu", p["NUMBA_CPU_NAME"]) != p["NUMBA_CPU_NAME"]:
+    if held("NUMBA_CPU_NAME") and fp.get("numba_cpu", p["NUMBA_CPU_NAME"]) != p["NUMBA_CPU_NAME"]:
         bad.append(f"numba targets {fp['numba_cpu']} (import pipeline before numba)")
-    if "NPY_DISABLE_CPU_FEATURES" in p and os.environ.get("NPY_DISABLE_CPU_FEATURES") == p["NPY_DISABLE_CPU_FEATURES"]:
-        over = sorted(set(p["NPY_DISABLE_CPU_FEATURES"].split()) & set(fp.get("numpy_dispatch", [])))
-        if over:
-            bad.append(f"NumPy dispatches {' '.join(over)} (import pipeline before numpy)")
-    if "OPENBLAS_CORETYPE" in p and os.environ.get("OPENBLAS_CORETYPE") == p["OPENBLAS_CORETYPE"]:
-        core = p["OPENBLAS_CORETYPE"].lower()
-        other = [b for b in fp.get("blas", []) if b.split()[-1].lower() != core]
-        if other:
-            bad.append(f"NumPy's BLAS runs {', '.join(other)} (import pipeline before numpy)")
+    over = sorted(set(p.get("NPY_DISABLE_CPU_FEATURES", "").split()) & set(fp.get("numpy_dispatch", [])))
+    if held("NPY_DISABLE_CPU_FEATURES") and over:
+        bad.append(f"NumPy dispatches {' '.join(over)} (import pipeline before numpy)")
+    other = [b for b in fp.get("blas", []) if b.split()[-1].lower() != p.get("OPENBLAS_CORETYPE", "").lower()]
+    if held("OPENBLAS_CORETYPE") and other:
+        bad.append(f"NumPy's BLAS runs {', '.join(other)} (import pipeline before numpy)")
     return bad
