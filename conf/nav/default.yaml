@@ -38,10 +38,34 @@ planner:
   crop_margin_m: 3.0
   stuck_collisions: 3
   recovery_turn_deg: 90.0
-# text_threshold, image_mode, image_threshold, orb_min_inliers: chosen by the dev-house study (eval_house
-# seeds 2, 3, 4; python -m pipeline.nav.calibrate; docs/navigation.md "Calibration"): balanced-accuracy
-# thresholds, object + text pooled; embedding over ORB by AUC (0.73 vs 0.54). Were 0.3 / orb / 0.3 / 15.
+# On-site verification (pipeline/nav/config.py VerifyConfig). rule=hypothesis: object hypotheses at the
+# candidate; its values come from the dev-house candidate study (python -m pipeline.nav.onsite_study,
+# houses 2-4, the same rule for LagMemo's and VLMaps' candidate lists; docs/navigation.md).
+# rule=frame: the best mask of a 12-turn scan; its text_threshold, image_mode, image_threshold come from
+# the per-frame calibration study (python -m pipeline.nav.calibrate; balanced accuracy, object + text
+# pooled; embedding over ORB by AUC 0.73 vs 0.54).
 verify:
+  rule: hypothesis
+  gate_m: 0.8
+  occlusion_tol_m: 0.5
+  edge_margin_px: 4.0
+  view_m: 2.5
+  look_turns: 1
+  reposition_m: 1.5
+  object_radius_m: 0.3
+  distractors: [wall, floor, chair, door, table, picture, cabinet, cushion, window, sofa, bed, curtain,
+    chest of drawers, plant, sink, stairs, ceiling, toilet, stool, towel, mirror, tv monitor, shower, column,
+    bathtub, counter, fireplace, lighting, beam, railing, shelving, blinds, gym equipment, seating, board panel,
+    furniture, appliances, clothes, objects, misc]   # VLMaps' mp3dcat list without "void"
+  same_label_cos: 0.8
+  image_query: whole
+  pick: best
+  fusion: mean
+  distractor_weight: {object: 1.0, text: 1.0, image: 0.0}
+  accept: {object: 0.0, text: 0.0, image: 0.5}
+  memory_weight: 0.0
+  floor_margin: 0.05
+  frontier_min_views: 2
   text_threshold: 0.1417
   min_mask_frac: 0.004
   max_depth_m: 3.5

@@ -63,12 +63,61 @@ class PlannerConfig:
     recovery_turn_deg: float = 90.0   # recovery: turn this much (alternating sides), then one forward
 
 
+#: on-site verification rules: object hypotheses at the candidate | the best mask of a 12-turn scan
+VERIFY_RULES = ("hypothesis", "frame")
+IMAGE_QUERIES = ("whole", "central", "mean")
+PICKS = ("best", "nearest")
+FUSIONS = ("mean", "score_mean")
+
+#: the distractor names of the hypothesis verifier: VLMaps' Matterport3D category list (mp3dcat without
+#: "void"), the same words the VLMaps baseline's labels mode competes against
+MP3D_NAMES = ["wall", "floor", "chair", "door", "table", "picture", "cabinet", "cushion", "window", "sofa", "bed",
+              "curtain", "chest of drawers", "plant", "sink", "stairs", "ceiling", "toilet", "stool", "towel",
+              "mirror", "tv monitor", "shower", "column", "bathtub", "counter", "fireplace", "lighting", "beam",
+              "railing", "shelving", "blinds", "gym equipment", "seating", "board panel", "furniture", "appliances",
+              "clothes", "objects", "misc"]
+
+
+@dataclass
+class PerModality:
+    """One value per goal modality."""
+
+    object: float = 0.0
+    text: float = 0.0
+    image: float = 0.0
+
+
 @dataclass
 class VerifyConfig:
-    """On-site verification of a goal on scan frames (no ground truth: pixels, depth, the query). The
-    thresholds and ``image_mode`` are the dev-house study's (``python -m pipeline.nav.calibrate``,
-    benchmarks/results/verify_calibration.md)."""
+    """On-site verification of a goal (no ground truth: pixels, depth, the agent's pose, the query).
 
+    ``rule=hypothesis`` (:class:`pipeline.nav.verify.ObjectVerifier`): frames that look at the candidate,
+    masks gated to its position, one fused object hypothesis per candidate, decided relative to distractor
+    names and together with the memory's score; its values come from the dev-house candidate study
+    (``python -m pipeline.nav.onsite_study``, docs/navigation.md). ``rule=frame``: the best mask of every
+    frame of a ``scan_turns`` scan against ``text_threshold`` / ``image_threshold`` (the per-frame
+    calibration study ``python -m pipeline.nav.calibrate``)."""
+
+    rule: str = "hypothesis"          # hypothesis | frame
+    # -- hypothesis rule
+    gate_m: float = 0.8               # a mask belongs to the candidate when its median point lies this close (ground plane)
+    occlusion_tol_m: float = 0.5      # the candidate is hidden when the frame's depth there is this much nearer
+    edge_margin_px: float = 4.0       # the candidate must project this far inside the image
+    view_m: float = 2.5               # approach frames within this of the candidate join its hypothesis
+    look_turns: int = 1               # on arrival: face the candidate, then this many turns to each side
+    reposition_m: float = 1.5         # not in view on arrival: move to a cell this close that the map says sees it
+    object_radius_m: float = 0.3      # line of sight on the map: occupied cells this close to the candidate are the object
+    distractors: List[str] = field(default_factory=lambda: list(MP3D_NAMES))
+    same_label_cos: float = 0.8       # distractor names this close to the query name the goal (dropped)
+    image_query: str = "whole"        # image goals: whole picture | central object | mean of both
+    pick: str = "best"                # per frame, the gated mask with the best score | nearest to the candidate
+    fusion: str = "mean"              # views fused by the mean feature | the mean of the views' scores
+    distractor_weight: PerModality = field(default_factory=lambda: PerModality(1.0, 1.0, 0.0))
+    accept: PerModality = field(default_factory=lambda: PerModality(0.0, 0.0, 0.5))   # combined score threshold
+    memory_weight: float = 0.0        # combined = on-site + this x (candidate's memory score - the list's best)
+    floor_margin: float = 0.05        # no candidate passed: return to the best visited one within this of the threshold
+    frontier_min_views: int = 2       # frontier search accepts an object seen (gated) in this many frames
+    # -- frame rule (and the per-frame calibration study)
     text_threshold: float = 0.1417    # object / text goals: min cosine(mask feature, query embedding)
     min_mask_frac: float = 0.004      # masks smaller than this fraction of the frame are ignored
     max_depth_m: float = 3.5          # a match must lie this close (median mask depth)
@@ -174,6 +223,16 @@ def validate_nav(nav) -> None:
         (0 < float(nav.planner.ring_min_cells) <= float(nav.planner.ring_max_cells),
          "nav.planner.ring_min_cells must satisfy 0 < ring_min_cells <= ring_max_cells"),
         (int(nav.map.ray_stride) >= 1, f"nav.map.ray_stride={nav.map.ray_stride} must be >= 1"),
+        (str(nav.verify.rule) in VERIFY_RULES,
+         f"nav.verify.rule={nav.verify.rule!r} is unknown; choose one of {', '.join(VERIFY_RULES)}"),
+        (str(nav.verify.image_query) in IMAGE_QUERIES,
+         f"nav.verify.image_query={nav.verify.image_query!r} is unknown; choose one of {', '.join(IMAGE_QUERIES)}"),
+        (str(nav.verify.pick) in PICKS, f"nav.verify.pick={nav.verify.pick!r} is unknown; choose one of {', '.join(PICKS)}"),
+        (str(nav.verify.fusion) in FUSIONS,
+         f"nav.verify.fusion={nav.verify.fusion!r} is unknown; choose one of {', '.join(FUSIONS)}"),
+        (float(nav.verify.gate_m) > 0 and float(nav.verify.view_m) >= 0 and int(nav.verify.look_turns) >= 0,
+         "nav.verify.gate_m must be > 0, view_m >= 0 and look_turns >= 0"),
+        (int(nav.verify.frontier_min_views) >= 1, f"nav.verify.frontier_min_views={nav.verify.frontier_min_views} must be >= 1"),
         (str(nav.verify.image_mode) in ("orb", "embedding"),
          f"nav.verify.image_mode={nav.verify.image_mode!r} is unknown; choose orb or embedding"),
         (float(nav.success_m) > 0 and float(nav.success_strict_m) > 0, "nav.success_m / success_strict_m must be > 0"),

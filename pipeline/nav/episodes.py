@@ -25,7 +25,7 @@ QUERY_COLUMNS = ("goal_id", "episode", "subtask", "modality", "query", "image_in
 
 SUBTASK_COLUMNS = ("method", "goal_id", "episode", "subtask", "modality", "steps", "path_m", "start_x", "start_z",
                    "start_yaw", "stop_x", "stop_z", "stop_yaw", "outcome", "n_candidates", "candidates", "tried",
-                   "scanned", "rejected", "unreachable", "accepted_rank", "accepted_xz", "scan_points",
+                   "scanned", "rejected", "unreachable", "accepted_rank", "accepted_xz", "scan_points", "visited",
                    "verify_calls", "collisions", "recoveries", "seconds")
 
 
@@ -82,8 +82,9 @@ def run_method(method: str, verify: bool, queries: pd.DataFrame, candidates: dic
             gq = GoalQuery(str(g["goal_id"]), str(g["modality"]), np.asarray(embeddings.get(g["goal_id"]), np.float32)
                            if g["goal_id"] in embeddings else np.zeros(1, np.float32), img)
             sx, sz, syaw = agent.pose()
-            cand = np.asarray(candidates.get(g["goal_id"], np.zeros((0, 3))), np.float64).reshape(-1, 3)
-            out = nav.run(gq, cand, verify)
+            cand = np.asarray(candidates.get(g["goal_id"], np.zeros((0, 3))), np.float64)   # [K, 3] or [K, 4] (+ score)
+            cand = cand.reshape(len(cand), -1) if cand.size else np.zeros((0, 3))
+            out = nav.run(gq, cand[:, :3], verify, scores=cand[:, 3] if cand.shape[1] > 3 else None)
             x, z, yaw = agent.pose()
             rows.append({
                 "method": method, "goal_id": str(g["goal_id"]), "episode": int(ep), "subtask": int(g["subtask"]),
@@ -92,6 +93,7 @@ def run_method(method: str, verify: bool, queries: pd.DataFrame, candidates: dic
                 "outcome": out.outcome, "n_candidates": len(out.candidates), "candidates": out.candidates,
                 "tried": out.tried, "scanned": out.scanned, "rejected": out.rejected, "unreachable": out.unreachable,
                 "accepted_rank": out.accepted_rank, "accepted_xz": out.accepted_xz, "scan_points": out.scan_points,
+                "visited": out.visited,
                 "verify_calls": out.verify_calls, "collisions": out.collisions, "recoveries": out.recoveries,
                 "seconds": time.perf_counter() - t0,
             })

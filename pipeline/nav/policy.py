@@ -1,19 +1,27 @@
 """Memory-guided search for one subtask (LagMemo's navigation policy) and its frontier fallback.
 
-For the method's candidates (top-k for the query, in rank order; ground-plane x, z used):
+For the method's candidates (top-k for the query, in rank order; world xyz and the memory's score):
 
 1. goal cells = traversable cells within ``approach_m`` of the candidate (widened in 0.25 m steps up
    to ``approach_max_m`` when none is that close); drive there with the FMM planner until within
    ``scan_m`` of the candidate (or the goal cells are reached);
-2. with verification: scan ``scan_turns`` x ``turn_deg`` in place and verify every scan frame
-   (nothing else is verified while a candidate is tried); ``scan_decision=first`` takes the first
-   passing frame (the scan stops there), ``best`` scans all and takes the best-scoring passing frame;
-   project the taken frame's matched pixels through depth onto the map, drive to the traversable cells within
-   ``stop_near_m`` of them, face the matched object, stop. Rejected: next candidate.
-   Without verification (``lagmemo_noverify``): after driving, face the candidate and stop;
+2. with verification, ``verify.rule=hypothesis`` (:class:`pipeline.nav.verify.ObjectVerifier`): the
+   approach frames within ``verify.view_m`` that look at the candidate, then on arrival the frame facing
+   it and ``verify.look_turns`` turns to each side, add their gated masks to one object hypothesis; when
+   the candidate is not in view on arrival the agent first moves to a traversable cell within
+   ``verify.reposition_m`` from which its own map has a clear line of sight to it. The hypothesis' fused,
+   distractor-relative score plus ``memory_weight`` x the candidate's relative memory score must reach the
+   modality's ``accept`` threshold. Accepted: walk to the traversable cells within ``stop_near_m`` of the
+   object's back-projected points, face it, STOP. Rejected: the next candidate. When every candidate was
+   visited without a pass, the best visited one is taken if it lies within ``floor_margin`` of the
+   threshold (outcome ``best_visited``);
+   ``verify.rule=frame``: scan ``scan_turns`` x ``turn_deg`` in place and verify every scan frame by its
+   best mask (``scan_decision=first`` takes the first passing frame, ``best`` the best of the scan);
+   without verification (``lagmemo_noverify``): after driving, face the candidate and stop;
 3. no candidate left (or none given, the ``frontier`` method): frontier exploration on the online
-   map, verifying every ``frontier_verify_every``-th frame, until a frame is accepted or the
-   step limit (``max_steps``), then a forced stop.
+   map, verifying every ``frontier_verify_every``-th frame (hypothesis rule: an object whose masks pass
+   in at least ``verify.frontier_min_views`` frames), until one is accepted or the step limit
+   (``max_steps``).
 
 Every action (turns included) counts as a step; the final stop does not. The agent sees rendered
 RGB-D, its pose, the query and the candidates only (:class:`pipeline.nav.sim.AgentView`).
@@ -28,7 +36,7 @@ from scipy import ndimage
 
 from pipeline.nav.maps import NavMap, disc_offsets
 from pipeline.nav.planner import FMMPlanner, StuckMonitor, turn_action, wrap_deg, yaw_towards
-from pipeline.nav.verify import GoalQuery, Verifier, pixels_to_world
+from pipeline.nav.verify import GoalQuery, Hypothesis, Verifier, pixels_to_world
 from pipeline.world.explore import frontier_cells, geodesic_distance
 
 
@@ -40,7 +48,7 @@ class _Budget(Exception):
 class SubtaskOutcome:
     steps: int = 0
     path_m: float = 0.0
-    outcome: str = ""                   # verified | first_candidate | budget | no_frontier
+    outcome: str = ""                   # verified | best_visited | first_candidate | budget | no_frontier | no_candidates
     candidates: list = field(default_factory=list)       # [[x, y, z], ...] in rank order
     tried: list = field(default_factory=list)            # ranks driven to
     scanned: list = field(default_factory=list)          # ranks scanned
@@ -49,6 +57,7 @@ class SubtaskOutcome:
     accepted_rank: int = -1             # rank of the accepted candidate (0 = during frontier search)
     accepted_xz: list = field(default_factory=list)      # matched object centre [x, z] (empty: none)
     scan_points: list = field(default_factory=list)      # [[x, z], ...] where scans were made
+    visited: list = field(default_factory=list)          # hypothesis rule: [[rank, combined score (NaN: no view), views], ...]
     verify_calls: int = 0
     collisions: int = 0
     recoveries: int = 0
@@ -67,11 +76,14 @@ class Navigator:
         self.reach_m = float(agent.depth_range[1]) + 0.5
         self.min_frontier_cells = int(min_frontier_cells)
         self.step_ms: list[float] = []
+        self.last_obs, self.n_frames = None, 0
 
     # ------------------------------------------------------------------ primitives
     def observe_and_map(self):
         obs = self.agent.observe()
         self.map.update(obs.depth, obs.c2w, self.reach_m)
+        self.last_obs = obs
+        self.n_frames += 1
         return obs
 
     def _do(self, action: str, phase: str):
@@ -95,13 +107,15 @@ class Navigator:
         o.log.append((o.steps, x, z, yaw, action, bool(res.collided), phase))
         return obs
 
-    def _face(self, tx: float, tz: float, phase: str) -> None:
+    def _face(self, tx: float, tz: float, phase: str, on_frame=None) -> None:
         for _ in range(int(np.ceil(180.0 / self.turn_deg)) + 1):
             x, z, yaw = self.agent.pose()
             err = wrap_deg(yaw_towards(x, z, tx, tz) - yaw)
             if abs(err) <= float(self.cfg.planner.turn_tol_deg) or np.hypot(tx - x, tz - z) < 1e-6:
                 return
-            self._do(turn_action(err), phase)
+            obs = self._do(turn_action(err), phase)
+            if on_frame is not None:
+                on_frame(obs)
 
     def _cells_near(self, pts_xz: np.ndarray, radius_m: float) -> np.ndarray:
         """[Gz, Gx] bool: cells within ``radius_m`` of any of the points [N, 2]."""
@@ -199,12 +213,17 @@ class Navigator:
         count = [0]
         state = {}
 
+        hypothesis = self.verifier is not None and str(self.cfg.verify.rule) == "hypothesis"
+        hook = self._frontier_hypothesis_hook(goal, state) if hypothesis else None
+
         def on_frame(obs):
             if self.verifier is None:
                 return False
             count[0] += 1
             if count[0] % every:
                 return False
+            if hook is not None:
+                return hook(obs)
             v = self.verifier.check(obs.rgb, obs.depth, goal)
             o.verify_calls += 1
             if v.accepted:
@@ -245,20 +264,187 @@ class Navigator:
                              near=lambda x, z: np.hypot(x - gx, z - gz) <= float(self.cfg.frontier_reached_m),
                              on_frame=on_frame)
             if res == "verified":
-                self._accept(state["v"], state["obs"], 0)
+                if hypothesis:
+                    self._accept_hypothesis(state["hyp"], 0, "verified")
+                else:
+                    self._accept(state["v"], state["obs"], 0)
                 return
             rr = int(np.ceil(0.5 / self.grid.cell_m))
             blacklist[max(gr - rr, 0): gr + rr + 1, max(gc - rr, 0): gc + rr + 1] = True
 
-    def run(self, goal: GoalQuery, candidates: np.ndarray, verify: bool) -> SubtaskOutcome:
-        """One subtask: ``candidates`` [K, 3] world xyz in rank order (may be empty)."""
-        self.out = o = SubtaskOutcome(candidates=[[float(v) for v in p] for p in np.asarray(candidates).reshape(-1, 3)])
+    # ------------------------------------------------------------------ hypothesis rule
+    def _sees(self, cells_rc: np.ndarray, tx: float, tz: float) -> np.ndarray:
+        """[C] bool: does the agent's own map give the cells ``cells_rc`` [C, 2] a clear line of sight to
+        (tx, tz)? Occupied cells block it, except within ``verify.object_radius_m`` of the target (the object itself)."""
+        g = self.grid
+        if len(cells_rc) == 0:
+            return np.zeros(0, bool)
+        x0, z0 = g.to_world(cells_rc[:, 0], cells_rc[:, 1])                           # [C]
+        dist = np.hypot(tx - x0, tz - z0)
+        n = max(int(np.ceil(dist.max() / (0.5 * g.cell_m))), 1)
+        t = np.linspace(0.0, 1.0, n + 1)[None, :]                                     # [1, S]
+        px, pz = x0[:, None] + (tx - x0[:, None]) * t, z0[:, None] + (tz - z0[:, None]) * t   # [C, S]
+        r, c = g.to_cell(px, pz)
+        inside = g.inside(r, c)
+        occ = np.zeros(px.shape, bool)
+        occ[inside] = self.map.occupied[r[inside], c[inside]]
+        occ &= np.hypot(px - tx, pz - tz) > float(self.cfg.verify.object_radius_m)
+        return ~occ.any(axis=1)
+
+    def _look(self, hyp: Hypothesis, goal: GoalQuery, obs, source: str) -> bool:
+        """Score the latest frame ``obs`` for ``hyp`` when it looks at the candidate (once per frame);
+        True when it does."""
+        n = self.n_frames
+        if n not in hyp.frames:
+            hyp.frames[n] = self.verifier.visible(hyp.xyz, obs.depth, obs.c2w)
+            if hyp.frames[n]:
+                fm = self.verifier.frame_masks(obs.rgb, obs.depth, obs.c2w)
+                self.out.verify_calls += 1
+                self.verifier.observe(hyp, fm, goal, source)
+        return hyp.frames[n]
+
+    def _inspect(self, hyp: Hypothesis, goal: GoalQuery, rank: int) -> None:
+        """On arrival: face the candidate (repositioning once when it is not in view), look to each side."""
+        o, v = self.out, self.cfg.verify
+        cx, cz = float(hyp.xyz[0]), float(hyp.xyz[2])
+        x, z, _ = self.agent.pose()
+        o.scan_points.append([float(x), float(z)])
+        o.scanned.append(rank)
+        self._face(cx, cz, "face", on_frame=lambda ob: self._look(hyp, goal, ob, "face"))
+        if not self._look(hyp, goal, self.last_obs, "face"):
+            x, z, _ = self.agent.pose()
+            trav = self.map.traversable(x, z)
+            ring = self._cells_near(np.array([[cx, cz]]), float(v.reposition_m)) & trav
+            ring &= ~self._cells_near(np.array([[cx, cz]]), float(self.cfg.approach_m) * 0.5)
+            cells = np.argwhere(ring)
+            ok = self._sees(cells, cx, cz)
+            if ok.any():
+                goal_cells = np.zeros(self.grid.shape, bool)
+                goal_cells[cells[ok, 0], cells[ok, 1]] = True
+                self.drive(goal_cells, "reposition")
+                self._face(cx, cz, "face")
+                self._look(hyp, goal, self.last_obs, "face")
+        n = int(v.look_turns)                 # left n (looking), right 2n (looking past the centre)
+        for _ in range(n):
+            self._look(hyp, goal, self._do("turn_left", "look"), "look")
+        for i in range(2 * n):
+            obs = self._do("turn_right", "look")
+            if i >= n:
+                self._look(hyp, goal, obs, "look")
+
+    def _accept_hypothesis(self, hyp: Hypothesis, rank: int, outcome: str) -> None:
+        """Walk to the traversable cells within ``stop_near_m`` of the object's back-projected points,
+        face it and stop."""
+        o = self.out
+        xz = hyp.footprint_xz()
+        if len(xz) == 0:
+            xz = hyp.xyz[[0, 2]][None]
+        centre = np.median(xz, axis=0)
+        o.accepted_rank, o.accepted_xz, o.outcome = rank, [float(centre[0]), float(centre[1])], outcome
+        goal = self._goal_near(xz, float(self.cfg.stop_near_m), float(self.cfg.approach_max_m))
+        if goal is not None:
+            self.drive(goal, "approach")
+        self._face(float(centre[0]), float(centre[1]), "face")
+
+    def _candidates_hypothesis(self, goal: GoalQuery, cands: np.ndarray, scores: np.ndarray) -> bool:
+        """Visit the candidates in memory order (module doc, step 2); True when one was accepted."""
+        o, v = self.out, self.verifier
+        thr = v.threshold(goal)
+        best_score = float(np.max(scores)) if len(scores) else 0.0
+        visited: list[tuple[float, int, Hypothesis]] = []
+        for k, p in enumerate(cands):
+            rank = k + 1
+            hyp = Hypothesis(p, float(scores[k]) - best_score)
+            cx, cz = float(p[0]), float(p[2])
+            g = self._goal_near(np.array([[cx, cz]]), float(self.cfg.approach_m), float(self.cfg.approach_max_m))
+            if g is None:
+                o.unreachable.append(rank)
+                continue
+            o.tried.append(rank)
+            view_m, scan_m = float(self.cfg.verify.view_m), float(self.cfg.scan_m)
+
+            def on_frame(obs, hyp=hyp, cx=cx, cz=cz):
+                x, z, _ = self.agent.pose()
+                if np.hypot(x - cx, z - cz) <= view_m:
+                    self._look(hyp, goal, obs, "approach")
+                return False
+
+            res = self.drive(g, f"candidate{rank}", near=lambda x, z: np.hypot(x - cx, z - cz) <= scan_m,
+                             on_frame=on_frame)
+            if res == "unreachable":
+                o.unreachable.append(rank)
+                continue
+            self._inspect(hyp, goal, rank)
+            score = v.combined_score(hyp, goal)
+            o.visited.append([float(rank), float(score) if np.isfinite(score) else float("nan"), float(hyp.n_views)])
+            if hyp.n_views and score >= thr:
+                self._accept_hypothesis(hyp, rank, "verified")
+                return True
+            o.rejected.append(rank)
+            if hyp.n_views:
+                visited.append((score, rank, hyp))
+        if visited:
+            score, rank, hyp = max(visited, key=lambda t: (t[0], -t[1]))
+            if score >= thr - float(self.cfg.verify.floor_margin):
+                self._accept_hypothesis(hyp, rank, "best_visited")
+                return True
+        return False
+
+    def _frontier_hypothesis_hook(self, goal: GoalQuery, state: dict):
+        """``on_frame`` of the frontier search, hypothesis rule: masks passing the threshold gather into
+        hypotheses (one per ``gate_m`` neighbourhood); True once one has ``frontier_min_views`` views and
+        passes fused."""
+        v, vc = self.verifier, self.cfg.verify
+        thr = v.threshold(goal)
+        hyps: list[Hypothesis] = []
+
+        def on_frame(obs) -> bool:
+            fm = v.frame_masks(obs.rgb, obs.depth, obs.c2w)
+            self.out.verify_calls += 1
+            if len(fm.ok) == 0 or not fm.ok.any():
+                return False
+            s = v.score_feature(fm.features, v.goal_vectors(goal))                     # [M]
+            added: set[int] = set()
+            for m in np.argsort(-s, kind="stable"):
+                if not fm.ok[m] or s[m] < thr:
+                    continue
+                c = fm.centres[m]
+                near = [i for i, h in enumerate(hyps)
+                        if np.hypot(h.xyz[0] - c[0], h.xyz[2] - c[2]) <= float(vc.gate_m)]
+                if near:
+                    i = near[0]
+                    if i in added:
+                        continue
+                else:
+                    hyps.append(Hypothesis(c))
+                    i = len(hyps) - 1
+                hyps[i].add(fm.features[m], fm.points[m], float(s[m]), "frontier")
+                added.add(i)
+            for h in hyps:
+                if h.n_views >= int(vc.frontier_min_views) and v.onsite_score(h, goal) >= thr:
+                    state["hyp"] = h
+                    return True
+            return False
+
+        return on_frame
+
+    def run(self, goal: GoalQuery, candidates: np.ndarray, verify: bool,
+            scores: np.ndarray | None = None) -> SubtaskOutcome:
+        """One subtask: ``candidates`` [K, 3] world xyz in rank order (may be empty), ``scores`` [K] the
+        memory's retrieval scores (None: all equal)."""
+        cands = np.asarray(candidates, np.float64).reshape(-1, 3)[: int(self.cfg.top_k)]         # [K, 3]
+        scores = np.zeros(len(cands)) if scores is None else np.asarray(scores, np.float64).reshape(-1)[: len(cands)]
+        self.out = o = SubtaskOutcome(candidates=[[float(v) for v in p] for p in cands])
         self.queue: list[str] = []
         self.stuck = StuckMonitor(self.cfg.planner, self.turn_deg)
         if verify and self.verifier is None:
             raise ValueError("verification requested without a verifier")
         try:
-            for k, p in enumerate(np.asarray(candidates).reshape(-1, 3)[: int(self.cfg.top_k)]):
+            if verify and str(self.cfg.verify.rule) == "hypothesis":
+                if self._candidates_hypothesis(goal, cands, scores):
+                    return self._finish()
+                cands = cands[:0]
+            for k, p in enumerate(cands):
                 rank = k + 1
                 cx, cz = float(p[0]), float(p[2])
                 g = self._goal_near(np.array([[cx, cz]]), float(self.cfg.approach_m), float(self.cfg.approach_max_m))

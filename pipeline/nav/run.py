@@ -37,7 +37,8 @@ def build_sim(scene, explore_cfg, on_observe=None):
 
 
 def candidate_table(pred: pd.DataFrame, source: str, methods_run: list[str], top_k: int) -> dict:
-    """goal_id -> [K, 3] candidates of the localize method behind ``source`` (lagmemo / vlmaps), rank order."""
+    """goal_id -> [K, 4] candidates (world x, y, z and the method's retrieval score) of the localize method
+    behind ``source`` (lagmemo / vlmaps), rank order."""
     if source == "lagmemo":
         name = next((m for m in methods_run if m.startswith("lagmemo")), None)
     else:
@@ -46,7 +47,7 @@ def candidate_table(pred: pd.DataFrame, source: str, methods_run: list[str], top
         raise UserError(f"localize has no {source} predictions (localize.methods={methods_run}); add {source} to "
                         "localize.methods")
     p = pred[(pred["method"] == name) & (pred["rank"] <= top_k)].sort_values(["goal_id", "rank"])
-    return {gid: g[["x", "y", "z"]].to_numpy(np.float64) for gid, g in p.groupby("goal_id", sort=False)}
+    return {gid: g[["x", "y", "z", "score"]].to_numpy(np.float64) for gid, g in p.groupby("goal_id", sort=False)}
 
 
 def oracle_candidates(goals: pd.DataFrame) -> dict:
@@ -60,8 +61,7 @@ def navigate(ctx, on_observe=None) -> dict:
     from pipeline.nav.config import method_names, reads_ground_truth
     from pipeline.nav.episodes import query_view, run_method, select_subtasks
     from pipeline.nav.maps import map_from_exploration
-    from pipeline.nav.verify import Verifier
-    from pipeline.perception import build_encoder, build_segmenter
+    from pipeline.nav.verify import build_verifier
     from pipeline.perception import reads_ground_truth as perception_gt
     from pipeline.world.geometry import Grid
     from pipeline.world.tables import c2w_from_trajectory
@@ -94,7 +94,7 @@ def navigate(ctx, on_observe=None) -> dict:
     if (sim.intrinsics.width, sim.intrinsics.height) != (intr.width, intr.height):
         raise UserError(f"explore frames are {intr.width}x{intr.height} but the scene camera renders "
                         f"{sim.intrinsics.width}x{sim.intrinsics.height}; rerun explore")
-    verifier = Verifier(build_segmenter(perc, intrinsics=sim.intrinsics), build_encoder(perc), nav.verify)
+    verifier = build_verifier(perc, nav.verify, sim.intrinsics)
 
     gt, units = {}, []                     # units: (method, verify, queries of one episode, candidates)
     for name in method_names(nav):
@@ -164,13 +164,11 @@ def _worker_init(scene, explore_cfg, perc, nav_verify, base) -> None:
     """A navigation worker process: one thread, its own simulator and verifier (built as in process)."""
     import torch
 
-    from pipeline.nav.verify import Verifier
-    from pipeline.perception import build_encoder, build_segmenter
+    from pipeline.nav.verify import build_verifier
 
     torch.set_num_threads(1)
     sim = build_sim(scene, explore_cfg)
-    _WORKER.update(sim=sim, base=base,
-                   verifier=Verifier(build_segmenter(perc, intrinsics=sim.intrinsics), build_encoder(perc), nav_verify))
+    _WORKER.update(sim=sim, base=base, verifier=build_verifier(perc, nav_verify, sim.intrinsics))
 
 
 def _worker_run(name, verify, queries, cands, embeddings, gimg, start, nav, turn_deg, min_frontier_cells):
@@ -218,7 +216,7 @@ def score_nav(ctx) -> dict:
     agg = aggregate(per, methods)
     fails = failure_table(per, methods)
     ctx.out.write_table("per_subtask", per.drop(columns=["candidates", "tried", "scanned", "rejected", "unreachable",
-                                                          "accepted_xz", "scan_points"]))
+                                                          "accepted_xz", "scan_points", "visited"]))
     ctx.out.write_table("scores", agg)
     ctx.out.write_table("failures", fails)
     steps = navi.table("steps")

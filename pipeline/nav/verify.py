@@ -139,3 +139,247 @@ def pixels_to_world(pixels: np.ndarray, depth: np.ndarray, c2w: np.ndarray, intr
     rays = pixel_rays(intr)[m]                         # [N, 3], z = 1
     p = rays * depth[m][:, None]
     return p @ np.asarray(c2w)[:3, :3].T + np.asarray(c2w)[:3, 3]
+
+
+# -- the object-hypothesis verifier -----------------------------------------------------------------
+
+@dataclass
+class FrameMasks:
+    """The masks of one frame as the on-site verifier sees them (segmented and embedded once)."""
+
+    features: np.ndarray          # [M, D] float32, L2-normalised
+    centres: np.ndarray           # [M, 3] world, median of each mask's back-projected points (NaN: no valid depth)
+    ok: np.ndarray                # [M] bool: at least min_mask_frac of the frame, valid depth, median depth <= max_depth_m
+    points: list                  # [M] of [P, 3] world points of each mask (every pixel with valid depth)
+
+
+@dataclass
+class GoalVectors:
+    """What a goal is compared with on site: its query row(s) and the distractor names' embeddings."""
+
+    query: np.ndarray             # [D] float32, L2-normalised
+    distractors: np.ndarray       # [K, D] float32 (names within same_label_cos of the query removed)
+    distractor_weight: float
+    threshold: float
+
+
+class Hypothesis:
+    """One object at a 3-D position, seen in several frames: per frame the gated mask the verifier picked
+    (its feature, its world points and its own score)."""
+
+    def __init__(self, xyz, memory_score: float = 0.0):
+        self.xyz = np.asarray(xyz, np.float64).reshape(3)      # [3] world
+        self.memory_score = float(memory_score)                # the memory's relative retrieval score (<= 0)
+        self.features: list[np.ndarray] = []                   # per view [D]
+        self.points: list[np.ndarray] = []                     # per view [P, 3] world
+        self.view_scores: list[float] = []
+        self.sources: list[str] = []                           # per view: approach | face | look | frontier
+        self.frames: dict[int, bool] = {}                      # frame number -> the position was in view
+
+    @property
+    def n_views(self) -> int:
+        return len(self.features)
+
+    def add(self, feature: np.ndarray, points: np.ndarray, score: float, source: str = "") -> None:
+        self.sources.append(source)
+        self.features.append(np.asarray(feature, np.float32))
+        self.points.append(np.asarray(points, np.float64).reshape(-1, 3))
+        self.view_scores.append(float(score))
+
+    def footprint_xz(self) -> np.ndarray:
+        """[P, 2] ground-plane points of every view's mask."""
+        pts = np.concatenate(self.points) if self.points else np.zeros((0, 3))
+        return pts[:, [0, 2]]
+
+
+def central_mask(labels: np.ndarray, min_frac: float) -> int:
+    """The label of a goal picture's central object: the mask under the centre pixel when it covers at
+    least ``min_frac`` of the picture, else the mask (of that size) whose pixels lie nearest to the centre
+    on average; -1 when no mask is that large."""
+    H, W = labels.shape
+    M = int(labels.max()) + 1 if labels.size else 0
+    if M <= 0:
+        return -1
+    area = np.bincount(labels[labels >= 0].ravel(), minlength=M)[:M] / labels.size
+    c = int(labels[H // 2, W // 2])
+    if c >= 0 and area[c] >= min_frac:
+        return c
+    rr, cc = np.nonzero(labels >= 0)
+    lab = labels[rr, cc]
+    d = np.hypot((rr - (H - 1) / 2) / H, (cc - (W - 1) / 2) / W)
+    mean_d = np.bincount(lab, weights=d, minlength=M)[:M] / np.maximum(np.bincount(lab, minlength=M)[:M], 1)
+    mean_d = np.where(area >= min_frac, mean_d, np.inf)
+    m = int(np.argmin(mean_d))
+    return m if np.isfinite(mean_d[m]) else -1
+
+
+class ObjectVerifier(Verifier):
+    """On-site verification by object hypotheses (pixels, depth, the agent's pose and the query only).
+
+    * **Look at the candidate**: a frame counts only when the candidate's 3-D position projects into the
+      image (``edge_margin_px`` inside) in front of the camera and no nearer than ``occlusion_tol_m`` behind
+      the frame's depth there (:meth:`visible`); only masks whose median back-projected point lies within
+      ``gate_m`` of the candidate on the ground plane are candidates' masks (:meth:`gated`).
+    * **One object, several views**: per frame the gated mask with the highest score (``pick=best``) or the
+      one nearest to the candidate (``pick=nearest``) joins the hypothesis; views are fused by the mean of
+      their normalised features (``fusion=mean``) or by the mean of their scores (``fusion=score_mean``).
+    * **Relative to distractors**: score = cos(fused, query) - ``distractor_weight`` x the best cosine with
+      the ``distractors`` names (names within ``same_label_cos`` of the query are dropped: they name the
+      goal). Image goals compare with the whole picture's embedding, its central object's
+      (:func:`central_mask` of the same segmenter) or their normalised mean (``image_query``).
+    * **With the memory**: the combined score adds ``memory_weight`` x the candidate's retrieval score
+      relative to the list's best (<= 0); the per-modality ``accept`` threshold decides.
+    """
+
+    def __init__(self, segmenter, encoder, cfg, intrinsics):
+        super().__init__(segmenter, encoder, cfg)
+        self.intr = intrinsics
+        names = [str(n) for n in cfg.distractors]
+        self.names = names
+        self.name_emb = np.asarray(encoder.encode_text(names), np.float32) if names else np.zeros((0, 1), np.float32)
+        self._goals: dict[str, GoalVectors] = {}
+        self._rays = None
+
+    # -- the goal side
+    def goal_vectors(self, goal: GoalQuery) -> GoalVectors:
+        if goal.goal_id in self._goals:
+            return self._goals[goal.goal_id]
+        c = self.cfg
+        q = np.asarray(goal.embedding, np.float32).reshape(-1)
+        if goal.modality == "image" and str(c.image_query) != "whole" and goal.image is not None:
+            cen = self.central_embedding(goal.image)
+            if cen is not None:
+                q = cen if str(c.image_query) == "central" else q / max(np.linalg.norm(q), 1e-12) + cen
+        q = q / max(float(np.linalg.norm(q)), 1e-12)
+        d = self.name_emb
+        if len(d) and d.shape[1] == q.shape[0]:
+            d = d[(d @ q) < float(c.same_label_cos)]
+        else:
+            d = np.zeros((0, q.shape[0]), np.float32)
+        mod = goal.modality if goal.modality in ("object", "text", "image") else "object"
+        gv = GoalVectors(q.astype(np.float32), d.astype(np.float32), float(c.distractor_weight[mod]),
+                         float(c.accept[mod]))
+        self._goals[goal.goal_id] = gv
+        return gv
+
+    def central_embedding(self, rgb: np.ndarray) -> np.ndarray | None:
+        """[D] embedding of a goal picture's central object (RGB only, as GOAT-Core gives it), or None."""
+        labels = np.asarray(self.segmenter.segment(np.asarray(rgb, np.uint8), None))
+        m = central_mask(labels, float(self.cfg.min_mask_frac))
+        if m < 0:
+            return None
+        f = np.asarray(self.encoder.encode_masks(np.asarray(rgb, np.uint8), labels), np.float32)[m]
+        return f / max(float(np.linalg.norm(f)), 1e-12)
+
+    def score_feature(self, f: np.ndarray, gv: GoalVectors) -> np.ndarray:
+        """Relative score of features ``f`` [..., D] against the goal (module rule), [...]."""
+        f = np.asarray(f, np.float32)
+        s = f @ gv.query
+        if gv.distractor_weight != 0 and len(gv.distractors):
+            s = s - gv.distractor_weight * (f @ gv.distractors.T).max(axis=-1)
+        return s
+
+    # -- the frame side
+    def frame_masks(self, rgb: np.ndarray, depth: np.ndarray, c2w: np.ndarray) -> FrameMasks:
+        """Segment and embed one frame; each mask's world points and median centre (module doc)."""
+        self.n_calls += 1
+        depth = np.asarray(depth, np.float32)
+        labels, _ = self.segmenter.segment_with_scores(rgb, depth)
+        M = int(labels.max()) + 1 if labels.size else 0
+        if M <= 0:
+            return FrameMasks(np.zeros((0, 1), np.float32), np.zeros((0, 3)), np.zeros(0, bool), [])
+        feats = np.asarray(self.encoder.encode_masks(rgb, labels, depth=depth), np.float32)   # [M, D]
+        if self._rays is None:
+            from pipeline.camera import pixel_rays
+            self._rays = pixel_rays(self.intr)                                                 # [H, W, 3]
+        c2w = np.asarray(c2w, np.float64)
+        valid = (labels >= 0) & (depth > 0)
+        lab = labels[valid]
+        pc = self._rays[valid] * depth[valid][:, None]                                         # [N, 3] camera
+        pw = pc @ c2w[:3, :3].T + c2w[:3, 3]                                                   # [N, 3] world
+        area = np.bincount(labels[labels >= 0].ravel(), minlength=M)[:M] / labels.size
+        order = np.argsort(lab, kind="stable")
+        bounds = np.searchsorted(lab[order], np.arange(M + 1))
+        centres = np.full((M, 3), np.nan)
+        ok = np.zeros(M, bool)
+        points = []
+        zv = pc[:, 2]                                                                          # [N] z-depth
+        for m in range(M):
+            idx = order[bounds[m]: bounds[m + 1]]
+            points.append(pw[idx])
+            if len(idx):
+                centres[m] = np.median(pw[idx], axis=0)
+                ok[m] = area[m] >= float(self.cfg.min_mask_frac) and \
+                    float(np.median(zv[idx])) <= float(self.cfg.max_depth_m)
+        return FrameMasks(feats, centres, ok, points)
+
+    def visible(self, xyz, depth: np.ndarray, c2w: np.ndarray) -> bool:
+        """Does the frame look at the 3-D position ``xyz`` (module doc)?"""
+        from pipeline.camera import project
+
+        uv, z = project(np.asarray(xyz, np.float64).reshape(1, 3), self.intr, np.asarray(c2w, np.float64))
+        z = float(z[0])
+        if not np.isfinite(z) or z <= 0.05:
+            return False
+        u, v = float(uv[0, 0]), float(uv[0, 1])
+        m = float(self.cfg.edge_margin_px)
+        W, H = self.intr.width, self.intr.height
+        if not (m - 0.5 <= u <= W - 0.5 - m and m - 0.5 <= v <= H - 0.5 - m):
+            return False
+        if z > float(self.cfg.max_depth_m) + float(self.cfg.gate_m):
+            return False
+        c, r = int(round(u)), int(round(v))
+        win = np.asarray(depth, np.float32)[max(r - 1, 0): r + 2, max(c - 1, 0): c + 2]
+        win = win[win > 0]
+        if len(win) == 0:
+            return False
+        return float(np.median(win)) >= z - float(self.cfg.occlusion_tol_m)
+
+    def gated(self, fm: FrameMasks, xyz) -> np.ndarray:
+        """Indices of the eligible masks whose centre lies within ``gate_m`` of ``xyz`` (ground plane)."""
+        if len(fm.ok) == 0:
+            return np.zeros(0, np.int64)
+        p = np.asarray(xyz, np.float64).reshape(3)
+        d = np.hypot(fm.centres[:, 0] - p[0], fm.centres[:, 2] - p[2])
+        return np.nonzero(fm.ok & (d <= float(self.cfg.gate_m)))[0]
+
+    def observe(self, hyp: Hypothesis, fm: FrameMasks, goal: GoalQuery, source: str = "") -> bool:
+        """Add this frame's view of ``hyp`` (the picked gated mask); False when no gated mask."""
+        idx = self.gated(fm, hyp.xyz)
+        if len(idx) == 0:
+            return False
+        gv = self.goal_vectors(goal)
+        s = self.score_feature(fm.features[idx], gv)                                  # [G]
+        if str(self.cfg.pick) == "nearest":
+            d = np.hypot(fm.centres[idx, 0] - hyp.xyz[0], fm.centres[idx, 2] - hyp.xyz[2])
+            j = int(np.argmin(d))
+        else:
+            j = int(np.argmax(s))
+        m = int(idx[j])
+        hyp.add(fm.features[m], fm.points[m], float(s[j]), source)
+        return True
+
+    def onsite_score(self, hyp: Hypothesis, goal: GoalQuery) -> float:
+        """The fused score of a hypothesis (-inf with no view)."""
+        if hyp.n_views == 0:
+            return float("-inf")
+        if str(self.cfg.fusion) == "score_mean":
+            return float(np.mean(hyp.view_scores))
+        f = np.mean([v / max(float(np.linalg.norm(v)), 1e-12) for v in hyp.features], axis=0)
+        f = f / max(float(np.linalg.norm(f)), 1e-12)
+        return float(self.score_feature(f, self.goal_vectors(goal)))
+
+    def combined_score(self, hyp: Hypothesis, goal: GoalQuery) -> float:
+        return self.onsite_score(hyp, goal) + float(self.cfg.memory_weight) * hyp.memory_score
+
+    def threshold(self, goal: GoalQuery) -> float:
+        return self.goal_vectors(goal).threshold
+
+
+def build_verifier(perception_cfg, verify_cfg, intrinsics) -> ObjectVerifier:
+    """The navigation verifier of the configured perception backends (both rules: ``check`` is the frame
+    rule, the hypothesis methods the object rule)."""
+    from pipeline.perception import build_encoder, build_segmenter
+
+    return ObjectVerifier(build_segmenter(perception_cfg, intrinsics=intrinsics), build_encoder(perception_cfg),
+                          verify_cfg, intrinsics)

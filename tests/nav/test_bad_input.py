@@ -62,7 +62,8 @@ def test_unreachable_goal_and_empty_memory_are_recorded():
 
 
 def test_localize_without_the_methods_predictions():
-    pred = pd.DataFrame({"method": ["vlmaps"], "goal_id": ["g0"], "rank": [1], "x": [0.0], "y": [0.0], "z": [0.0]})
+    pred = pd.DataFrame({"method": ["vlmaps"], "goal_id": ["g0"], "rank": [1], "x": [0.0], "y": [0.5], "z": [2.0],
+                         "score": [0.25]})
     with pytest.raises(UserError, match="localize has no lagmemo predictions"):
         candidate_table(pred, "lagmemo", ["vlmaps"], 5)
-    assert candidate_table(pred, "vlmaps", ["vlmaps"], 5)["g0"].shape == (1, 3)
+    assert candidate_table(pred, "vlmaps", ["vlmaps"], 5)["g0"].tolist() == [[0.0, 0.5, 2.0, 0.25]]   # x, y, z, score
