@@ -7,10 +7,10 @@ SCENE ?= demo
 ARGS ?=
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test test-slow localize navigate status clean view view-shot sweep ablate bench calibrate calibrate-verify evaluate evaluate-nav tune tune-nav train-sensor sensor-card check-repro diagnose help
+.PHONY: install test test-slow localize navigate status clean view view-shot sweep ablate bench calibrate calibrate-verify study-verify evaluate evaluate-nav tune tune-nav train-sensor sensor-card check-repro diagnose help
 
 help:
-	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | navigate SCENE=demo | status | clean | view SCENE=demo | sweep | ablate | bench | evaluate | evaluate-nav | tune METHOD=vlmaps | tune-nav | diagnose | train-sensor | sensor-card | check-repro SCENE=tiny"
+	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | navigate SCENE=demo | status | clean | view SCENE=demo | sweep | ablate | bench | evaluate | evaluate-nav | tune METHOD=vlmaps | tune-nav | calibrate-verify | study-verify | diagnose | train-sensor | sensor-card | check-repro SCENE=tiny"
 
 install: $(VENV)/.installed
 
@@ -66,6 +66,11 @@ calibrate: install
 # Dev-house calibration of the navigation verifier's thresholds and image mode (pipeline/nav/calibrate.py).
 calibrate-verify: install
 	$(BIN)/python -m pipeline.nav.calibrate $(ARGS)
+
+# Dev-house study of the on-site (object-hypothesis) verifier on both memories' candidate lists
+# (pipeline/nav/onsite_study.py; writes under the artifact root's studies/, ARGS=out=benchmarks/results publishes).
+study-verify: install
+	$(BIN)/python -m pipeline.nav.onsite_study $(ARGS)
 
 # Evaluation over the test houses (eval.evaluate in conf/eval/default.yaml; docs/evaluation.md).
 evaluate: install

@@ -346,6 +346,32 @@ class Navigator:
             self.drive(goal, "approach")
         self._face(float(centre[0]), float(centre[1]), "face")
 
+    def visit(self, goal: GoalQuery, rank: int, xyz, memory_score: float = 0.0) -> Hypothesis | None:
+        """Drive to one candidate (approach frames within ``verify.view_m`` join its hypothesis) and
+        inspect it on arrival; None when no approach cell is reachable (``unreachable`` records the rank)."""
+        o = self.out
+        hyp = Hypothesis(xyz, memory_score)
+        cx, cz = float(hyp.xyz[0]), float(hyp.xyz[2])
+        g = self._goal_near(np.array([[cx, cz]]), float(self.cfg.approach_m), float(self.cfg.approach_max_m))
+        if g is None:
+            o.unreachable.append(rank)
+            return None
+        o.tried.append(rank)
+        view_m, scan_m = float(self.cfg.verify.view_m), float(self.cfg.scan_m)
+
+        def on_frame(obs):
+            x, z, _ = self.agent.pose()
+            if np.hypot(x - cx, z - cz) <= view_m:
+                self._look(hyp, goal, obs, "approach")
+            return False
+
+        res = self.drive(g, f"candidate{rank}", near=lambda x, z: np.hypot(x - cx, z - cz) <= scan_m, on_frame=on_frame)
+        if res == "unreachable":
+            o.unreachable.append(rank)
+            return None
+        self._inspect(hyp, goal, rank)
+        return hyp
+
     def _candidates_hypothesis(self, goal: GoalQuery, cands: np.ndarray, scores: np.ndarray) -> bool:
         """Visit the candidates in memory order (module doc, step 2); True when one was accepted."""
         o, v = self.out, self.verifier
@@ -354,27 +380,9 @@ class Navigator:
         visited: list[tuple[float, int, Hypothesis]] = []
         for k, p in enumerate(cands):
             rank = k + 1
-            hyp = Hypothesis(p, float(scores[k]) - best_score)
-            cx, cz = float(p[0]), float(p[2])
-            g = self._goal_near(np.array([[cx, cz]]), float(self.cfg.approach_m), float(self.cfg.approach_max_m))
-            if g is None:
-                o.unreachable.append(rank)
+            hyp = self.visit(goal, rank, p, float(scores[k]) - best_score)
+            if hyp is None:
                 continue
-            o.tried.append(rank)
-            view_m, scan_m = float(self.cfg.verify.view_m), float(self.cfg.scan_m)
-
-            def on_frame(obs, hyp=hyp, cx=cx, cz=cz):
-                x, z, _ = self.agent.pose()
-                if np.hypot(x - cx, z - cz) <= view_m:
-                    self._look(hyp, goal, obs, "approach")
-                return False
-
-            res = self.drive(g, f"candidate{rank}", near=lambda x, z: np.hypot(x - cx, z - cz) <= scan_m,
-                             on_frame=on_frame)
-            if res == "unreachable":
-                o.unreachable.append(rank)
-                continue
-            self._inspect(hyp, goal, rank)
             score = v.combined_score(hyp, goal)
             o.visited.append([float(rank), float(score) if np.isfinite(score) else float("nan"), float(hyp.n_views)])
             if hyp.n_views and score >= thr:

@@ -151,6 +151,7 @@ class FrameMasks:
     centres: np.ndarray           # [M, 3] world, median of each mask's back-projected points (NaN: no valid depth)
     ok: np.ndarray                # [M] bool: at least min_mask_frac of the frame, valid depth, median depth <= max_depth_m
     points: list                  # [M] of [P, 3] world points of each mask (every pixel with valid depth)
+    camera: np.ndarray = None     # [3] world position of the camera
 
 
 @dataclass
@@ -287,7 +288,8 @@ class ObjectVerifier(Verifier):
         labels, _ = self.segmenter.segment_with_scores(rgb, depth)
         M = int(labels.max()) + 1 if labels.size else 0
         if M <= 0:
-            return FrameMasks(np.zeros((0, 1), np.float32), np.zeros((0, 3)), np.zeros(0, bool), [])
+            return FrameMasks(np.zeros((0, 1), np.float32), np.zeros((0, 3)), np.zeros(0, bool), [],
+                              np.asarray(c2w, np.float64)[:3, 3].copy())
         feats = np.asarray(self.encoder.encode_masks(rgb, labels, depth=depth), np.float32)   # [M, D]
         if self._rays is None:
             from pipeline.camera import pixel_rays
@@ -311,7 +313,7 @@ class ObjectVerifier(Verifier):
                 centres[m] = np.median(pw[idx], axis=0)
                 ok[m] = area[m] >= float(self.cfg.min_mask_frac) and \
                     float(np.median(zv[idx])) <= float(self.cfg.max_depth_m)
-        return FrameMasks(feats, centres, ok, points)
+        return FrameMasks(feats, centres, ok, points, c2w[:3, 3].copy())
 
     def visible(self, xyz, depth: np.ndarray, c2w: np.ndarray) -> bool:
         """Does the frame look at the 3-D position ``xyz`` (module doc)?"""
