@@ -315,7 +315,7 @@ class Navigator:
             x, z, _ = self.agent.pose()
             trav = self.map.traversable(x, z)
             ring = self._cells_near(np.array([[cx, cz]]), float(v.reposition_m)) & trav
-            ring &= ~self._cells_near(np.array([[cx, cz]]), float(self.cfg.approach_m) * 0.5)
+            ring &= ~self._cells_near(np.array([[cx, cz]]), float(v.object_radius_m))
             cells = np.argwhere(ring)
             ok = self._sees(cells, cx, cz)
             if ok.any():
