@@ -2,10 +2,13 @@
 
 Thin: candidates come from localize's ``predictions.parquet`` (per method, rank order), query
 embeddings from its ``goal_embeddings.parquet``, the start map from explore's depth frames and poses;
-the algorithms live in pipeline/nav/. Writes ``subtasks.parquet`` (one row per method and subtask:
-steps, path, start / stop pose, outcome, candidates tried / scanned / rejected), ``steps.parquet``
-(every action) and attrs (methods, which of them read ground truth, planner timings). Success and
-SPL are computed by ``score_nav`` (the only reader of ground truth besides the oracle's candidates).
+the algorithms live in pipeline/nav/. Each episode starts at a seeded random navigable pose
+(``nav.start_seed``; drawn on the simulator's true navigable grid, as Habitat samples its navmesh:
+experiment setup, the same for every method). Writes ``subtasks.parquet`` (one row per method and
+subtask: episode start pose, steps, path, start / stop pose, outcome, whether the agent issued STOP,
+candidates tried / scanned / rejected), ``steps.parquet`` (every action) and attrs (methods, which of
+them read ground truth, the episode start poses, planner timings). Success and SPL are computed by
+``score_nav`` (the only reader of ground truth besides the two oracles' candidates).
 """
 
 from __future__ import annotations
@@ -15,9 +18,9 @@ import numpy as np
 from pipeline.errors import UserError
 from pipeline.runner import StageContext, StageSpec
 
-SPEC = StageSpec(name="navigate", version=1, inputs=("explore", "goals", "localize"),
+SPEC = StageSpec(name="navigate", version=2, inputs=("explore", "goals", "localize"),
                  config=("nav", "scene", "explore", "perception"),
-                 ignore=("nav.plot_subtasks", "nav.success_m", "nav.success_strict_m", "nav.view_radius_m",
+                 ignore=("nav.plot_subtasks", "nav.success_m", "nav.success_strict_m", "nav.success_lenient_m", "nav.view_radius_m",
                          "nav.view_samples", "nav.indexing_m", "nav.calibrate"))
 
 

@@ -1,6 +1,7 @@
 """Stage `score_nav`: SR / SPL per method and modality, failure types, report and pictures.
 
-Thin: the scoring (view points, geodesic success, SPL, failure type) lives in pipeline/nav/score.py;
+Thin: the scoring (view points, the footprint distance, the three success rules, SPL, failure type)
+lives in pipeline/nav/score.py;
 this stage is the only reader of ground truth for navigation (goal instances, the house's
 navigability and geometry through the simulator).
 """
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 from pipeline.runner import StageContext, StageSpec
 
-SPEC = StageSpec(name="score_nav", version=1, inputs=("navigate", "goals", "explore"),
+SPEC = StageSpec(name="score_nav", version=2, inputs=("navigate", "goals", "explore"),
                  config=("nav", "scene", "explore"), ignore=("nav.calibrate",))
 
 

@@ -36,6 +36,6 @@ evaluate:                # `make evaluate` (pipeline/eval/evaluate.py); docs/eva
   nav_n_houses: 13       # the first 13 test houses (issue #21)
   nav_seeds: []          # explicit seeds instead (must lie in `split`)
   nav_methods: [lagmemo, vlmaps, frontier]     # the first is A of every paired gap A - baseline
-  nav_ablations: [lagmemo_noverify, oracle]    # run on the first nav_ablation_houses houses only
-  nav_ablation_houses: 4
+  nav_ablations: [lagmemo_noverify, oracle_goal, oracle_candidates]   # the oracles read ground truth: ceilings
+  nav_ablation_houses: 13   # the ablation multirun on the first this many houses: all 13, paired with every method
   nav_sweep: []          # extra overrides of both navigation multiruns

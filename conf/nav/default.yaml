@@ -2,14 +2,19 @@
 # method in `compare`; nav.method=<name> one of `methods`. The verify thresholds and image mode come from
 # the dev-house calibration study (issue #21; `make calibrate-verify`, benchmarks/results/verify_calibration.md).
 method: all
-compare: [lagmemo, vlmaps, frontier, lagmemo_noverify, oracle]
+compare: [lagmemo, vlmaps, frontier, lagmemo_noverify, oracle_goal, oracle_candidates]
+# verify: false = every candidate passes (drive to the first reachable one, face it, STOP).
 methods:
   lagmemo: {candidates: lagmemo, verify: true}            # memory top-5 + on-site verification
   vlmaps: {candidates: vlmaps, verify: true}              # VLMaps top-5, same agent and verification
   frontier: {candidates: none, verify: true}              # CoWs-like: no memory, frontier search + verification
   lagmemo_noverify: {candidates: lagmemo, verify: false}  # Table V(b): stop at the first candidate
-  oracle: {candidates: oracle, verify: true}              # true goal position (reads ground truth)
-max_steps: 200
+  # Two ceilings (read ground truth: the goal's true instance positions), ordered by ground-plane distance
+  # from the subtask's start position:
+  oracle_goal: {candidates: oracle_goal, verify: false}   # the nearest true instance, verification always passes: the planner's ceiling
+  oracle_candidates: {candidates: oracle_candidates, verify: true}   # every true instance, this verifier decides: the verifier's ceiling
+max_steps: 200       # per subtask: STOP within it, or the budget is spent (a forced stop: fails under every rule but lenient)
+start_seed: 0        # episode start poses: seeded random navigable poses from (start_seed, scene.seed, episode), every method alike
 top_k: 5
 approach_m: 0.5
 approach_max_m: 1.5
@@ -53,8 +58,12 @@ verify:
   orb_ratio: 0.75
   orb_min_inliers: 12
   ransac_px: 4.0
+# Scoring (score_nav; docs/navigation.md "Scoring"): primary = STOP within success_m geodesic of the target's
+# footprint; strict (GOAT-Bench) = STOP within success_strict_m of a view point; lenient (the earlier rule) =
+# any stop, forced ones too, within success_lenient_m of a view point. SPL uses the primary success.
 success_m: 1.0
 success_strict_m: 0.25
+success_lenient_m: 1.0
 view_radius_m: 1.0
 view_samples: 9
 indexing_m: 1.5

@@ -79,8 +79,9 @@ class EvaluationConfig:
     nav_n_houses: int = 13             # the first 13 test houses (issue #21) ...
     nav_seeds: List[int] = field(default_factory=list)  # ... or these explicit seeds (must lie in `split`)
     nav_methods: List[str] = field(default_factory=lambda: ["lagmemo", "vlmaps", "frontier"])  # first = A of every pair
-    nav_ablations: List[str] = field(default_factory=lambda: ["lagmemo_noverify", "oracle"])   # on fewer houses
-    nav_ablation_houses: int = 4       # the first this many of the navigation houses (0 = no ablation run)
+    # the ablation and the two ceilings (read ground truth), a second multirun on the first nav_ablation_houses
+    nav_ablations: List[str] = field(default_factory=lambda: ["lagmemo_noverify", "oracle_goal", "oracle_candidates"])
+    nav_ablation_houses: int = 13      # the first this many of the navigation houses: all 13 (0 = no ablation run)
     nav_sweep: List[str] = field(default_factory=list)  # extra multirun overrides of both navigation multiruns
 
 

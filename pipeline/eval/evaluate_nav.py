@@ -7,22 +7,25 @@ upstream stages are shared with it through the artifact cache):
 
 * **main**: ``nav_methods`` (lagmemo, vlmaps, frontier) on the first ``nav_n_houses`` (13) houses of
   the test split (or ``nav_seeds``);
-* **ablation**: ``nav_ablations`` (lagmemo_noverify, oracle; the oracle reads ground truth and is a
-  ceiling only) on the first ``nav_ablation_houses`` (4) of them.
+* **ablation**: ``nav_ablations`` (lagmemo_noverify and the two ceilings oracle_goal and
+  oracle_candidates, which read ground truth) on the first ``nav_ablation_houses`` (13: all) of them.
 
 ``sweep_dir=DIR`` only aggregates existing multiruns (``DIR/main``, ``DIR/ablation``); ``quick=true``
 prepends the smoke-run settings of ``conf/tune/quick.yaml`` and ``nav=fast``; ``out=DIR`` writes there
 instead of ``benchmarks/results`` (and leaves RESULTS.md alone); ``note=TEXT`` goes into the report.
 
 Aggregation (:func:`collect_nav`, :func:`summarise_nav`): one row per (house, method, subtask) from each
-job's ``score_nav`` artifact (``per_subtask.parquet``). The house is the unit: SR, SR at 0.25 m and SPL of
-a method and modality are the mean over houses of the per-house means, with a 95 % percentile
+job's ``score_nav`` artifact (``per_subtask.parquet``). The house is the unit: SR under the three
+success rules of :mod:`pipeline.nav.score` (primary: STOP within 1.0 m of the target's footprint;
+strict: STOP within 0.25 m of a view point; lenient: any stop within 1.0 m of a view point) and SPL
+(primary) of a method and modality are the mean over houses of the per-house means, with a 95 % percentile
 bootstrap over houses (:func:`pipeline.eval.stats.bootstrap_pooled` on the house means) and the
 t-interval beside it. Paired gaps ``nav_methods[0]`` - every other method (per house over the subtasks
 both ran): the same intervals, the exact sign-flip permutation test over the house gaps (primary) and
 McNemar's exact test over the paired subtasks (secondary: subtasks cluster by house and by episode,
 so its p is optimistic). Failure types (memory indexing / verification / navigation, from
-``score_nav``) are counted per method. Writes ``evaluation_nav.{md,json,parquet}``,
+``score_nav``) are counted per method, with the share of subtasks the agent ended by STOP. Methods
+that read ground truth (``reads_ground_truth`` in the navigate attrs) are marked in every table. Writes ``evaluation_nav.{md,json,parquet}``,
 ``evaluation_nav_failures.png`` (stacked bars) and ``evaluation_nav_houses.png`` (one line per house
 from LagMemo to each baseline) into ``out`` and the markdown as the ``evaluation_nav`` section of
 ``benchmarks/RESULTS.md``.
@@ -49,11 +52,15 @@ from pipeline.world.splits import check_split, default_seeds
 DEFAULT_OUT = REPO / "benchmarks" / "results"
 MODALITIES = ("object", "text", "image")
 GROUPS = (*MODALITIES, "average")
-METRICS = ("success", "success_strict", "spl")              # SR (1.0 m), SR at GOAT-Bench's 0.25 m, SPL
-METRIC_NAMES = {"success": "SR", "success_strict": "SR (0.25 m)", "spl": "SPL"}
+METRICS = ("success", "success_strict", "success_lenient", "spl")     # the three rules of pipeline/nav/score.py, SPL
+METRIC_NAMES = {"success": "SR (primary: STOP within 1.0 m of the target's footprint)",
+                "success_strict": "SR strict (GOAT-Bench: STOP within 0.25 m of a view point)",
+                "success_lenient": "SR lenient (any stop, forced ones too, within 1.0 m of a view point)",
+                "spl": "SPL (primary success)"}
+SHORT_NAMES = {"success": "SR", "success_strict": "SR strict", "success_lenient": "SR lenient", "spl": "SPL"}
 FAILURES = ("memory_indexing", "verification", "navigation")
 LONG_COLUMNS = ["house", "part", "method", "episode", "subtask", "goal_id", "modality", "success", "success_strict",
-                "spl", "failure", "steps", "path_m"]
+                "success_lenient", "stopped", "spl", "failure", "steps", "path_m", "reads_ground_truth"]
 PAIR_KEYS = ["house", "episode", "subtask", "goal_id", "modality"]
 
 
@@ -113,7 +120,9 @@ def collect_nav(sweep_dirs: dict[str, Path], artifacts_root: Path) -> tuple[pd.D
                 raise UserError(f"{f}: artifacts {missing} of scene {scene} are not under {artifacts_root}; "
                                 "pass the paths.artifacts the multirun used")
             house = _house_seed(arts["explore"])
+            gt = arts["navigate"].attrs.get("reads_ground_truth", {}) or {}
             per = arts["score_nav"].table("per_subtask").assign(house=house, part=part)
+            per["reads_ground_truth"] = per["method"].map(lambda m: bool(gt.get(m, False)))
             per["failure"] = per["failure"].fillna("").astype(str)
             long.append(per[LONG_COLUMNS])
             timing = arts["navigate"].attrs.get("timing", {}) or {}
@@ -145,8 +154,7 @@ def summarise_nav(long: pd.DataFrame, ecfg) -> dict:
     methods = [m for m in [*ecfg.nav_methods, *ecfg.nav_ablations] if m in set(long["method"])] + \
         [m for m in dict.fromkeys(long["method"]) if m not in set(ecfg.nav_methods) | set(ecfg.nav_ablations)]
     perm = {"exact_max": int(ecfg.perm_exact_max), "n_mc": int(ecfg.perm_n_mc), "seed": int(ecfg.perm_seed)}
-    df = long.assign(success=long["success"].astype(float), success_strict=long["success_strict"].astype(float),
-                     spl=long["spl"].astype(float))
+    df = long.assign(**{k: long[k].astype(float) for k in METRICS})
     per_house, pooled = [], []
     for g in GROUPS:
         sub = _group(df, g)
@@ -186,31 +194,47 @@ def summarise_nav(long: pd.DataFrame, ecfg) -> dict:
         sm = df[df["method"] == m]
         n = len(sm)
         counts = {t: int((sm["failure"] == t).sum()) for t in FAILURES}
-        fails.append({"method": m, "n_subtasks": n, "n_success": int((sm["success"] > 0.5).sum()), **counts,
+        fails.append({"method": m, "n_subtasks": n, "n_success": int((sm["success"] > 0.5).sum()),
+                      "n_stopped": int(sm["stopped"].astype(bool).sum()), **counts,
                       **{f"{t}_pct": 100 * counts[t] / max(n, 1) for t in FAILURES},
                       "n_houses": int(sm["house"].nunique())})
     houses = {m: sorted(int(h) for h in df.loc[df["method"] == m, "house"].unique()) for m in methods}
-    return {"methods": methods, "a": a, "houses": houses, "n_houses": int(df["house"].nunique()),
+    gt = sorted(set(df.loc[df["reads_ground_truth"].astype(bool), "method"])) if "reads_ground_truth" in df else \
+        [m for m in methods if m in _default_gt_methods()]
+    return {"methods": methods, "a": a, "houses": houses, "n_houses": int(df["house"].nunique()), "reads_ground_truth": gt,
             "all_houses": sorted(int(h) for h in df["house"].unique()), "per_house": per_house, "pooled": pooled,
             "gap": gaps, "mcnemar": mcnemar, "failures": fails, "ci": float(ecfg.ci), "n_boot": int(ecfg.n_boot),
             "interval": "percentile bootstrap over houses (t-interval beside it)"}
+
+
+def _default_gt_methods() -> list[str]:
+    """The default method names that read ground truth (a long table without the ``reads_ground_truth`` column)."""
+    from pipeline.nav.config import NavConfig, ground_truth_methods
+
+    return ground_truth_methods(NavConfig().methods)
 
 
 def _cell(d: dict | None) -> str:
     return "-" if d is None else f"{_pct(d['value'])} [{_pct(d['lo'])}, {_pct(d['hi'])}]"
 
 
-def markdown(summary: dict, timing: dict, note: str = "", reads_gt: tuple = ("oracle",)) -> str:
+def markdown(summary: dict, timing: dict, note: str = "", reads_gt: tuple | None = None) -> str:
+    """The report section; ``reads_gt`` (default: the summary's ``reads_ground_truth``) are marked as ceilings."""
     ci = round(100 * summary["ci"])
+    reads_gt = tuple(summary.get("reads_ground_truth", _default_gt_methods()) if reads_gt is None else reads_gt)
     pooled = {(p["method"], p["modality"]): p for p in summary["pooled"]}
     from pipeline.world.splits import split_of
 
     split = sorted({split_of(int(h)) for h in summary["all_houses"]})
     lines = [f"## Navigation evaluation over {' + '.join(split)} houses (`make evaluate-nav`)", "",
              f"Houses: {', '.join(f'{m} {len(h)}' for m, h in summary['houses'].items())} "
-             f"(seeds {', '.join(map(str, summary['all_houses']))}; ablations on the first houses only). Success: the "
-             "agent stops within 1.0 m geodesic of the nearest view point of a target instance (LagMemo's rule; "
-             "GOAT-Bench's 0.25 m also shown); SPL = S x d0 / max(d0, path). Percent: the mean over houses of "
+             f"(seeds {', '.join(map(str, summary['all_houses']))}). Three success rules (pipeline/nav/score.py, "
+             "docs/navigation.md): primary = the agent issues STOP within the step budget, within 1.0 m geodesic of "
+             "the target instance's footprint (LagMemo's rule); strict = STOP within 0.25 m geodesic of the nearest "
+             "view point (GOAT-Bench); lenient = the final position, forced stops at the step limit included, within "
+             "1.0 m geodesic of a view point (the earlier rule, up to about 2 m from the object). SPL = S x d0 / "
+             "max(d0, path) with the primary S. Methods marked (reads ground truth) are ceilings, not methods. "
+             "Percent: the mean over houses of "
              f"each house's mean over its subtasks, with a {ci} % percentile bootstrap over houses (the house is "
              "the unit; docs/evaluation.md).", ""]
     if note:
@@ -237,25 +261,32 @@ def markdown(summary: dict, timing: dict, note: str = "", reads_gt: tuple = ("or
                   f"{ci} % house bootstrap; primary test: exact sign-flip permutation test over the house gaps, "
                   "two-sided):", "",
                   "| Baseline | Group | SR gap | houses ahead / behind / tied | permutation p | SPL gap | SPL p | "
-                  "SR (0.25 m) gap | subtasks |", "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+                  "SR strict gap | SR strict p | SR lenient gap | SR lenient p | subtasks |",
+                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for g in summary["gap"]:
             t, ts = g["success"]["perm"], g["spl"]["perm"]
-            lines.append(f"| {g['b']} | {g['modality']} | {_cell(g['success'])} | {t['n_positive']} / {t['n_negative']} / "
-                         f"{t['n_zero']} | {t['p']:.3g}{'' if t['exact'] else ' (MC)'} | {_cell(g['spl'])} | "
-                         f"{ts['p']:.3g} | {_cell(g['success_strict'])} | {g['n_subtasks']} |")
+            mark = " (reads ground truth)" if g["b"] in reads_gt else ""
+            lines.append(f"| {g['b']}{mark} | {g['modality']} | {_cell(g['success'])} | {t['n_positive']} / "
+                         f"{t['n_negative']} / {t['n_zero']} | {t['p']:.3g}{'' if t['exact'] else ' (MC)'} | "
+                         f"{_cell(g['spl'])} | {ts['p']:.3g} | {_cell(g['success_strict'])} | "
+                         f"{g['success_strict']['perm']['p']:.3g} | {_cell(g['success_lenient'])} | "
+                         f"{g['success_lenient']['perm']['p']:.3g} | {g['n_subtasks']} |")
         lines += ["", "Secondary, subtask level: McNemar exact test per baseline: "
                   + "; ".join(f"{mc['b']}: {mc['a']} only {mc['a_only']}, {mc['b']} only {mc['b_only']} of "
                               f"{mc['n_pairs']} paired subtasks, p = {mc['p']:.3g}" for mc in summary["mcnemar"])
                   + ". It treats subtasks as independent, but they cluster by house and by episode (one memory, "
                   "one map carried across the subtasks), so this p is optimistic; the permutation test is the test.", ""]
-    lines += ["Failure types (`pipeline/nav/score.py`; % of all subtasks, count in brackets):", "",
-              "| Method | success | memory indexing | verification | navigation | subtasks | houses |",
-              "|---|---:|---:|---:|---:|---:|---:|"]
+    lines += ["Failure types of the primary misses (`pipeline/nav/score.py`, first rule that applies; a forced stop "
+              "at the step limit is a navigation failure unless memory indexing or verification applies; % of all "
+              "subtasks, count in brackets) and the share of subtasks the agent ended by STOP:", "",
+              "| Method | success | memory indexing | verification | navigation | STOP issued | subtasks | houses |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|"]
     for f in summary["failures"]:
         n = max(f["n_subtasks"], 1)
-        lines.append(f"| {f['method']} | {100 * f['n_success'] / n:.1f} ({f['n_success']}) | "
+        mark = " (reads ground truth)" if f["method"] in reads_gt else ""
+        lines.append(f"| {f['method']}{mark} | {100 * f['n_success'] / n:.1f} ({f['n_success']}) | "
                      + " | ".join(f"{f[t + '_pct']:.1f} ({f[t]})" for t in FAILURES)
-                     + f" | {f['n_subtasks']} | {f['n_houses']} |")
+                     + f" | {100 * f['n_stopped'] / n:.1f} ({f['n_stopped']}) | {f['n_subtasks']} | {f['n_houses']} |")
     ph = pd.DataFrame(summary["per_house"])
     ph = ph[ph["modality"] == "average"]
     if len(ph):
@@ -321,7 +352,7 @@ def plot_houses(summary: dict, path: Path, dpi: int = 110) -> None:
             ax.set_xticks([0, 1], [a, b], rotation=15)
             ax.set_xlim(-0.3, 1.3)
             ax.set_ylim(0, 100)
-            ax.set_ylabel(f"{METRIC_NAMES[k]} (%)" if j == 0 else "")
+            ax.set_ylabel(f"{SHORT_NAMES[k]} (%)" if j == 0 else "")
     fig.suptitle("Per house (green: LagMemo ahead, red: behind)")
     fig.tight_layout()
     fig.savefig(path, dpi=dpi)

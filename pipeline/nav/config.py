@@ -11,18 +11,24 @@ from dataclasses import dataclass, field
 from typing import Dict, List
 
 #: candidate sources a method may name
-CANDIDATE_SOURCES = ("lagmemo", "vlmaps", "none", "oracle")
-#: candidate sources that read ground truth (the oracle: the true goal position as its only candidate)
-GT_CANDIDATE_SOURCES = ("oracle",)
+CANDIDATE_SOURCES = ("lagmemo", "vlmaps", "none", "oracle_goal", "oracle_candidates")
+#: candidate sources that read ground truth (the goals' true instance positions): the two ceilings
+GT_CANDIDATE_SOURCES = ("oracle_goal", "oracle_candidates")
 #: how a scan decides: the first frame that passes, or the best-scoring passing frame of the whole scan
 SCAN_DECISIONS = ("first", "best")
 
 
 @dataclass
 class MethodConfig:
-    """One navigation method: candidates from ``candidates`` (lagmemo = memory top-k from localize,
-    vlmaps = the VLMaps top-k, none = frontier exploration only, oracle = the true goal position,
-    ground truth) and on-site verification on (``verify``) or off (stop at the first candidate)."""
+    """One navigation method: candidates from ``candidates`` and on-site verification on (``verify``) or
+    off (every candidate passes: drive to the first reachable one, face it, STOP).
+
+    ``candidates``: lagmemo = the memory's top-k from localize, vlmaps = the VLMaps top-k, none =
+    frontier exploration only, and two ceilings that read ground truth (the goal's true instance
+    positions), both ordered by ground-plane distance from the subtask's start position:
+    oracle_goal = the nearest true instance as the only candidate (with ``verify: false``: the
+    planner's ceiling), oracle_candidates = every true instance, nearest first (with ``verify:
+    true``: the verifier decides, the verifier's ceiling)."""
 
     candidates: str = "lagmemo"
     verify: bool = True
@@ -34,7 +40,8 @@ def _default_methods() -> Dict[str, MethodConfig]:
         "vlmaps": MethodConfig("vlmaps", True),
         "frontier": MethodConfig("none", True),
         "lagmemo_noverify": MethodConfig("lagmemo", False),
-        "oracle": MethodConfig("oracle", True),
+        "oracle_goal": MethodConfig("oracle_goal", False),
+        "oracle_candidates": MethodConfig("oracle_candidates", True),
     }
 
 
@@ -108,9 +115,11 @@ class NavConfig:
     """Memory-guided multi-goal navigation (see pipeline/nav/__init__.py)."""
 
     method: str = "all"               # one key of `methods`, or all = every name in `compare`
-    compare: List[str] = field(default_factory=lambda: ["lagmemo", "vlmaps", "frontier", "lagmemo_noverify", "oracle"])
+    compare: List[str] = field(default_factory=lambda: ["lagmemo", "vlmaps", "frontier", "lagmemo_noverify",
+                                                         "oracle_goal", "oracle_candidates"])
     methods: Dict[str, MethodConfig] = field(default_factory=_default_methods)
-    max_steps: int = 200              # per subtask, then a forced stop
+    max_steps: int = 200              # per subtask; spent without STOP = a forced stop (a failure under every rule but lenient)
+    start_seed: int = 0               # episode start poses: drawn from (start_seed, scene.seed, episode), the same for every method
     top_k: int = 5                    # candidates per query, in rank order
     approach_m: float = 0.5           # drive to traversable cells within this of a candidate (ground plane)
     approach_max_m: float = 1.5       # widen the approach ring up to this when no traversable cell is that close
@@ -129,8 +138,9 @@ class NavConfig:
     verify: VerifyConfig = field(default_factory=VerifyConfig)
     calibrate: CalibrateConfig = field(default_factory=CalibrateConfig)   # the verifier's dev-house study only
     # scoring (score_nav; the ground truth is read there only)
-    success_m: float = 1.0            # LagMemo: stop within this geodesic distance of a view point
-    success_strict_m: float = 0.25    # GOAT-Bench's radius, also reported
+    success_m: float = 1.0            # primary (LagMemo): STOP within this geodesic distance of the target's footprint
+    success_strict_m: float = 0.25    # GOAT-Bench: STOP within this geodesic distance of a view point
+    success_lenient_m: float = 1.0    # lenient (the earlier rule): any stop, forced ones too, this close to a view point
     view_radius_m: float = 1.0        # view points: navigable cells within this of the footprint ...
     view_samples: int = 9             # ... that see the instance (rays to this many points of its box)
     indexing_m: float = 1.5           # a candidate this close to a target counts as a correct candidate
@@ -144,8 +154,34 @@ def method_names(nav) -> list[str]:
 
 
 def reads_ground_truth(method_cfg) -> bool:
-    """True for methods fed ground truth at run time (the oracle's candidate is the true goal position)."""
+    """True for methods fed ground truth at run time (the oracles' candidates are true instance positions)."""
     return str(method_cfg.candidates) in GT_CANDIDATE_SOURCES
+
+
+def ground_truth_methods(methods) -> list[str]:
+    """Names in ``methods`` (name -> MethodConfig, e.g. ``nav.methods``) that read ground truth."""
+    return [str(n) for n, mc in methods.items() if reads_ground_truth(mc)]
+
+
+def require_no_ground_truth(methods, names, where: str) -> None:
+    """UserError when one of ``names`` reads ground truth (``methods`` = ``nav.methods``): a check that
+    claims "no ground truth at run time" (or chooses a setting) must not include the ceilings."""
+    from pipeline.errors import UserError
+
+    bad = [str(n) for n in names if str(n) in methods and reads_ground_truth(methods[str(n)])]
+    if bad:
+        raise UserError(f"{where}: {', '.join(bad)} read ground truth (candidates "
+                        f"{', '.join(sorted({str(methods[b].candidates) for b in bad}))}); leave them out")
+
+
+def candidate_order(source: str) -> tuple[str, int]:
+    """(order, keep) of a candidate source: ``rank`` (as given) or ``nearest`` (ground-plane distance
+    from the subtask's start position), then the first ``keep`` (0 = all)."""
+    if source == "oracle_goal":
+        return "nearest", 1
+    if source == "oracle_candidates":
+        return "nearest", 0
+    return "rank", 0
 
 
 def validate_nav(nav) -> None:
@@ -159,7 +195,11 @@ def validate_nav(nav) -> None:
                             "(methods are defined under nav.methods in conf/nav/*.yaml)")
         src = str(nav.methods[m].candidates)
         if src not in CANDIDATE_SOURCES:
-            raise UserError(f"nav.methods.{m}.candidates={src!r} is unknown; choose one of {', '.join(CANDIDATE_SOURCES)}")
+            raise UserError(f"nav.methods.{m}.candidates={src!r} is unknown; choose one of {', '.join(CANDIDATE_SOURCES)}"
+                            + (" (the ceilings are oracle_goal and oracle_candidates)" if src == "oracle" else ""))
+        if src == "oracle_goal" and bool(nav.methods[m].verify):
+            raise UserError(f"nav.methods.{m}: candidates=oracle_goal is the planner's ceiling (verification always "
+                            "passes); set verify: false, or use candidates=oracle_candidates to let the verifier decide")
     checks = [
         (int(nav.max_steps) >= 1, f"nav.max_steps={nav.max_steps} must be >= 1"),
         (int(nav.top_k) >= 1, f"nav.top_k={nav.top_k} must be >= 1"),
@@ -176,7 +216,8 @@ def validate_nav(nav) -> None:
         (int(nav.map.ray_stride) >= 1, f"nav.map.ray_stride={nav.map.ray_stride} must be >= 1"),
         (str(nav.verify.image_mode) in ("orb", "embedding"),
          f"nav.verify.image_mode={nav.verify.image_mode!r} is unknown; choose orb or embedding"),
-        (float(nav.success_m) > 0 and float(nav.success_strict_m) > 0, "nav.success_m / success_strict_m must be > 0"),
+        (float(nav.success_m) > 0 and float(nav.success_strict_m) > 0 and float(nav.success_lenient_m) > 0,
+         "nav.success_m / success_strict_m / success_lenient_m must be > 0"),
         (int(nav.planner.stuck_collisions) >= 1, f"nav.planner.stuck_collisions={nav.planner.stuck_collisions} must be >= 1"),
     ]
     for ok, msg in checks:

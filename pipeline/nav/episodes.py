@@ -1,10 +1,14 @@
 """Episodes: the goal set's episodes, subtasks in order; one agent and one map per episode.
 
-Every episode starts where the exploration ended (its last recorded pose; LagMemo's subtask 0 is
-the exploration) with the map the exploration built from its depth
-(:func:`pipeline.nav.maps.map_from_exploration`, a fresh copy per episode); each subtask starts
-where the previous one stopped and keeps the map. The inputs are what a user would give: the
-queries (modality, text, goal picture), the query embeddings and the method's candidates.
+Every episode starts at its own start pose (:func:`start_poses`: a seeded random navigable pose
+from which the explored map is reachable, the same for every method) with the map the exploration
+built from its depth (:func:`pipeline.nav.maps.map_from_exploration`, a fresh copy per episode);
+each subtask starts where the previous one ended and keeps the map. The inputs are what a user
+would give: the queries (modality, text, goal picture), the query embeddings and the method's
+candidates.
+
+Start poses are experiment setup, like Habitat's navmesh sampling: :func:`start_poses` reads the
+simulator's true navigable grid (in the stage glue), the agent only the pose it is put at.
 """
 
 from __future__ import annotations
@@ -23,8 +27,9 @@ from pipeline.nav.verify import GoalQuery, Verifier
 #: the goals columns the agent may read (no positions, instance ids or categories)
 QUERY_COLUMNS = ("goal_id", "episode", "subtask", "modality", "query", "image_index", "scorable")
 
-SUBTASK_COLUMNS = ("method", "goal_id", "episode", "subtask", "modality", "steps", "path_m", "start_x", "start_z",
-                   "start_yaw", "stop_x", "stop_z", "stop_yaw", "outcome", "n_candidates", "candidates", "tried",
+SUBTASK_COLUMNS = ("method", "goal_id", "episode", "subtask", "modality", "episode_start_x", "episode_start_z",
+                   "episode_start_yaw", "steps", "path_m", "start_x", "start_z",
+                   "start_yaw", "stop_x", "stop_z", "stop_yaw", "outcome", "stopped", "n_candidates", "candidates", "tried",
                    "scanned", "rejected", "unreachable", "accepted_rank", "accepted_xz", "scan_points",
                    "verify_calls", "collisions", "recoveries", "seconds")
 
@@ -55,14 +60,52 @@ def select_subtasks(q: pd.DataFrame, max_episodes: int, max_subtasks: int) -> pd
     return q.reset_index(drop=True)
 
 
+def start_poses(navigable: np.ndarray, explored: np.ndarray, grid, episodes, seed: int,
+                scene_seed: int) -> dict[int, tuple[float, float, float]]:
+    """Episode -> start pose (x, z, yaw_deg): a cell centre drawn uniformly from the navigable cells of
+    the 4-connected component of ``navigable`` [Gz, Gx] (true navigability for the base radius) that
+    holds the most ``explored`` [Gz, Gx] cells (the exploration's map: reachable from every start), and
+    a heading uniform in [0, 360). Each episode's draw uses ``np.random.default_rng([seed, scene_seed,
+    episode])`` only, so a pose depends on neither the method nor the other episodes."""
+    from scipy import ndimage
+
+    from pipeline.errors import UserError
+
+    nav = np.asarray(navigable, bool)
+    lab, n = ndimage.label(nav)                            # 4-connected: every step between cells is free
+    counts = np.bincount(lab[nav & np.asarray(explored, bool)], minlength=n + 1)
+    counts[0] = 0
+    if n == 0 or counts.max() == 0:
+        raise UserError("no navigable cell of the house lies in the explored map; rerun explore (its map is empty)")
+    cells = np.argwhere(lab == int(np.argmax(counts)))     # [C, 2] (row, col), row-major: deterministic
+    out = {}
+    for ep in episodes:
+        rng = np.random.default_rng([int(seed), int(scene_seed), int(ep)])
+        r, c = cells[int(rng.integers(len(cells)))]
+        x, z = grid.to_world(r, c)
+        out[int(ep)] = (float(x), float(z), round(float(rng.uniform(0.0, 360.0)), 6))
+    return out
+
+
+def order_candidates(cand: np.ndarray, x: float, z: float, order: str, keep: int) -> np.ndarray:
+    """[K', 3] candidates ``cand`` [K, 3] in ``order``: ``rank`` (as given) or ``nearest`` (ground-plane
+    distance from (x, z), stable), then the first ``keep`` (0 = all)."""
+    cand = np.asarray(cand, np.float64).reshape(-1, 3)
+    if order == "nearest" and len(cand):
+        cand = cand[np.argsort(np.hypot(cand[:, 0] - x, cand[:, 2] - z), kind="stable")]
+    return cand[:keep] if keep > 0 else cand
+
+
 def run_method(method: str, verify: bool, queries: pd.DataFrame, candidates: dict, embeddings: dict,
-               goal_images, sim, base_map: NavMap, start_pose: tuple[float, float, float], nav_cfg,
+               goal_images, sim, base_map: NavMap, starts: dict, nav_cfg,
                verifier: Verifier | None, turn_deg: float, min_frontier_cells: int,
-               progress: bool = False) -> MethodRun:
+               progress: bool = False, order: str = "rank", keep: int = 0) -> MethodRun:
     """Navigate every subtask of ``queries`` (from :func:`query_view`) with one method.
 
-    ``candidates[goal_id]`` [K, 3] world xyz in rank order; ``embeddings[goal_id]`` [D];
-    ``goal_images`` indexable [N, h, w, 3] uint8 (image goals); ``sim`` a
+    ``candidates[goal_id]`` [K, 3] world xyz in rank order (re-ordered per subtask by ``order`` /
+    ``keep``, :func:`order_candidates`, from the subtask's start position); ``embeddings[goal_id]``
+    [D]; ``goal_images`` indexable [N, h, w, 3] uint8 (image goals); ``starts[episode]`` the
+    episode's start pose (x, z, yaw_deg) (:func:`start_poses`); ``sim`` a
     :class:`~pipeline.nav.sim.NavSimulator` (the agent gets an :class:`AgentView` of it only).
     """
     import time
@@ -71,7 +114,8 @@ def run_method(method: str, verify: bool, queries: pd.DataFrame, candidates: dic
     rows, steps, plan_ms, fmm_ms = [], [], [], []
     bar = tqdm(total=len(queries), desc=f"navigate: {method}", disable=not progress, leave=False)
     for ep, sub in queries.groupby("episode", sort=False):
-        agent.reset(*start_pose)
+        ex, ez, eyaw = starts[int(ep)]
+        agent.reset(ex, ez, eyaw)
         nav = Navigator(agent, base_map.copy(), nav_cfg, verifier, turn_deg, min_frontier_cells)
         nav.observe_and_map()
         for _, g in sub.iterrows():
@@ -82,14 +126,15 @@ def run_method(method: str, verify: bool, queries: pd.DataFrame, candidates: dic
             gq = GoalQuery(str(g["goal_id"]), str(g["modality"]), np.asarray(embeddings.get(g["goal_id"]), np.float32)
                            if g["goal_id"] in embeddings else np.zeros(1, np.float32), img)
             sx, sz, syaw = agent.pose()
-            cand = np.asarray(candidates.get(g["goal_id"], np.zeros((0, 3))), np.float64).reshape(-1, 3)
+            cand = order_candidates(candidates.get(g["goal_id"], np.zeros((0, 3))), sx, sz, order, int(keep))
             out = nav.run(gq, cand, verify)
             x, z, yaw = agent.pose()
             rows.append({
                 "method": method, "goal_id": str(g["goal_id"]), "episode": int(ep), "subtask": int(g["subtask"]),
-                "modality": str(g["modality"]), "steps": out.steps, "path_m": out.path_m,
+                "modality": str(g["modality"]), "episode_start_x": float(ex), "episode_start_z": float(ez),
+                "episode_start_yaw": float(eyaw), "steps": out.steps, "path_m": out.path_m,
                 "start_x": sx, "start_z": sz, "start_yaw": syaw, "stop_x": x, "stop_z": z, "stop_yaw": yaw,
-                "outcome": out.outcome, "n_candidates": len(out.candidates), "candidates": out.candidates,
+                "outcome": out.outcome, "stopped": bool(out.stopped), "n_candidates": len(out.candidates), "candidates": out.candidates,
                 "tried": out.tried, "scanned": out.scanned, "rejected": out.rejected, "unreachable": out.unreachable,
                 "accepted_rank": out.accepted_rank, "accepted_xz": out.accepted_xz, "scan_points": out.scan_points,
                 "verify_calls": out.verify_calls, "collisions": out.collisions, "recoveries": out.recoveries,

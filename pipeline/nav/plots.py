@@ -25,8 +25,9 @@ def pick_subtasks(per: pd.DataFrame, method: str, n: int) -> pd.DataFrame:
 
 
 def topdown_runs(out, explore, per: pd.DataFrame, steps: pd.DataFrame, goals: pd.DataFrame, methods: list[str],
-                 n: int) -> list[str]:
-    """One PNG per method: its picked subtasks, each a panel. Returns the file names."""
+                 n: int, gt: dict | None = None) -> list[str]:
+    """One PNG per method: its picked subtasks, each a panel (``gt[method]`` True: titled as reading ground
+    truth). Returns the file names."""
     from pipeline.eval.plots import house_image
     from pipeline.world.tables import goal_positions
 
@@ -66,9 +67,12 @@ def topdown_runs(out, explore, per: pd.DataFrame, steps: pd.DataFrame, goals: pd
             ax.scatter([r["start_x"]], [r["start_z"]], marker="s", color="tab:green", s=40, label="start", zorder=5)
             ax.scatter([r["stop_x"]], [r["stop_z"]], marker="D", color="tab:purple", s=50, label="stop", zorder=6)
             ok = "success" if bool(r["success"]) else (r["failure"] or "miss")
+            if "stopped" in r and not bool(r["stopped"]):
+                ok += ", no STOP (step limit)"
             ax.set_title(f"{r['goal_id']} {r['modality']}: {ok}\n{r['steps']} steps, SPL {100 * r['spl']:.0f}", fontsize=9)
             ax.set_xticks([]), ax.set_yticks([])
         axes[0][0].legend(fontsize=7, loc="lower left")
+        fig.suptitle(meth + (" (reads ground truth: a ceiling)" if (gt or {}).get(meth) else ""), fontsize=10)
         name = f"topdown_{meth}.png"
         fig.tight_layout()
         fig.savefig(out.file(name), dpi=90)

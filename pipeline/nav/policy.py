@@ -15,8 +15,12 @@ For the method's candidates (top-k for the query, in rank order; ground-plane x,
    map, verifying every ``frontier_verify_every``-th frame, until a frame is accepted or the
    step limit (``max_steps``), then a forced stop.
 
-Every action (turns included) counts as a step; the final stop does not. The agent sees rendered
-RGB-D, its pose, the query and the candidates only (:class:`pipeline.nav.sim.AgentView`).
+A subtask ends with STOP issued by the agent within the budget (``SubtaskOutcome.stopped``; also when
+it gives up with nothing left to try: ``no_frontier``, ``no_candidates``) or with the budget spent
+(outcome ``budget``, ``stopped`` False, no ``stop`` action logged): a forced end, which the primary and
+strict scoring rules count as a failure. Every action (turns included) counts as a step; STOP does not.
+
+The agent sees rendered RGB-D, its pose, the query and the candidates only (:class:`pipeline.nav.sim.AgentView`).
 """
 
 from __future__ import annotations
@@ -40,7 +44,8 @@ class _Budget(Exception):
 class SubtaskOutcome:
     steps: int = 0
     path_m: float = 0.0
-    outcome: str = ""                   # verified | first_candidate | budget | no_frontier
+    outcome: str = ""                   # verified | first_candidate | budget | no_frontier | no_candidates
+    stopped: bool = False               # the agent issued STOP within the budget (False: the budget was spent)
     candidates: list = field(default_factory=list)       # [[x, y, z], ...] in rank order
     tried: list = field(default_factory=list)            # ranks driven to
     scanned: list = field(default_factory=list)          # ranks scanned
@@ -286,9 +291,14 @@ class Navigator:
             o.outcome = o.outcome or "no_candidates"
         except _Budget:
             o.outcome = "budget"
+            return self._finish(stopped=False)
         return self._finish()
 
-    def _finish(self) -> SubtaskOutcome:
-        x, z, yaw = self.agent.pose()
-        self.out.log.append((self.out.steps, x, z, yaw, "stop", False, "stop"))
+    def _finish(self, stopped: bool = True) -> SubtaskOutcome:
+        """End the subtask: ``stopped`` = the agent issues STOP (logged as the action ``stop``; it costs no
+        step); False = the step limit was spent without STOP (nothing logged: a forced end, not an action)."""
+        self.out.stopped = bool(stopped)
+        if stopped:
+            x, z, yaw = self.agent.pose()
+            self.out.log.append((self.out.steps, x, z, yaw, "stop", False, "stop"))
         return self.out

@@ -16,17 +16,6 @@ def _fixed_list(col) -> np.ndarray:
     return fixed_list_to_numpy(col)
 
 
-def start_pose(c2w: np.ndarray) -> tuple[float, float, float]:
-    """(x, z, yaw_deg) of the last finite recorded camera pose (where the exploration ended)."""
-    ok = np.isfinite(c2w).all(axis=(1, 2))
-    if not ok.any():
-        raise UserError("explore artifact has no finite pose; rerun the explore stage")
-    m = c2w[np.nonzero(ok)[0][-1]]
-    fwd = m[:3, 2]                                  # RDF camera +z (forward) in world
-    yaw = float(np.degrees(np.arctan2(-fwd[0], -fwd[2]))) % 360.0
-    return float(m[0, 3]), float(m[2, 3]), round(yaw, 6)
-
-
 def build_sim(scene, explore_cfg, on_observe=None):
     from pipeline.nav.sim import ProceduralSim
     from pipeline.world.house import generate_house
@@ -49,16 +38,17 @@ def candidate_table(pred: pd.DataFrame, source: str, methods_run: list[str], top
     return {gid: g[["x", "y", "z"]].to_numpy(np.float64) for gid, g in p.groupby("goal_id", sort=False)}
 
 
-def oracle_candidates(goals: pd.DataFrame) -> dict:
-    """Ground truth (the oracle only): every target position of each goal."""
+def true_instances(goals: pd.DataFrame) -> dict:
+    """Ground truth (the two oracles only): goal_id -> [M, 3] every target instance position of the goal
+    (ordered per subtask by ground-plane distance from its start, :func:`pipeline.nav.episodes.order_candidates`)."""
     from pipeline.world.tables import goal_positions
 
     return {str(r.goal_id): goal_positions(r.positions) for r in goals.itertuples()}
 
 
 def navigate(ctx, on_observe=None) -> dict:
-    from pipeline.nav.config import method_names, reads_ground_truth
-    from pipeline.nav.episodes import query_view, run_method, select_subtasks
+    from pipeline.nav.config import GT_CANDIDATE_SOURCES, candidate_order, method_names, reads_ground_truth
+    from pipeline.nav.episodes import query_view, run_method, select_subtasks, start_poses
     from pipeline.nav.maps import map_from_exploration
     from pipeline.nav.verify import Verifier
     from pipeline.perception import build_encoder, build_segmenter
@@ -89,35 +79,41 @@ def navigate(ctx, on_observe=None) -> dict:
     base = map_from_exploration(explore.zarr("frames")["depth"], c2w, grid, ex, float(explore.attrs["floor_y"]), intr,
                                 nav.map, progress=ctx.progress)
     map_s = time.perf_counter() - t0
-    start = start_pose(c2w)
     sim = build_sim(scene, ex, on_observe)
+    # experiment setup (not agent input): start poses on the simulator's true navigable grid, reachable to the
+    # explored map, from (nav.start_seed, scene.seed, episode) only: the same for every method
+    if sim.grid.shape != grid.shape:
+        raise UserError(f"explore's map grid {grid.shape} differs from the house's {sim.grid.shape}; rerun explore")
+    episodes = [int(e) for e in dict.fromkeys(queries["episode"])]
+    starts = start_poses(sim.navigable, base.explored, sim.grid, episodes, int(nav.start_seed), int(scene.seed))
     if (sim.intrinsics.width, sim.intrinsics.height) != (intr.width, intr.height):
         raise UserError(f"explore frames are {intr.width}x{intr.height} but the scene camera renders "
                         f"{sim.intrinsics.width}x{sim.intrinsics.height}; rerun explore")
     verifier = Verifier(build_segmenter(perc, intrinsics=sim.intrinsics), build_encoder(perc), nav.verify)
 
-    gt, units = {}, []                     # units: (method, verify, queries of one episode, candidates)
+    gt, units = {}, []       # units: (method, verify, queries of one episode, candidates, order, keep)
     for name in method_names(nav):
         mc = nav.methods[name]
         src = str(mc.candidates)
         gt[name] = reads_ground_truth(mc)
         if src == "none":
             cands = {}
-        elif src == "oracle":
-            cands = oracle_candidates(goals)
+        elif src in GT_CANDIDATE_SOURCES:
+            cands = true_instances(goals)
         else:
             cands = candidate_table(pred, src, methods_run, int(nav.top_k))
+        order, keep = candidate_order(src)
         for _, q in queries.groupby("episode", sort=False):
-            units.append((name, bool(mc.verify), q, cands))
+            units.append((name, bool(mc.verify), q, cands, order, keep))
     workers = min(int(nav.workers) or int(ctx.cfg.runtime.workers), len(units))
     t_all = time.perf_counter()
     if workers <= 1 or on_observe is not None:         # in process (a hook cannot cross processes)
-        runs = [_timed(run_method, n, v, q, c, embeddings, gimg, sim, base, start, nav, verifier if v else None,
-                       float(ex.turn_deg), int(ex.min_frontier_cells), progress=ctx.progress)
-                for n, v, q, c in units]
+        runs = [_timed(run_method, n, v, q, c, embeddings, gimg, sim, base, starts, nav, verifier if v else None,
+                       float(ex.turn_deg), int(ex.min_frontier_cells), progress=ctx.progress, order=o, keep=k)
+                for n, v, q, c, o, k in units]
     else:
         runs = _run_parallel(units, workers, (scene, ex, perc, nav.verify, base),
-                             (embeddings, gimg, start, nav, float(ex.turn_deg), int(ex.min_frontier_cells)), ctx.progress)
+                             (embeddings, gimg, starts, nav, float(ex.turn_deg), int(ex.min_frontier_cells)), ctx.progress)
     wall_s = time.perf_counter() - t_all
     subs, steps, timing = [], [], {}
     for name in method_names(nav):
@@ -135,7 +131,8 @@ def navigate(ctx, on_observe=None) -> dict:
     sub = pd.concat(subs, ignore_index=True)
     ctx.out.write_table("subtasks", sub)
     ctx.out.write_table("steps", pd.concat(steps, ignore_index=True))
-    ctx.out.attrs.update({"methods": method_names(nav), "reads_ground_truth": gt, "start_pose": list(start),
+    ctx.out.attrs.update({"methods": method_names(nav), "reads_ground_truth": gt,
+                          "start_poses": {str(e): list(p) for e, p in starts.items()}, "start_seed": int(nav.start_seed),
                           "n_subtasks": int(len(queries)), "timing": timing, "map_rebuild_s": round(map_s, 3),
                           "workers": max(workers, 1), "navigate_wall_s": round(wall_s, 3),
                           "localize_methods": methods_run})
@@ -173,18 +170,18 @@ def _worker_init(scene, explore_cfg, perc, nav_verify, base) -> None:
                    verifier=Verifier(build_segmenter(perc, intrinsics=sim.intrinsics), build_encoder(perc), nav_verify))
 
 
-def _worker_run(name, verify, queries, cands, embeddings, gimg, start, nav, turn_deg, min_frontier_cells):
+def _worker_run(name, verify, queries, cands, order, keep, embeddings, gimg, starts, nav, turn_deg, min_frontier_cells):
     from pipeline.nav.episodes import run_method
 
     w = _WORKER
-    return _timed(run_method, name, verify, queries, cands, embeddings, gimg, w["sim"], w["base"], start, nav,
-                  w["verifier"] if verify else None, turn_deg, min_frontier_cells)
+    return _timed(run_method, name, verify, queries, cands, embeddings, gimg, w["sim"], w["base"], starts, nav,
+                  w["verifier"] if verify else None, turn_deg, min_frontier_cells, order=order, keep=keep)
 
 
 def _run_parallel(units, workers: int, init_args: tuple, run_args: tuple, progress: bool) -> list:
     """[(MethodRun, seconds)] of every (method, episode) unit, in ``units`` order, on ``workers`` spawned
-    processes (``init_args`` for :func:`_worker_init`; ``run_args`` = embeddings, goal images, start pose,
-    nav config, turn, min frontier cells). Each episode starts from its own copy of the start map and the
+    processes (``init_args`` for :func:`_worker_init`; ``run_args`` = embeddings, goal images, start poses,
+    nav config, turn, min frontier cells). Each episode starts from its own copy of the start map and its
     start pose, so the results are the in-process ones (a test compares the two)."""
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -196,7 +193,8 @@ def _run_parallel(units, workers: int, init_args: tuple, run_args: tuple, progre
     out = [None] * len(units)
     with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
                              initargs=init_args) as ex:
-        futs = {ex.submit(_worker_run, n, v, q, c, embeddings, gimg, *rest): i for i, (n, v, q, c) in enumerate(units)}
+        futs = {ex.submit(_worker_run, n, v, q, c, o, k, embeddings, gimg, *rest): i
+                for i, (n, v, q, c, o, k) in enumerate(units)}
         for f in tqdm(as_completed(futs), total=len(futs), desc=f"navigate ({workers} workers)", disable=not progress):
             out[futs[f]] = f.result()
     return out
@@ -222,12 +220,15 @@ def score_nav(ctx) -> dict:
     ctx.out.write_table("scores", agg)
     ctx.out.write_table("failures", fails)
     steps = navi.table("steps")
-    pngs = topdown_runs(ctx.out, explore, per, steps, goals, methods, int(nav.plot_subtasks))
-    strips = frame_strip(ctx.out, sim, per, steps, methods)
     gt = navi.attrs.get("reads_ground_truth", {})
-    ctx.out.file("report.md").write_text(nav_report(ctx.scene, agg, fails, gt, navi.attrs, info, pngs + strips))
-    table = {f"{r.method}/{r.modality}": {"sr": None if np.isnan(r.sr) else round(float(r.sr), 2),
-                                           "spl": None if np.isnan(r.spl) else round(float(r.spl), 2)}
+    pngs = topdown_runs(ctx.out, explore, per, steps, goals, methods, int(nav.plot_subtasks), gt)
+    strips = frame_strip(ctx.out, sim, per, steps, methods)
+    ctx.out.file("report.md").write_text(nav_report(ctx.scene, agg, fails, gt, navi.attrs, info, pngs + strips,
+                                                         (float(nav.success_m), float(nav.success_strict_m),
+                                                          float(nav.success_lenient_m))))
+    rnd = lambda v: None if np.isnan(v) else round(float(v), 2)
+    table = {f"{r.method}/{r.modality}": {"sr": rnd(r.sr), "sr_strict": rnd(r.sr_strict), "sr_lenient": rnd(r.sr_lenient),
+                                           "spl": rnd(r.spl)}
              for r in agg.itertuples()}
     ctx.out.attrs.update({"methods": methods, "scores": table, "reads_ground_truth": gt,
                           "view_point_fallback": info["view_point_fallback"]})

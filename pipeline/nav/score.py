@@ -8,10 +8,42 @@ shrunk halfway to the centre) hits that instance first. An instance that no such
 enclosed) falls back to the navigable cells within the radius; the count of such instances is
 reported.
 
-A subtask succeeds when the agent stops within ``success_m`` (1.0 m, LagMemo) geodesic distance of
-the nearest view point of any target instance; ``success_strict`` uses ``success_strict_m``
-(GOAT-Bench's 0.25 m). d0 = geodesic distance from the subtask's start to the nearest view point;
-SPL = S x d0 / max(d0, path), path = metres actually driven.
+Three success rules, side by side (``STOP`` = the agent ended the subtask itself within the step
+budget, ``stopped`` in ``subtasks.parquet``; a subtask that spent the budget is a *forced stop*):
+
+* ``success`` (primary, LagMemo's rule): STOP and the stop position within ``success_m`` (1.0 m) of
+  the **footprint** of a target instance (its box on the ground plane), measured as the
+  footprint distance below;
+* ``success_strict`` (GOAT-Bench): STOP within ``success_strict_m`` (0.25 m) geodesic of the
+  nearest view point of a target instance;
+* ``success_lenient`` (the earlier rule, kept so the change can be read): the final position, forced
+  stops included, within ``success_lenient_m`` (1.0 m) geodesic of the nearest view point; as a
+  view point may lie 1.0 m from the footprint, this accepts stops up to about 2 m from the object.
+
+Footprint distance. The footprint itself is not navigable (the object stands on it, or on the
+table it stands on), so a geodesic to it has to leave the navigable cells for its last stretch.
+Here it is the shortest navigable path to a cell from which the object is in sight, plus that
+cell's straight-line (Euclidean, ground-plane) offset to the footprint::
+
+    d_F(p) = min over source cells s of  g(p, s) + e(s)
+
+with g the geodesic distance over the navigable cells (as for view points), e(s) the ground-plane
+distance from the centre of s to the footprint rectangle (0 inside it), and the sources the
+instance's view points (navigable cells within ``view_radius_m`` of the footprint that see the
+instance; for an instance no cell sees, the navigable cells within that radius). Visibility keeps
+the straight last stretch from passing through a wall: a cell 0.3 m behind the wall the object
+stands against is no source, and its d_F is the walk around the wall plus the offset from a
+source. At a source p itself d_F(p) = e(p) (g is not shorter than the straight line, up to the
+fast-marching error), so a stop next to the object counts by its distance to the footprint.
+Offsets are rounded up to the next grid cell (one geodesic field per cell of offset), and the
+fast-marching distance runs from the source cells' edges (half a cell short, as for the view
+points), so d_F lies within about -0.6 and +1 cell (-3 / +5 cm) of the exact value. Over several
+target instances, the minimum. With
+``success_m <= success_lenient_m`` the primary rule is never looser than the lenient one: d_F(p) is
+at least the geodesic from p to the nearest view point.
+
+d0 = geodesic distance from the subtask's start to the nearest view point; SPL = S x d0 /
+max(d0, path) with S the primary success and path the metres actually driven.
 
 Failure type of a missed subtask (first rule that applies):
 
@@ -19,7 +51,10 @@ Failure type of a missed subtask (first rule that applies):
    ``indexing_m`` (1.5 m, ground plane) of a target's footprint;
 2. ``verification``: the verifier accepted something farther than ``indexing_m`` from every target
    (``lagmemo_noverify``: the candidate it stopped at), or a correct candidate was scanned and rejected;
-3. ``navigation``: otherwise (a right goal never reached or stopped short, or the step limit).
+3. ``navigation``: otherwise (a right goal never reached or stopped short, or the step limit
+   spent: a forced stop is a navigation failure unless rule 1 or 2 applies).
+
+The failure type is that of a primary miss; a subtask that only the lenient rule counts has one too.
 """
 
 from __future__ import annotations
@@ -60,6 +95,28 @@ def view_points(sim, lo: np.ndarray, hi: np.ndarray, instance_id: int, radius_m:
         out[cells[vis, 0], cells[vis, 1]] = True
         return out, False
     return near, True
+
+
+def footprint_field(sim, targets: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> np.ndarray:
+    """[Gz, Gx] footprint distance d_F (metres, module doc; inf = no source reachable) of a goal.
+
+    ``targets``: [(source cells [Gz, Gx] bool, lo [3], hi [3])] per target instance (its view points
+    and box). ``sim`` provides ``grid`` and ``geodesic(sources)``."""
+    g = sim.grid
+    off = np.full(g.shape, np.inf)                              # [Gz, Gx] offset e(s) of each source, min over instances
+    for src, lo, hi in targets:
+        rr, cc = np.nonzero(src)
+        x, z = g.to_world(rr, cc)
+        off[rr, cc] = np.minimum(off[rr, cc], footprint_distance(x, z, np.asarray(lo, float), np.asarray(hi, float)))
+    out = np.full(g.shape, np.inf)
+    ok = np.isfinite(off)
+    if not ok.any():
+        return out
+    level = np.zeros(g.shape, np.int64)
+    level[ok] = np.ceil(off[ok] / g.cell_m - 1e-9).astype(np.int64)       # offset rounded up to whole cells
+    for k in np.unique(level[ok]):
+        out = np.minimum(out, sim.geodesic(ok & (level == k)) + k * g.cell_m)
+    return out
 
 
 def spl(success: np.ndarray, d0: np.ndarray, path: np.ndarray) -> np.ndarray:
@@ -106,41 +163,56 @@ def failure_type(row, targets: list[tuple[np.ndarray, np.ndarray]], has_candidat
     return "navigation"
 
 
+#: the columns :func:`score_subtasks` adds to the subtasks table (d_stop: to the nearest view point)
+SCORE_COLUMNS = ["d0", "d_stop", "d_stop_footprint", "success", "success_strict", "success_lenient", "failure"]
+
+
+def judge(stopped: bool, d_footprint: float, d_view: float, cfg) -> dict:
+    """The three rules of the module doc for one stop: {success, success_strict, success_lenient}."""
+    stopped = bool(stopped)
+    return {"success": stopped and d_footprint <= float(cfg.success_m),
+            "success_strict": stopped and d_view <= float(cfg.success_strict_m),
+            "success_lenient": d_view <= float(cfg.success_lenient_m)}
+
+
 def score_subtasks(subtasks: pd.DataFrame, goals: pd.DataFrame, sim, boxes: dict, methods_cfg, cfg) -> tuple[pd.DataFrame, dict]:
-    """Per subtask: success (1.0 m), success_strict (0.25 m), spl, d0, d_stop, failure type.
-    ``boxes[instance_id] = (lo [3], hi [3])``. Returns (table, info)."""
+    """Per subtask: d0, d_stop (view points), d_stop_footprint, the three success rules, spl (primary),
+    failure type (of a primary miss). ``boxes[instance_id] = (lo [3], hi [3])``. Returns (table, info)."""
     cache = ViewPointCache(sim, boxes, float(cfg.view_radius_m), int(cfg.view_samples))
     g = goals.set_index("goal_id")
-    fields: dict[str, np.ndarray] = {}
+    fields: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     out = []
     for _, r in subtasks.iterrows():
         gid = r["goal_id"]
         if gid not in fields:
             vp = np.zeros(sim.grid.shape, bool)
+            per_inst = []
             for iid in g.loc[gid, "instance_ids"]:
-                vp |= cache.get(int(iid))
-            fields[gid] = sim.geodesic(vp)
-        D = fields[gid]
+                v = cache.get(int(iid))
+                vp |= v
+                per_inst.append((v, *boxes[int(iid)]))
+            fields[gid] = (sim.geodesic(vp), footprint_field(sim, per_inst))
+        D, F = fields[gid]
 
-        def at(x, z):
+        def at(field, x, z):
             rr, cc = sim.grid.to_cell(x, z)
-            return float(D[rr, cc]) if sim.grid.inside(rr, cc) else np.inf
+            return float(field[rr, cc]) if sim.grid.inside(rr, cc) else np.inf
 
-        d0, ds = at(r["start_x"], r["start_z"]), at(r["stop_x"], r["stop_z"])
-        s = ds <= float(cfg.success_m)
+        d0, ds, df = at(D, r["start_x"], r["start_z"]), at(D, r["stop_x"], r["stop_z"]), at(F, r["stop_x"], r["stop_z"])
+        rules = judge(r["stopped"], df, ds, cfg)
         targets = [boxes[int(i)] for i in g.loc[gid, "instance_ids"]]
         has_c = str(methods_cfg[r["method"]].candidates) != "none" if r["method"] in methods_cfg else True
-        ft = "" if s else failure_type(r, targets, has_c, float(cfg.indexing_m))
-        out.append({"d0": d0, "d_stop": ds, "success": bool(s), "success_strict": bool(ds <= float(cfg.success_strict_m)),
-                    "failure": ft})
-    res = pd.concat([subtasks.reset_index(drop=True), pd.DataFrame(out, columns=["d0", "d_stop", "success", "success_strict", "failure"])], axis=1)
+        ft = "" if rules["success"] else failure_type(r, targets, has_c, float(cfg.indexing_m))
+        out.append({"d0": d0, "d_stop": ds, "d_stop_footprint": df, **rules, "failure": ft})
+    res = pd.concat([subtasks.reset_index(drop=True), pd.DataFrame(out, columns=SCORE_COLUMNS)], axis=1)
     res["spl"] = spl(res["success"].to_numpy(), np.where(np.isfinite(res["d0"]), res["d0"], 0.0), res["path_m"].to_numpy()) \
         if len(res) else []
     return res, {"view_point_fallback": sorted(cache.fallback)}
 
 
 def aggregate(per: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
-    """SR / SR(0.25 m) / SPL (percent) and mean steps per method and modality, plus ``average`` (all subtasks)."""
+    """SR under the three rules (sr primary, sr_strict, sr_lenient), SPL, the share of subtasks ended by STOP
+    (percent) and mean steps per method and modality, plus ``average`` (all subtasks)."""
     rows = []
     for m in methods:
         pm = per[per["method"] == m]
@@ -150,6 +222,8 @@ def aggregate(per: pd.DataFrame, methods: list[str]) -> pd.DataFrame:
             rows.append({"method": m, "modality": mod, "n": n,
                          "sr": 100 * float(p["success"].mean()) if n else np.nan,
                          "sr_strict": 100 * float(p["success_strict"].mean()) if n else np.nan,
+                         "sr_lenient": 100 * float(p["success_lenient"].mean()) if n else np.nan,
+                         "stopped": 100 * float(p["stopped"].mean()) if n else np.nan,
                          "spl": 100 * float(p["spl"].mean()) if n else np.nan,
                          "mean_steps": float(p["steps"].mean()) if n else np.nan})
     return pd.DataFrame(rows)

@@ -158,9 +158,13 @@ def outcome_line(data: NavData, pb: Playback) -> str:
     sr = data.score_row(pb.method, pb.goal_id)
     if sr is None:
         return head + "; not scored (score_nav missing)"
+    if "d_stop_footprint" in sr:             # the primary rule: STOP within success_m of the target's footprint
+        dist, what = float(sr["d_stop_footprint"]), "the target's footprint"
+    else:                                    # a score_nav table without it: the distance to a view point
+        dist, what = float(sr["d_stop"]), "a view point"
     if bool(sr["success"]):
-        return head + f"; SUCCESS (stop {float(sr['d_stop']):.2f} m from a view point <= {data.success_m:g} m, " \
-                      f"SPL {float(sr['spl']):.2f})"
-    ds = float(sr["d_stop"])
-    return head + f"; MISS ({ds:.2f} m from a view point" + (f", {sr['failure']})" if sr.get("failure") else ")") \
-        if np.isfinite(ds) else head + "; MISS (no view point reachable)"
+        return head + f"; SUCCESS (STOP {dist:.2f} m from {what} <= {data.success_m:g} m, SPL {float(sr['spl']):.2f})"
+    if not np.isfinite(dist):
+        return head + f"; MISS ({what} not reachable)"
+    forced = ", no STOP: step limit" if "stopped" in sr and not bool(sr["stopped"]) else ""
+    return head + f"; MISS ({dist:.2f} m from {what}{forced}" + (f", {sr['failure']})" if sr.get("failure") else ")")

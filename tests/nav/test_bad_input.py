@@ -53,12 +53,12 @@ def test_unreachable_goal_and_empty_memory_are_recorded():
     box[35:55, 35] = box[35:55, 55] = box[35, 35:56] = box[55, 35:56] = True    # a closed room in the map
     base = empty_map((60, 60), occupied=box)
     cands = {"g0": np.array([[45 * 0.05, 0.5, 45 * 0.05]])}                         # inside it; g1: no candidate
-    res = run_method("lagmemo_noverify", False, _queries(), cands, {}, None, sim, base, (*cell_xz(10, 10), 0.0),
+    res = run_method("lagmemo_noverify", False, _queries(), cands, {}, None, sim, base, {0: (*cell_xz(10, 10), 0.0)},
                      nav_cfg(max_steps=30), None, 30.0, 8)
     s = res.subtasks.set_index("goal_id")
     assert s.loc["g0", "unreachable"] == [1] and s.loc["g0", "outcome"] == "no_candidates"
     assert s.loc["g1", "n_candidates"] == 0 and s.loc["g1", "outcome"] == "no_candidates"
-    assert (s["steps"] == 0).all()
+    assert (s["steps"] == 0).all() and s["stopped"].all()          # nothing left to try: the agent issues STOP
 
 
 def test_localize_without_the_methods_predictions():

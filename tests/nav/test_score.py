@@ -1,11 +1,14 @@
-"""Navigation scoring: SPL arithmetic, the view-point rule on a hand-made scene, failure types."""
+"""Navigation scoring: SPL arithmetic, the view-point rule and the footprint distance on a hand-made scene,
+the three success rules (explicit STOP, forced stops), failure types."""
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.nav.score import aggregate, box_points, failure_type, footprint_distance, spl, view_points
+from pipeline.nav.score import (aggregate, box_points, failure_type, footprint_distance, footprint_field, judge,
+                                score_subtasks, spl, view_points)
 from pipeline.nav.sim import ProceduralSim
+from tests.nav.helpers import nav_cfg
 from pipeline.world.geometry import Grid, box_mesh
 from pipeline.world.render import Renderer
 
@@ -24,6 +27,7 @@ class _BoxSim:
     floor_y = 0.0
     camera_height_m = 0.5
     visible_from = ProceduralSim.visible_from
+    geodesic = ProceduralSim.geodesic
 
     def __init__(self):
         vt, tt = box_mesh(np.array([0.0, 0.0, 0.0]), np.array([0.4, 0.6, 0.4]))      # target, instance 1
@@ -83,7 +87,92 @@ def test_failure_types():
 def test_aggregate_percent_and_average():
     per = pd.DataFrame({"method": ["a"] * 4, "modality": ["object", "object", "text", "image"],
                         "success": [True, False, True, False], "success_strict": [False] * 4,
+                        "success_lenient": [True, True, True, False], "stopped": [True, False, True, True],
                         "spl": [0.5, 0.0, 1.0, 0.0], "steps": [10, 200, 20, 200]})
     a = aggregate(per, ["a"]).set_index("modality")
-    assert a.loc["object", "sr"] == 50 and a.loc["object", "spl"] == 25
+    assert a.loc["object", "sr"] == 50 and a.loc["object", "spl"] == 25 and a.loc["object", "sr_lenient"] == 100
     assert a.loc["average", "sr"] == 50 and a.loc["average", "n"] == 4 and a.loc["average", "spl"] == pytest.approx(37.5)
+    assert a.loc["average", "sr_strict"] == 0 and a.loc["average", "sr_lenient"] == 75 and a.loc["average", "stopped"] == 75
+
+
+# ---------------------------------------------------------------- footprint distance and the three rules
+LO, HI = np.array([0.0, 0.0, 0.0]), np.array([0.4, 0.6, 0.4])     # the _BoxSim target (instance 1), footprint [0, .4]^2
+
+
+def _fields():
+    sim = _BoxSim()
+    vp, fallback = view_points(sim, LO, HI, 1, 1.0)
+    assert not fallback
+    return sim, vp, footprint_field(sim, [(vp, LO, HI)]), sim.geodesic(vp)
+
+
+def _at(sim, f, x, z):
+    r, c = sim.grid.to_cell(x, z)
+    return float(f[r, c])
+
+
+def test_footprint_distance_on_a_hand_made_scene():
+    """d_F = geodesic to a view point + that view point's straight offset to the footprint (score.py doc)."""
+    sim, vp, F, D = _fields()
+    cell = sim.grid.cell_m
+    # south of the target, in the open: the distance to the footprint's edge (z = 0.4), within -1/2 and +1 cell
+    assert 0.8 - cell / 2 - 1e-6 <= _at(sim, F, 0.2, 1.2) <= 0.8 + cell + 1e-6
+    assert 1.3 - cell / 2 - 1e-6 <= _at(sim, F, 0.2, 1.7) <= 1.3 + cell + 0.02
+    # at every view point: its own offset, within -0.6 cell (fast marching from a neighbour's edge) and +1 cell
+    rr, cc = np.nonzero(vp)
+    x, z = sim.grid.to_world(rr, cc)
+    e = footprint_distance(x, z, LO, HI)
+    assert (F[rr, cc] >= e - 0.6 * cell).all() and (F[rr, cc] <= e + cell + 1e-9).all()
+    # behind the wall (z in [-0.6, -0.5], x in [-2, 2.4]): 0.85 m in a straight line, but no source there sees
+    # the target, so the distance is the walk around the wall's end
+    assert footprint_distance(np.float64(0.2), np.float64(-0.85), LO, HI) == pytest.approx(0.85)
+    assert sim.navigable[sim.grid.to_cell(0.2, -0.85)] and _at(sim, F, 0.2, -0.85) > 3.0
+    # never looser than the distance to the nearest view point (the lenient rule's distance)
+    ok = np.isfinite(F)
+    assert (F[ok] >= D[ok] - 1e-9).all() and np.array_equal(ok, np.isfinite(D))
+
+
+def test_footprint_field_min_over_instances_and_no_sources():
+    sim, vp, F, _ = _fields()
+    lo2, hi2 = np.array([-1.6, 0.0, 1.6]), np.array([-1.2, 0.6, 2.0])
+    r, c = sim.grid.to_cell(-1.4, 2.5)                                        # a source 0.5 m south of box 2
+    src2 = np.zeros(sim.grid.shape, bool)
+    src2[r, c] = True
+    F2 = footprint_field(sim, [(vp, LO, HI), (src2, lo2, hi2)])
+    assert (F2 <= F + 1e-9).all() and F2[r, c] == pytest.approx(0.5, abs=1e-9) and F[r, c] > 1.0
+    assert np.isinf(footprint_field(sim, [(np.zeros(sim.grid.shape, bool), LO, HI)])).all()
+
+
+def test_judge_three_rules():
+    cfg = nav_cfg()
+    assert judge(True, 0.9, 0.2, cfg) == {"success": True, "success_strict": True, "success_lenient": True}
+    assert judge(True, 1.1, 0.3, cfg) == {"success": False, "success_strict": False, "success_lenient": True}
+    assert judge(False, 0.5, 0.0, cfg) == {"success": False, "success_strict": False, "success_lenient": True}
+    assert judge(False, 1.5, 1.2, cfg) == {"success": False, "success_strict": False, "success_lenient": False}
+
+
+def _stop_row(goal, x, z, stopped, method="lagmemo"):
+    return {"method": method, "goal_id": goal, "episode": 0, "subtask": 0, "modality": "object", "steps": 200 - 100 * stopped,
+            "path_m": 2.0, "start_x": 0.2, "start_z": 2.6, "start_yaw": 0.0, "stop_x": x, "stop_z": z, "stopped": stopped,
+            "outcome": "verified" if stopped else "budget", "candidates": [[0.2, 0.3, 0.2]], "rejected": [],
+            "accepted_xz": [0.2, 0.2] if stopped else []}
+
+
+def test_stop_inside_and_outside_and_a_forced_stop_at_the_limit():
+    sim = _BoxSim()
+    goals = pd.DataFrame({"goal_id": ["g"], "instance_ids": [[1]]})
+    boxes = {1: (LO, HI)}
+    cfg = nav_cfg()
+    rows = pd.DataFrame([_stop_row("g", 0.2, 1.2, True),     # STOP 0.8 m from the footprint: success
+                         _stop_row("g", 0.2, 1.7, True),     # STOP 1.3 m from it: only the lenient rule counts it
+                         _stop_row("g", 0.2, 1.2, False),    # the step limit spent 0.8 m from it: a forced stop
+                         _stop_row("g", 0.2, 2.6, False)])   # forced, far: fails everywhere
+    per, _ = score_subtasks(rows, goals, sim, boxes, cfg.methods, cfg)
+    assert per["success"].tolist() == [True, False, False, False]
+    assert per["success_lenient"].tolist() == [True, True, True, False]
+    assert per["success_strict"].tolist() == [True, False, False, False]       # 0.8 m from the footprint is a view point
+    assert per.loc[0, "d_stop"] == 0.0 and per.loc[0, "d_stop_footprint"] == pytest.approx(0.8, abs=0.06)
+    assert per.loc[1, "d_stop_footprint"] > 1.0 and per.loc[1, "d_stop"] <= 1.0
+    assert per.loc[0, "spl"] > 0 and (per.loc[1:, "spl"] == 0).all()          # SPL follows the primary rule
+    # a primary miss has a failure type; the forced stops with a right candidate accepted are navigation failures
+    assert per.loc[0, "failure"] == "" and set(per.loc[1:, "failure"]) == {"navigation"}
