@@ -581,7 +581,7 @@ def summary_markdown(res: dict) -> str:
               f"n = {kp['frames']['n']}; ORB stops at nav.verify.orb_features = {res['orb_features']}), goal pictures median {_fmt(kp['pictures']['median'], 0)} "
               f"({_fmt(kp['pictures']['p10'], 0)}-{_fmt(kp['pictures']['p90'], 0)}, n = {kp['pictures']['n']}).", "",
               "The same verifier (and so this one calibration) serves every navigation method (lagmemo, vlmaps, "
-              "frontier, oracle): the same budget for all.", "",
+              "frontier, oracle_candidates): the same budget for all.", "",
               "| house | modality | goals | without a view | pos | neg (other) | neg (room) |",
               "|---|---|---:|---:|---:|---:|---:|"]
     for h, per in res["per_house"].items():

@@ -17,24 +17,28 @@ def subtask_table():
 
     lagmemo: house 1000 solves all 4 (SPL .5 each), house 1001 solves subtasks 0, 1 (SPL 1, .5);
     vlmaps:  house 1000 solves 0, 1 (SPL .25 each), house 1001 solves 1, 2 (SPL .5, .5);
-    frontier: house 1000 only, solves nothing; oracle: house 1000 only, solves all (SPL 1).
+    frontier: house 1000 only, solves nothing; oracle_goal: house 1000 only, solves all (SPL 1).
+    success_strict: subtask 0 of each success; success_lenient: every success, plus frontier's subtask 1 (a
+    forced stop near the goal, ``stopped`` False: every other subtask issued STOP).
     """
     mods = ["object", "text", "image", "object"]
     spec = {
         "lagmemo": {1000: ([1, 1, 1, 1], [.5, .5, .5, .5]), 1001: ([1, 1, 0, 0], [1, .5, 0, 0])},
         "vlmaps": {1000: ([1, 1, 0, 0], [.25, .25, 0, 0]), 1001: ([0, 1, 1, 0], [0, .5, .5, 0])},
         "frontier": {1000: ([0, 0, 0, 0], [0, 0, 0, 0])},
-        "oracle": {1000: ([1, 1, 1, 1], [1, 1, 1, 1])},
+        "oracle_goal": {1000: ([1, 1, 1, 1], [1, 1, 1, 1])},
     }
-    fail = {"lagmemo": "verification", "vlmaps": "memory_indexing", "frontier": "navigation", "oracle": "navigation"}
+    fail = {"lagmemo": "verification", "vlmaps": "memory_indexing", "frontier": "navigation", "oracle_goal": "navigation"}
     rows = []
     for m, hs in spec.items():
         for h, (s, p) in hs.items():
             for k in range(4):
-                rows.append({"house": h, "part": "ablation" if m == "oracle" else "main", "method": m, "episode": 0,
+                forced = m == "frontier" and k == 1
+                rows.append({"house": h, "part": "ablation" if m == "oracle_goal" else "main", "method": m, "episode": 0,
                              "subtask": k, "goal_id": f"g{k}", "modality": mods[k], "success": bool(s[k]),
-                             "success_strict": bool(s[k]) and k == 0, "spl": float(p[k]),
-                             "failure": "" if s[k] else fail[m], "steps": 10, "path_m": 2.0})
+                             "success_strict": bool(s[k]) and k == 0, "success_lenient": bool(s[k]) or forced,
+                             "stopped": not forced, "spl": float(p[k]), "failure": "" if s[k] else fail[m],
+                             "steps": 200 if forced else 10, "path_m": 2.0, "reads_ground_truth": m == "oracle_goal"})
     return pd.DataFrame(rows)[LONG_COLUMNS]
 
 
@@ -47,8 +51,8 @@ def ecfg():
 
 def test_sr_spl_per_house_then_pooled(ecfg):
     s = summarise_nav(subtask_table(), ecfg)
-    assert s["methods"] == ["lagmemo", "vlmaps", "frontier", "oracle"] and s["a"] == "lagmemo"
-    assert s["houses"] == {"lagmemo": [1000, 1001], "vlmaps": [1000, 1001], "frontier": [1000], "oracle": [1000]}
+    assert s["methods"] == ["lagmemo", "vlmaps", "frontier", "oracle_goal"] and s["a"] == "lagmemo"
+    assert s["houses"] == {"lagmemo": [1000, 1001], "vlmaps": [1000, 1001], "frontier": [1000], "oracle_goal": [1000]}
     ph = {(r["house"], r["method"], r["modality"]): r for r in s["per_house"]}
     assert ph[(1001, "lagmemo", "average")]["success"] == 0.5
     assert ph[(1001, "lagmemo", "average")]["spl"] == pytest.approx(1.5 / 4)
@@ -77,8 +81,8 @@ def test_paired_gaps_sign_and_mcnemar_counts_by_hand(ecfg):
     # frontier is paired on house 1000 only; the oracle is ahead of lagmemo nowhere on success but on SPL
     assert gap[("frontier", "average")]["success"]["value"] == pytest.approx(1.0)
     assert gap[("frontier", "average")]["n_subtasks"] == 4
-    assert gap[("oracle", "average")]["success"]["value"] == 0.0
-    assert gap[("oracle", "average")]["spl"]["value"] == pytest.approx(-0.5)
+    assert gap[("oracle_goal", "average")]["success"]["value"] == 0.0
+    assert gap[("oracle_goal", "average")]["spl"]["value"] == pytest.approx(-0.5)
     mc = {m["b"]: m for m in s["mcnemar"]}
     # discordant vs vlmaps: house 1000 subtasks 2, 3 (lagmemo only); house 1001 s0 (lagmemo only), s2 (vlmaps only)
     assert (mc["vlmaps"]["a_only"], mc["vlmaps"]["b_only"], mc["vlmaps"]["n_pairs"]) == (3, 1, 8)
@@ -105,6 +109,28 @@ def test_failure_table_counts(ecfg):
         assert r["n_success"] + r["memory_indexing"] + r["verification"] + r["navigation"] == r["n_subtasks"]
 
 
+def test_three_rules_pooled_and_paired(ecfg):
+    """SR under the three rules, per house then pooled; the gaps of each rule with their sign-flip tests; the
+    ceilings marked from the table's reads_ground_truth column."""
+    s = summarise_nav(subtask_table(), ecfg)
+    pooled = {(p["method"], p["modality"]): p for p in s["pooled"]}
+    fr = pooled[("frontier", "average")]
+    assert fr["success"]["value"] == 0.0 and fr["success_lenient"]["value"] == pytest.approx(0.25)
+    lag = pooled[("lagmemo", "average")]
+    assert lag["success_strict"]["value"] == pytest.approx((0.25 + 0.25) / 2)   # subtask 0 in both houses
+    assert lag["success_lenient"]["value"] == lag["success"]["value"] == pytest.approx(0.75)
+    gap = {(g["b"], g["modality"]): g for g in s["gap"]}
+    g = gap[("frontier", "average")]
+    assert g["success"]["value"] == pytest.approx(1.0) and g["success_lenient"]["value"] == pytest.approx(0.75)
+    assert g["success_lenient"]["perm"]["n_positive"] == 1 and g["success_lenient"]["perm"]["p"] == 1.0
+    assert s["reads_ground_truth"] == ["oracle_goal"]
+    f = {r["method"]: r for r in s["failures"]}
+    assert f["frontier"]["n_stopped"] == 3 and f["lagmemo"]["n_stopped"] == 8
+    # without the column (an older table) the default ceilings of nav.methods are marked
+    s2 = summarise_nav(subtask_table().drop(columns=["reads_ground_truth"]), ecfg)
+    assert s2["reads_ground_truth"] == ["oracle_goal"]
+
+
 def test_outputs_are_written(ecfg, tmp_path):
     t = subtask_table()
     s = summarise_nav(t, ecfg)
@@ -116,9 +142,15 @@ def test_outputs_are_written(ecfg, tmp_path):
         assert (tmp_path / f).stat().st_size > 0
     for f in ("evaluation_nav_failures.png", "evaluation_nav_houses.png"):
         assert (tmp_path / f).read_bytes()[:4] == b"\x89PNG"
-    assert "| oracle (reads ground truth) |" in md and "hand-made" in md and "navigation part 5 s wall" in md
+    assert "| oracle_goal (reads ground truth) |" in md and "hand-made" in md and "navigation part 5 s wall" in md
+    assert "| lagmemo (reads ground truth)" not in md
+    for name in ("SR (primary: STOP within 1.0 m of the target's footprint)", "SR strict (GOAT-Bench",
+                 "SR lenient (any stop, forced ones too", "SPL (primary success)"):
+        assert name in md
+    assert "SR lenient gap | SR lenient p" in md and "STOP issued" in md
     assert "lagmemo only 3, vlmaps only 1 of 8 paired subtasks, p = 0.625" in md and "optimistic" in md
-    assert "| lagmemo | 75.0 (6) | 0.0 (0) | 25.0 (2) | 0.0 (0) | 8 | 2 |" in md
+    assert "| lagmemo | 75.0 (6) | 0.0 (0) | 25.0 (2) | 0.0 (0) | 100.0 (8) | 8 | 2 |" in md
+    assert "| frontier | 0.0 (0) | 0.0 (0) | 0.0 (0) | 100.0 (4) | 75.0 (3) | 4 | 1 |" in md
     assert "| 1001 | 50.0 | 50.0 | - | - |" in md
     j = json.loads((tmp_path / "evaluation_nav.json").read_text())
     assert j["mcnemar"][0]["p"] == pytest.approx(0.625) and len(j["jobs"]) == 1
@@ -129,11 +161,14 @@ def test_plan_and_command_use_the_first_test_houses():
     e = compose([]).eval.evaluate
     parts = plan(e)
     assert [p["part"] for p in parts] == ["main", "ablation"]
-    assert parts[0]["seeds"] == list(range(1000, 1013)) and parts[1]["seeds"] == list(range(1000, 1004))
-    assert parts[0]["methods"] == ["lagmemo", "vlmaps", "frontier"] and parts[1]["methods"] == ["lagmemo_noverify", "oracle"]
+    # the ablation and both ceilings on all 13 houses, like the main methods
+    assert parts[0]["seeds"] == list(range(1000, 1013)) and parts[1]["seeds"] == list(range(1000, 1013))
+    assert parts[0]["methods"] == ["lagmemo", "vlmaps", "frontier"]
+    assert parts[1]["methods"] == ["lagmemo_noverify", "oracle_goal", "oracle_candidates"]
     cmd = nav_command(e, parts[1], ["nav=fast"], "/tmp/x")
-    assert "stage=score_nav" in cmd and "scene.seed=1000,1001,1002,1003" in cmd
-    assert "nav.compare=[lagmemo_noverify,oracle]" in cmd and cmd[-1] == "nav=fast"
+    assert "stage=score_nav" in cmd and f"scene.seed={','.join(map(str, range(1000, 1013)))}" in cmd
+    assert "nav.compare=[lagmemo_noverify,oracle_goal,oracle_candidates]" in cmd and cmd[-1] == "nav=fast"
+    assert plan(compose(["eval.evaluate.nav_ablation_houses=4"]).eval.evaluate)[1]["seeds"] == list(range(1000, 1004))
     assert [p["part"] for p in plan(compose(["eval.evaluate.nav_ablation_houses=0"]).eval.evaluate)] == ["main"]
 
 
@@ -146,7 +181,7 @@ def test_a_dev_seed_among_test_seeds_is_refused(capsys):
 
 
 def test_an_unknown_navigation_method_is_refused_before_any_run(capsys):
-    assert main(["eval.evaluate.nav_ablations=[oracle,teleport]"]) == 2
+    assert main(["eval.evaluate.nav_ablations=[oracle_goal,teleport]"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "teleport" in err and "nav.methods" in err
 
@@ -154,7 +189,7 @@ def test_an_unknown_navigation_method_is_refused_before_any_run(capsys):
 def test_no_gap_without_the_reference_method(ecfg):
     t = subtask_table()
     s = summarise_nav(t[t["method"] != "lagmemo"], ecfg)
-    assert s["gap"] == [] and s["mcnemar"] == [] and {f["method"] for f in s["failures"]} == {"vlmaps", "frontier", "oracle"}
+    assert s["gap"] == [] and s["mcnemar"] == [] and {f["method"] for f in s["failures"]} == {"vlmaps", "frontier", "oracle_goal"}
 
 
 @pytest.mark.slow
@@ -162,12 +197,12 @@ def test_make_evaluate_nav_quick_end_to_end(tmp_path):
     """The whole `make evaluate-nav` path on one tiny test house, fast profiles and nav=fast; one ablation."""
     out = tmp_path / "out"
     rc = main(["quick=true", "eval.evaluate.nav_seeds=[1000]", "eval.evaluate.nav_ablation_houses=1",
-               "eval.evaluate.nav_ablations=[oracle]", "nav.max_subtasks=2", f"paths.artifacts={tmp_path / 'art'}",
+               "eval.evaluate.nav_ablations=[oracle_goal]", "nav.max_subtasks=2", f"paths.artifacts={tmp_path / 'art'}",
                f"out={out}", "eval.evaluate.n_boot=200", "runtime.progress=false"])
     assert rc == 0
     j = json.loads((out / "evaluation_nav.json").read_text())
-    assert j["houses"] == {"lagmemo": [1000], "vlmaps": [1000], "frontier": [1000], "oracle": [1000]}
-    assert {g["b"] for g in j["gap"]} == {"vlmaps", "frontier", "oracle"}
+    assert j["houses"] == {"lagmemo": [1000], "vlmaps": [1000], "frontier": [1000], "oracle_goal": [1000]}
+    assert {g["b"] for g in j["gap"]} == {"vlmaps", "frontier", "oracle_goal"}
     assert all(f["n_subtasks"] == 2 for f in j["failures"])
     assert j["timing"]["nav_steps"] > 0 and j["timing"]["seconds"] > 0
     back = pd.read_parquet(out / "evaluation_nav.parquet")
