@@ -34,13 +34,15 @@ instance; for an instance no cell sees, the navigable cells within that radius).
 the straight last stretch from passing through a wall: a cell 0.3 m behind the wall the object
 stands against is no source, and its d_F is the walk around the wall plus the offset from a
 source. At a source p itself d_F(p) = e(p) (g is not shorter than the straight line, up to the
-fast-marching error), so a stop next to the object counts by its distance to the footprint.
-Offsets are rounded up to the next grid cell (one geodesic field per cell of offset), and the
-fast-marching distance runs from the source cells' edges (half a cell short, as for the view
-points), so d_F lies within about -0.6 and +1 cell (-3 / +5 cm) of the exact value. Over several
-target instances, the minimum. With
-``success_m <= success_lenient_m`` the primary rule is never looser than the lenient one: d_F(p) is
-at least the geodesic from p to the nearest view point.
+fast-marching error), so a stop next to the object counts by its distance to the footprint. Over
+several target instances, the minimum. With ``success_m <= success_lenient_m`` the primary rule is
+never looser than the lenient one (up to the fast-marching error): d_F(p) is at least the geodesic
+from p to the nearest view point.
+
+d_F is computed per stop: one geodesic field from the stop cell (the geodesic is symmetric), then
+the minimum over the sources with their exact offsets. Fast marching measures from the stop cell's
+edges, as the view-point distances do from the view points' edges, so d_F may fall short of the
+exact value by about half a cell (3 cm).
 
 d0 = geodesic distance from the subtask's start to the nearest view point; SPL = S x d0 /
 max(d0, path) with S the primary success and path the metres actually driven.
@@ -97,26 +99,33 @@ def view_points(sim, lo: np.ndarray, hi: np.ndarray, instance_id: int, radius_m:
     return near, True
 
 
-def footprint_field(sim, targets: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> np.ndarray:
-    """[Gz, Gx] footprint distance d_F (metres, module doc; inf = no source reachable) of a goal.
+def footprint_sources(sim, targets: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """(source cells [S, 2] (row, col), offsets e [S] metres) of a goal for :func:`footprint_distance_at`.
 
-    ``targets``: [(source cells [Gz, Gx] bool, lo [3], hi [3])] per target instance (its view points
-    and box). ``sim`` provides ``grid`` and ``geodesic(sources)``."""
+    ``targets``: [(source cells [Gz, Gx] bool, lo [3], hi [3])] per target instance (its view points and
+    box); a cell that is a source of several instances keeps its smallest offset."""
     g = sim.grid
-    off = np.full(g.shape, np.inf)                              # [Gz, Gx] offset e(s) of each source, min over instances
+    off = np.full(g.shape, np.inf)                              # [Gz, Gx]
     for src, lo, hi in targets:
         rr, cc = np.nonzero(src)
         x, z = g.to_world(rr, cc)
         off[rr, cc] = np.minimum(off[rr, cc], footprint_distance(x, z, np.asarray(lo, float), np.asarray(hi, float)))
-    out = np.full(g.shape, np.inf)
-    ok = np.isfinite(off)
-    if not ok.any():
-        return out
-    level = np.zeros(g.shape, np.int64)
-    level[ok] = np.ceil(off[ok] / g.cell_m - 1e-9).astype(np.int64)       # offset rounded up to whole cells
-    for k in np.unique(level[ok]):
-        out = np.minimum(out, sim.geodesic(ok & (level == k)) + k * g.cell_m)
-    return out
+    cells = np.argwhere(np.isfinite(off))
+    return cells, off[cells[:, 0], cells[:, 1]]
+
+
+def footprint_distance_at(sim, sources: tuple[np.ndarray, np.ndarray], x: float, z: float) -> float:
+    """Footprint distance d_F (metres, module doc) of the position (x, z): one geodesic field from its cell,
+    then min over the sources of g + e (exact offsets); inf when no source is reachable or (x, z) lies off
+    the grid. ``sources`` from :func:`footprint_sources`; ``sim`` provides ``grid`` and ``geodesic``."""
+    cells, off = sources
+    r, c = sim.grid.to_cell(x, z)
+    if not len(cells) or not sim.grid.inside(r, c):
+        return float("inf")
+    at = np.zeros(sim.grid.shape, bool)
+    at[r, c] = True
+    g = sim.geodesic(at)                                        # [Gz, Gx] (symmetric: from p = to p)
+    return float(np.min(g[cells[:, 0], cells[:, 1]] + off))
 
 
 def spl(success: np.ndarray, d0: np.ndarray, path: np.ndarray) -> np.ndarray:
@@ -180,7 +189,8 @@ def score_subtasks(subtasks: pd.DataFrame, goals: pd.DataFrame, sim, boxes: dict
     failure type (of a primary miss). ``boxes[instance_id] = (lo [3], hi [3])``. Returns (table, info)."""
     cache = ViewPointCache(sim, boxes, float(cfg.view_radius_m), int(cfg.view_samples))
     g = goals.set_index("goal_id")
-    fields: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    fields: dict[str, tuple[np.ndarray, tuple]] = {}
+    stops: dict[tuple, float] = {}                              # (goal, stop cell) -> d_F
     out = []
     for _, r in subtasks.iterrows():
         gid = r["goal_id"]
@@ -191,14 +201,18 @@ def score_subtasks(subtasks: pd.DataFrame, goals: pd.DataFrame, sim, boxes: dict
                 v = cache.get(int(iid))
                 vp |= v
                 per_inst.append((v, *boxes[int(iid)]))
-            fields[gid] = (sim.geodesic(vp), footprint_field(sim, per_inst))
-        D, F = fields[gid]
+            fields[gid] = (sim.geodesic(vp), footprint_sources(sim, per_inst))
+        D, src = fields[gid]
 
-        def at(field, x, z):
+        def at(x, z):
             rr, cc = sim.grid.to_cell(x, z)
-            return float(field[rr, cc]) if sim.grid.inside(rr, cc) else np.inf
+            return float(D[rr, cc]) if sim.grid.inside(rr, cc) else np.inf
 
-        d0, ds, df = at(D, r["start_x"], r["start_z"]), at(D, r["stop_x"], r["stop_z"]), at(F, r["stop_x"], r["stop_z"])
+        d0, ds = at(r["start_x"], r["start_z"]), at(r["stop_x"], r["stop_z"])
+        key = (gid, *(int(v) for v in sim.grid.to_cell(r["stop_x"], r["stop_z"])))
+        if key not in stops:
+            stops[key] = footprint_distance_at(sim, src, float(r["stop_x"]), float(r["stop_z"]))
+        df = stops[key]
         rules = judge(r["stopped"], df, ds, cfg)
         targets = [boxes[int(i)] for i in g.loc[gid, "instance_ids"]]
         has_c = str(methods_cfg[r["method"]].candidates) != "none" if r["method"] in methods_cfg else True

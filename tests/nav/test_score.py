@@ -5,7 +5,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.nav.score import (aggregate, box_points, failure_type, footprint_distance, footprint_field, judge,
+from pipeline.nav.score import (aggregate, box_points, failure_type, footprint_distance, footprint_distance_at,
+                                footprint_sources, judge,
                                 score_subtasks, spl, view_points)
 from pipeline.nav.sim import ProceduralSim
 from tests.nav.helpers import nav_cfg
@@ -103,7 +104,7 @@ def _fields():
     sim = _BoxSim()
     vp, fallback = view_points(sim, LO, HI, 1, 1.0)
     assert not fallback
-    return sim, vp, footprint_field(sim, [(vp, LO, HI)]), sim.geodesic(vp)
+    return sim, vp, footprint_sources(sim, [(vp, LO, HI)]), sim.geodesic(vp)
 
 
 def _at(sim, f, x, z):
@@ -113,34 +114,42 @@ def _at(sim, f, x, z):
 
 def test_footprint_distance_on_a_hand_made_scene():
     """d_F = geodesic to a view point + that view point's straight offset to the footprint (score.py doc)."""
-    sim, vp, F, D = _fields()
+    sim, vp, src, D = _fields()
     cell = sim.grid.cell_m
-    # south of the target, in the open: the distance to the footprint's edge (z = 0.4), within -1/2 and +1 cell
-    assert 0.8 - cell / 2 - 1e-6 <= _at(sim, F, 0.2, 1.2) <= 0.8 + cell + 1e-6
-    assert 1.3 - cell / 2 - 1e-6 <= _at(sim, F, 0.2, 1.7) <= 1.3 + cell + 0.02
-    # at every view point: its own offset, within -0.6 cell (fast marching from a neighbour's edge) and +1 cell
+    d_f = lambda x, z: footprint_distance_at(sim, src, x, z)
+    # south of the target, in the open: the distance to the footprint's edge (z = 0.4), within half a cell
+    assert d_f(0.2, 1.2) == pytest.approx(0.8, abs=0.6 * cell)
+    assert d_f(0.2, 1.7) == pytest.approx(1.3, abs=0.6 * cell)
+    # at view points: their own offset (a sample of them)
     rr, cc = np.nonzero(vp)
-    x, z = sim.grid.to_world(rr, cc)
-    e = footprint_distance(x, z, LO, HI)
-    assert (F[rr, cc] >= e - 0.6 * cell).all() and (F[rr, cc] <= e + cell + 1e-9).all()
+    for i in np.random.default_rng(0).choice(len(rr), 25, replace=False):
+        x, z = sim.grid.to_world(rr[i], cc[i])
+        e = float(footprint_distance(np.float64(x), np.float64(z), LO, HI))
+        assert e - 0.6 * cell <= d_f(x, z) <= e + 1e-9
     # behind the wall (z in [-0.6, -0.5], x in [-2, 2.4]): 0.85 m in a straight line, but no source there sees
     # the target, so the distance is the walk around the wall's end
     assert footprint_distance(np.float64(0.2), np.float64(-0.85), LO, HI) == pytest.approx(0.85)
-    assert sim.navigable[sim.grid.to_cell(0.2, -0.85)] and _at(sim, F, 0.2, -0.85) > 3.0
+    assert sim.navigable[sim.grid.to_cell(0.2, -0.85)] and d_f(0.2, -0.85) > 3.0
+    assert _at(sim, D, 0.2, -0.85) > 2.5                    # the lenient distance walks around the wall too
     # never looser than the distance to the nearest view point (the lenient rule's distance)
-    ok = np.isfinite(F)
-    assert (F[ok] >= D[ok] - 1e-9).all() and np.array_equal(ok, np.isfinite(D))
+    for x, z in [(0.2, 1.7), (-1.0, 1.5), (1.5, 0.2), (0.2, -0.85), (2.6, -1.5)]:
+        assert d_f(x, z) >= _at(sim, D, x, z) - 1e-9
+    assert np.isinf(d_f(10.0, 10.0))                          # off the grid
 
 
-def test_footprint_field_min_over_instances_and_no_sources():
-    sim, vp, F, _ = _fields()
+def test_footprint_distance_min_over_instances_and_no_sources():
+    sim, vp, src, _ = _fields()
     lo2, hi2 = np.array([-1.6, 0.0, 1.6]), np.array([-1.2, 0.6, 2.0])
     r, c = sim.grid.to_cell(-1.4, 2.5)                                        # a source 0.5 m south of box 2
     src2 = np.zeros(sim.grid.shape, bool)
     src2[r, c] = True
-    F2 = footprint_field(sim, [(vp, LO, HI), (src2, lo2, hi2)])
-    assert (F2 <= F + 1e-9).all() and F2[r, c] == pytest.approx(0.5, abs=1e-9) and F[r, c] > 1.0
-    assert np.isinf(footprint_field(sim, [(np.zeros(sim.grid.shape, bool), LO, HI)])).all()
+    both = footprint_sources(sim, [(vp, LO, HI), (src2, lo2, hi2)])
+    assert footprint_distance_at(sim, both, -1.4, 2.5) == pytest.approx(0.5, abs=1e-9)
+    assert footprint_distance_at(sim, src, -1.4, 2.5) > 1.0
+    for x, z in [(0.2, 1.2), (-1.0, 2.0), (0.9, 2.2)]:
+        assert footprint_distance_at(sim, both, x, z) <= footprint_distance_at(sim, src, x, z) + 1e-9
+    none = footprint_sources(sim, [(np.zeros(sim.grid.shape, bool), LO, HI)])
+    assert np.isinf(footprint_distance_at(sim, none, 0.2, 1.2))
 
 
 def test_judge_three_rules():
