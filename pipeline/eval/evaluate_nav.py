@@ -323,7 +323,8 @@ def plot_failures(summary: dict, path: Path, dpi: int = 110) -> None:
         v = np.array([100 * r["n_success"] / max(r["n_subtasks"], 1) if t == "success" else r[t + "_pct"] for r in f])
         ax.bar(x, v, bottom=bottom, color=colours[t], label=t.replace("_", " "))
         bottom += v
-    ax.set_xticks(x, [r["method"] for r in f], rotation=20)
+    gt = set(summary.get("reads_ground_truth", []))
+    ax.set_xticks(x, [r["method"] + ("\n(reads GT)" if r["method"] in gt else "") for r in f], rotation=20)
     ax.set_ylabel("% of subtasks")
     ax.set_ylim(0, 100)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
@@ -349,7 +350,8 @@ def plot_houses(summary: dict, path: Path, dpi: int = 110) -> None:
                     ya, yb = 100 * by[(h, a)][k], 100 * by[(h, b)][k]
                     ax.plot([0, 1], [ya, yb], "-o", ms=3, lw=0.8, alpha=0.7,
                             color="tab:green" if ya > yb else ("tab:red" if ya < yb else "grey"))
-            ax.set_xticks([0, 1], [a, b], rotation=15)
+            ax.set_xticks([0, 1], [a, b + ("\n(reads GT)" if b in set(summary.get("reads_ground_truth", [])) else "")],
+                          rotation=15)
             ax.set_xlim(-0.3, 1.3)
             ax.set_ylim(0, 100)
             ax.set_ylabel(f"{SHORT_NAMES[k]} (%)" if j == 0 else "")

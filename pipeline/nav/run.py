@@ -82,8 +82,9 @@ def navigate(ctx, on_observe=None) -> dict:
     sim = build_sim(scene, ex, on_observe)
     # experiment setup (not agent input): start poses on the simulator's true navigable grid, reachable to the
     # explored map, from (nav.start_seed, scene.seed, episode) only: the same for every method
-    if sim.grid.shape != grid.shape:
-        raise UserError(f"explore's map grid {grid.shape} differs from the house's {sim.grid.shape}; rerun explore")
+    if not (sim.grid.shape == grid.shape and np.allclose([sim.grid.origin_x, sim.grid.origin_z, sim.grid.cell_m],
+                                                           [grid.origin_x, grid.origin_z, grid.cell_m])):
+        raise UserError(f"explore's map grid {grid.to_dict()} differs from the house's {sim.grid.to_dict()}; rerun explore")
     episodes = [int(e) for e in dict.fromkeys(queries["episode"])]
     starts = start_poses(sim.navigable, base.explored, sim.grid, episodes, int(nav.start_seed), int(scene.seed))
     if (sim.intrinsics.width, sim.intrinsics.height) != (intr.width, intr.height):

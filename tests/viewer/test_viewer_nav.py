@@ -143,3 +143,12 @@ def test_no_navigation_names_the_command():
     with pytest.raises(UserError, match="nav_fps"):
         from omegaconf import OmegaConf
         validate_view(OmegaConf.structured(ViewConfig(nav_fps=0)))
+
+
+def test_outcome_line_names_the_footprint_rule_and_a_forced_stop():
+    n = hand_nav()
+    n.per_subtask = n.per_subtask.assign(d_stop_footprint=[0.7, 1.6], stopped=[True, False])
+    ok = outcome_line(n, playback(n, "lagmemo", 0, 0))
+    assert "SUCCESS (STOP 0.70 m from the target's footprint <= 1 m" in ok
+    miss = outcome_line(n, playback(n, "lagmemo", 0, 1))
+    assert "MISS (1.60 m from the target's footprint, no STOP: step limit, exploration)" in miss
