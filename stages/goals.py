@@ -22,7 +22,7 @@ from pipeline.world.render import camera_intrinsics
 from pipeline.world.tables import goals_table
 
 # the recording's depth unit does not change the goals
-SPEC = StageSpec(name="goals", version=4, inputs=(), config=("scene",), ignore=("scene.depth_scale",))
+SPEC = StageSpec(name="goals", version=5, inputs=(), config=("scene",), ignore=("scene.depth_scale",))
 
 
 def preflight(cfg) -> None:

@@ -35,6 +35,26 @@ class CameraConfig:
 
 
 @dataclass
+class TextGoalConfig:
+    """How the procedural text goals are written (:func:`pipeline.world.goals.describe`).
+
+    The mention probabilities are set so that the shares of descriptions naming a room, a neighbouring
+    object, a colour, a material and a size word, and the length in words, match GOAT-Core's real
+    descriptions under one counting rule (:mod:`pipeline.world.text_stats`; real: room 6 %, relation
+    96 %, colour 44 %, material 40 %, size 10 %, median 18 words; docs/evaluation.md "Text goals";
+    tests/world/test_text_stats.py checks the shares on dev houses)."""
+
+    p_colour: float = 0.34          # the target's colour is named
+    p_material: float = 0.40        # its material is named
+    p_size: float = 0.30            # its size word, when it has one (about a third of the instances do)
+    p_room: float = 0.06            # its room, by type ("in the kitchen"), never by index
+    p_second: float = 0.9           # a second sentence with a further fact about the neighbourhood
+    max_neighbours: int = 3         # a "near" list names 2..this many neighbours (fewer when the house has fewer)
+    far_m: float = 3.0              # no neighbour within near_m: the nearest object up to this far ("closest to")
+    paraphrase_share: float = 0.25  # text goals written with the held-out attribute synonyms (goals.parquet paraphrase)
+
+
+@dataclass
 class GoalsConfig:
     """Procedural goal generation (GOAT-Core rules)."""
 
@@ -47,6 +67,7 @@ class GoalsConfig:
     image_tries: int = 60           # viewpoint samples per image goal
     near_m: float = 1.5             # "near the X" relation radius (ground plane, between box surfaces)
     seed_offset: int = 1000         # goals use seed + seed_offset (house uses seed)
+    text: TextGoalConfig = field(default_factory=TextGoalConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)  # the goal camera
 
 

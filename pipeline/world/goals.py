@@ -5,10 +5,13 @@ proportion to ``modality_weights`` (object, text, image) and balanced over the w
 
 * object: a category name (the synonym for categories of the ``synonym`` split); success near
   any instance of it, so the ground truth lists every instance of the category;
-* text: one instance described by size, colour, material, a relation (on / next to another
-  object) and its room, written in the evaluation family held out from the sensor's training
-  captions (:data:`TEXT_TEMPLATES`, attribute synonyms, relation phrasings; docs/world.md);
-  ground truth: every instance matching that description (normally one);
+* text: one instance described as GOAT-Core's real descriptions are (:func:`describe`): its object
+  word, relations to the neighbours the house holds (what it stands on, what stands on it, the wall
+  object above it, the objects near it), colour / material / size words and, in a few, its room by
+  type, in the shares of the real ones (``scene.goals.text``, :mod:`pipeline.world.text_stats`),
+  in sentence templates held out from the sensor's training captions (:data:`TEXT_TEMPLATES`); a
+  marked share (``paraphrase``) names the attributes by held-out synonyms (docs/world.md).
+  Ground truth: every reachable instance of the category that fits every fact the text names;
 * image: (query = the category name, as GOAT-Core's label.txt) a view of one instance rendered with the goal camera (``scene.goals.camera``) from a
   navigable viewpoint 1-2.5 m from the instance (ground plane), looking at its centre; the
   target covers at least ``image_min_pixels_frac`` of the picture. Ground truth: that instance.
@@ -23,6 +26,8 @@ is exhausted (tiny houses: fewer categories than object subtasks) is a repeat ke
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass, field
 
 import numpy as np
 from tqdm import tqdm
@@ -47,16 +52,23 @@ def _reachable(house: House, nav: np.ndarray, inst: Instance) -> bool:
 
 
 # --- the evaluation (dev/test) text-goal family, held out from tinyvlm's training captions ---------
-# The sensor's captions (pipeline/perception/config.py TinyVLMTrainConfig.templates) use the catalogue's
-# colour and material words, no size word, no relation, and five fixed templates. Text goals are written
-# with none of those: other templates, a synonym for every attribute word and relation phrasings no
-# caption uses (tests/perception/test_heldout_vocabulary.py checks both families against each other).
+# The sensor's captions (pipeline/perception/config.py TinyVLMTrainConfig.templates) are five fixed templates
+# over (category, colour, material, room) with no relation and no size word. Text goals are written like
+# GOAT-Core's real descriptions (docs/evaluation.md "Text goals"): other sentence templates, relations to
+# neighbouring objects, the room by its type (never its index) in a few, colour / material / size words in
+# the shares the real ones show (SceneConfig.goals.text). A marked share (``paraphrase``) names the
+# attributes by held-out synonyms no caption uses (tests/perception/test_heldout_vocabulary.py checks both
+# families against each other, tests/world/test_text_stats.py the shares against the real ones).
 TEXT_TEMPLATES: tuple[str, ...] = (
-    "find the {size} {colour} {name} made of {material}{rel}, located in the {room}",
-    "the {room} has a {size} {material} {name} coloured {colour}{rel}",
-    "I am looking for a {size} {name}, {colour} and {material}{rel}, inside the {room}",
-    "go to the {size} {colour} {material} {name}{rel} within the {room}",
+    "{A_np} {verb} {rel}{room}.{second}",
+    "{np} that is {verb} {rel}{room}.{second}",
+    "{name} {verb} {rel}{room}. the {name} is {pred}.{second}",
+    "{A_np}, {rel}{room}.{second}",
+    "look for the {np} that is {verb} {rel}{room}.{second}",
 )
+SECOND_TEMPLATES: tuple[str, ...] = (" it is also {rel}.", " look for it {rel}.", " the {name} is {verb} {rel}.")
+HOLDING_SECOND = " there is a {other} on it."   # a second sentence about what stands on the target
+VERBS: tuple[str, ...] = ("located", "positioned", "placed", "situated")
 COLOUR_WORDS: dict[str, str] = {
     "red": "crimson", "blue": "azure", "green": "emerald", "yellow": "mustard", "white": "snowy",
     "black": "ebony", "grey": "slate", "brown": "chestnut", "beige": "sandy", "orange": "tangerine",
@@ -69,10 +81,16 @@ MATERIAL_WORDS: dict[str, str] = {
     "woollen": "knitted", "painted": "lacquered",
 }
 SIZE_WORDS: dict[str, str] = {"small": "little", "large": "big", "": ""}
+# relation kind -> phrasings ({other}: the neighbour's object word); "near" takes a list of neighbours
 RELATION_PHRASES: dict[str, tuple[str, ...]] = {
-    "on": ("resting on the {other}", "on top of the {other}"),
-    "next to": ("beside the {other}", "close to the {other}"),
+    "on": ("on the {other}", "on top of the {other}"),
+    "holding": ("with a {other} on it", "with a {other} on top"),
+    "below": ("below the {other}", "beneath the {other}", "under the {other}"),
+    "above": ("above the {other}", "over the {other}"),
+    "near": ("near the {other}", "next to the {other}", "beside the {other}", "close to the {other}"),
+    "closest": ("closest to the {other}",),
 }
+ABOVE_OVERLAP_M = 0.3     # a wall object is above a floor object when their footprints come this close
 
 
 def _word(table: dict[str, str], word: str, what: str) -> str:
@@ -82,36 +100,162 @@ def _word(table: dict[str, str], word: str, what: str) -> str:
     return table[word]
 
 
-def describe(inst: Instance, house: House, near_m: float, phrasing_seed: int = 0) -> str:
-    """Human text of one instance in the evaluation family (:data:`TEXT_TEMPLATES`): size, colour and
-    material by their held-out synonyms, a relation (on / next to another object) and its room.
-    The template and relation phrasing are drawn from a generator keyed by (``phrasing_seed``,
-    instance id), so one instance always reads the same and the goal draws' random stream is untouched."""
-    name = cat.query_name(inst.category)
-    rng = np.random.default_rng([int(phrasing_seed), 22, int(inst.instance_id)])
-    tpl = TEXT_TEMPLATES[int(rng.integers(len(TEXT_TEMPLATES)))]
-    rel_i = int(rng.integers(2))
-    rel = ""
+def room_type(house: House, inst: Instance) -> str:
+    """The type of the instance's room ("bedroom" for "bedroom 2")."""
+    for r in house.rooms:
+        if r.name == inst.room:
+            return r.type
+    return inst.room.rstrip("0123456789 ")
+
+
+def _gap(a: Instance, b: Instance) -> float:
+    """Ground-plane distance between two instances' boxes (0 when they overlap), metres."""
+    dx = max(a.box_min[0] - b.box_max[0], b.box_min[0] - a.box_max[0], 0.0)
+    dz = max(a.box_min[2] - b.box_max[2], b.box_min[2] - a.box_max[2], 0.0)
+    return float(np.hypot(dx, dz))
+
+
+def neighbourhood(inst: Instance, house: House, near_m: float, far_m: float) -> list[tuple[str, str, float]]:
+    """Relation facts of ``inst`` the house holds, as (kind, other category, radius m): what it stands on
+    (``on``), what stands on it (``holding``), wall objects above a floor object (``below``) / the floor
+    object under a wall object (``above``), and objects of other categories within ``near_m`` (``near``,
+    nearest first) or, when none, the nearest one within ``far_m`` (``closest``). Structure never counts."""
+    out: list[tuple[str, str, float]] = []
     if inst.support_id >= 0:
-        other = cat.query_name(house.instances[inst.support_id].category)
-        rel = " " + RELATION_PHRASES["on"][rel_i].format(other=other)
-    else:
-        best, best_d = None, near_m
-        c = inst.center
-        for o in house.instances:
-            if o.is_structure or o.instance_id == inst.instance_id or o.place == "surface" or o.category == inst.category:
-                continue
-            lo, hi = o.box_min, o.box_max
-            dx = max(lo[0] - c[0], 0, c[0] - hi[0])
-            dz = max(lo[2] - c[2], 0, c[2] - hi[2])
-            d = float(np.hypot(dx, dz))
-            if d < best_d:
-                best, best_d = o, d
-        if best is not None:
-            rel = " " + RELATION_PHRASES["next to"][rel_i].format(other=cat.query_name(best.category))
-    text = tpl.format(size=_word(SIZE_WORDS, inst.size, "size"), colour=_word(COLOUR_WORDS, inst.colour, "colour"),
-                      material=_word(MATERIAL_WORDS, inst.material, "material"), name=name, rel=rel, room=inst.room)
-    return " ".join(text.split()).replace(" ,", ",")
+        out.append(("on", house.instances[inst.support_id].category, 0.0))
+    others = [o for o in house.instances if not o.is_structure and o.instance_id != inst.instance_id]
+    out += [("holding", c, 0.0) for c in sorted({o.category for o in others if o.support_id == inst.instance_id})]
+    related = {inst.support_id} | {o.instance_id for o in others if o.support_id == inst.instance_id}
+    for o in others:
+        if o.instance_id in related or _gap(inst, o) > ABOVE_OVERLAP_M:
+            continue
+        if inst.place == "floor" and o.place == "wall" and o.box_min[1] > inst.box_max[1]:
+            out.append(("below", o.category, 0.0))
+            related.add(o.instance_id)
+        elif inst.place == "wall" and o.place == "floor" and inst.box_min[1] > o.box_max[1]:
+            out.append(("above", o.category, 0.0))
+            related.add(o.instance_id)
+    named = {c for _, c, _ in out}          # a neighbour named by one relation is not repeated as "near"
+    cand = sorted(((_gap(inst, o), o.category) for o in others if o.place != "surface" and o.category != inst.category
+                   and o.instance_id not in related and o.category not in named), key=lambda t: t[0])
+    near, seen = [], set()
+    for d, c in cand:
+        if d <= near_m and c not in seen:
+            near.append(("near", c, float(near_m)))
+            seen.add(c)
+    if near:
+        out += near
+    elif cand and cand[0][0] <= far_m:
+        out.append(("closest", cand[0][1], float(far_m)))
+    return out
+
+
+def relation_holds(o: Instance, house: House, kind: str, other: str, radius: float) -> bool:
+    """Whether the relation (kind, other category, radius) of :func:`neighbourhood` holds for ``o``."""
+    if kind in ("on", "holding", "below", "above"):
+        return any(k == kind and c == other for k, c, _ in neighbourhood(o, house, 0.0, 0.0))
+    return any(not x.is_structure and x.instance_id != o.instance_id and x.category == other
+               and _gap(o, x) <= radius for x in house.instances)
+
+
+@dataclass
+class TextGoal:
+    """One procedural description and the facts it names (what its ground truth must match)."""
+
+    text: str
+    paraphrase: bool                    # attributes named by their held-out synonyms
+    colour: str = ""                    # catalogue values named ("" = not named)
+    material: str = ""
+    size: str = ""
+    room_type: str = ""
+    relations: list = field(default_factory=list)   # [(kind, other category, radius m)]
+    template: int = -1                  # index into TEXT_TEMPLATES
+
+    def matches(self, o: Instance, inst: Instance, house: House) -> bool:
+        """Whether instance ``o`` fits every fact named (same category as the target ``inst``)."""
+        if o.category != inst.category or o.is_structure:
+            return False
+        if (self.colour and o.colour != self.colour) or (self.material and o.material != self.material) \
+                or (self.size and o.size != self.size) or (self.room_type and room_type(house, o) != self.room_type):
+            return False
+        return all(relation_holds(o, house, k, c, r) for k, c, r in self.relations)
+
+
+def _article(np_words: str) -> str:
+    return ("an " if np_words[:1].lower() in "aeiou" else "a ") + np_words
+
+
+def _join(items: list[str]) -> str:
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
+def _relation_text(rels: list[tuple[str, str, float]], rng: np.random.Generator) -> str:
+    kind = rels[0][0]
+    names = [cat.query_name(c) for _, c, _ in rels]
+    phr = RELATION_PHRASES[kind][int(rng.integers(len(RELATION_PHRASES[kind])))]
+    if kind == "near" and len(names) > 1:
+        return phr.format(other=_join([names[0]] + [f"the {n}" for n in names[1:]]))
+    return phr.format(other=names[0])
+
+
+def describe(inst: Instance, house: House, near_m: float, phrasing_seed: int = 0, text_cfg=None) -> TextGoal:
+    """A description of one instance in the evaluation family (:data:`TEXT_TEMPLATES`): its object word
+    (:func:`pipeline.world.catalogue.query_name`, always named), colour / material / size words with the
+    probabilities of ``text_cfg`` (:class:`pipeline.world.config.TextGoalConfig`), one or two relations to
+    neighbours the house holds (:func:`neighbourhood`) and, in a few, its room by type. A
+    ``paraphrase_share`` of the instances is written with the held-out attribute synonyms (and names at
+    least one attribute). Every choice is drawn from a generator keyed by (``phrasing_seed``, instance id),
+    so one instance always reads the same and the goal draws' random stream is untouched."""
+    from pipeline.world.config import TextGoalConfig
+
+    tc = text_cfg if text_cfg is not None else TextGoalConfig()
+    name = cat.query_name(inst.category)
+    rng = np.random.default_rng([int(phrasing_seed), 38, int(inst.instance_id)])
+    para = bool(rng.random() < float(tc.paraphrase_share))
+    g = TextGoal("", para)
+    g.colour = inst.colour if rng.random() < float(tc.p_colour) else ""
+    g.material = inst.material if rng.random() < float(tc.p_material) else ""
+    g.size = inst.size if inst.size and rng.random() < float(tc.p_size) else ""
+    if para and not (g.colour or g.material or g.size):
+        g.colour = inst.colour
+    g.room_type = room_type(house, inst) if rng.random() < float(tc.p_room) else ""
+    facts = neighbourhood(inst, house, near_m, float(tc.far_m))
+    # first relation: one fact (a "near" fact takes up to max_neighbours neighbours); second: another kind
+    groups: list[list] = []
+    near = [f for f in facts if f[0] == "near"]
+    for k in ("on", "holding", "below", "above", "closest"):
+        groups += [[f] for f in facts if f[0] == k]
+    if near:
+        n = min(int(rng.integers(2, int(tc.max_neighbours) + 1)), len(near))
+        groups.append(near[:n])
+    order = [groups[i] for i in rng.permutation(len(groups))]
+    first = order[0] if order else []
+    second = order[1] if len(order) > 1 and rng.random() < float(tc.p_second) else []
+    g.relations = list(first) + list(second)
+    words = {"size": g.size, "colour": g.colour, "material": g.material}
+    if para:
+        words = {"size": _word(SIZE_WORDS, g.size, "size") if g.size else "",
+                 "colour": _word(COLOUR_WORDS, g.colour, "colour") if g.colour else "",
+                 "material": _word(MATERIAL_WORDS, g.material, "material") if g.material else ""}
+    adj = [w for w in (words["size"], words["colour"], words["material"]) if w]
+    np_words = " ".join(adj + [name])
+    rel = _relation_text(first, rng) if first else "in the house"
+    room = f" in the {g.room_type}" if g.room_type else ""
+    sec = ""
+    verb = VERBS[int(rng.integers(len(VERBS)))]
+    if second and second[0][0] == "holding":
+        sec = HOLDING_SECOND.format(other=cat.query_name(second[0][1]))
+    elif second:
+        st = SECOND_TEMPLATES[int(rng.integers(len(SECOND_TEMPLATES)))]
+        sec = st.format(rel=_relation_text(second, rng), name=name, verb=verb)
+    tpls = [i for i, t in enumerate(TEXT_TEMPLATES) if adj or "{pred}" not in t]
+    g.template = tpls[int(rng.integers(len(tpls)))]
+    tpl = TEXT_TEMPLATES[g.template]
+    a_np = _article(np_words)
+    text = tpl.format(A_np=a_np[:1].upper() + a_np[1:], np=np_words, name=name, verb=verb,
+                      rel=rel, room=room, pred=_join(adj) if adj else "", second=sec)
+    g.text = " ".join(text.split()).replace(" ,", ",")
+    return g
 
 
 def _modality_plan(cfg, rng: np.random.Generator) -> list[list[str]]:
@@ -196,7 +340,7 @@ def generate_goals(house: House, scene: SceneConfig, progress: bool = True) -> t
         used_inst: set[int] = set()
         for sub, mod in enumerate(mods):
             row = {"goal_id": f"e{ep}_s{sub:02d}", "episode": ep, "subtask": sub, "modality": mod,
-                   "image_index": -1, "scorable": True, "note": ""}
+                   "image_index": -1, "scorable": True, "note": "", "paraphrase": False}
             if mod == "object":
                 def obj_key(c):
                     return cat.query_name(c), tuple(sorted(i.instance_id for i in by_cat[c]))
@@ -219,14 +363,17 @@ def generate_goals(house: House, scene: SceneConfig, progress: bool = True) -> t
                     allow_dup = not fresh
                     inst = (fresh or pool)[int(rng.integers(len(fresh or pool)))]
                     if mod == "text":
-                        text = describe(inst, house, g.near_m, int(scene.seed) + int(g.seed_offset))
-                        same = [o for o in by_cat[inst.category] if o.colour == inst.colour and
-                                o.material == inst.material and o.size == inst.size and o.room == inst.room]
+                        tg = describe(inst, house, g.near_m, int(scene.seed) + int(g.seed_offset), g.text)
+                        text = tg.text
+                        # the described instance first, then every other one that fits the description
+                        same = [inst] + [o for o in by_cat[inst.category] if o.instance_id != inst.instance_id
+                                         and tg.matches(o, inst, house)]
                         ids = [o.instance_id for o in same]
                         if not allow_dup and (text, tuple(sorted(ids))) in seen:
                             tried.add(inst.instance_id)
                             continue
-                        row.update(query=text, positions=[o.center.tolist() for o in same], instance_ids=ids)
+                        row.update(query=text, positions=[o.center.tolist() for o in same], instance_ids=ids,
+                                   paraphrase=tg.paraphrase)
                         break
                     if not allow_dup and (inst.category, (inst.instance_id,)) in seen:
                         tried.add(inst.instance_id)

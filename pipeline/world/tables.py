@@ -71,7 +71,7 @@ def instances_table(df: pd.DataFrame) -> pa.Table:
 
 
 GOAL_COLUMNS = ("goal_id", "episode", "subtask", "modality", "query", "category", "image_index", "positions",
-                "instance_ids", "split", "scorable", "note")
+                "instance_ids", "split", "scorable", "note", "paraphrase")
 
 
 def goals_table(rows: list[dict]) -> pa.Table:
@@ -90,6 +90,8 @@ def goals_table(rows: list[dict]) -> pa.Table:
         "split": pa.array([r["split"] for r in rows], pa.string()),
         "scorable": pa.array([bool(r["scorable"]) for r in rows], pa.bool_()),
         "note": pa.array([r.get("note", "") for r in rows], pa.string()),
+        # text goals whose attributes are named by held-out synonyms (pipeline/world/goals.py); own report split
+        "paraphrase": pa.array([bool(r.get("paraphrase", False)) for r in rows], pa.bool_()),
     })
 
 

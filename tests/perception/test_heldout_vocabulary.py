@@ -75,7 +75,46 @@ def test_goal_family_shares_no_template_attribute_or_relation_with_training():
     assert set(G.COLOUR_WORDS) == set(cat.COLOURS) and set(G.MATERIAL_WORDS) == set(cat.MATERIALS)
     for syn in list(G.COLOUR_WORDS.values()) + list(G.MATERIAL_WORDS.values()) + list(G.SIZE_WORDS.values()):
         assert not set(syn.split()) & train_words, syn
-    # relations: no training template has one, and the goal phrasings are not the plain words
+    # relations and size words: no training template has one (the goal family names them in most goals)
+    from pipeline.world.text_stats import mentions
+
+    for t in tc.templates:
+        m = mentions(t.format(category="chair", colour="red", material="wooden", room="kitchen"))
+        assert not m["relation"] and not m["size"], t
     for phrases in G.RELATION_PHRASES.values():
         for p in phrases:
-            assert _skeleton(p.format(other="X")) not in {"on the X", "next to the X"}
+            assert mentions(p.format(other="table"))["relation"], p
+
+
+def test_no_text_goal_equals_a_training_caption_and_paraphrases_use_only_synonyms():
+    """Every description of every target of two houses (the goal generator's text) against every caption the
+    sensor's training could show for those instances (all templates, with and without hard negatives)."""
+    from pipeline.world.house import generate_house
+    from pipeline.perception.train_tinyvlm import room_type
+    from tests.world.conftest import tiny_scene
+
+    tc = TinyVLMTrainConfig()
+    colour_words = {w for k in cat.COLOURS for w in [k]}
+    material_words = set(cat.MATERIALS)
+    n_para = n = 0
+    for seed in (0, 3):
+        sc = tiny_scene(seed)
+        house = generate_house(sc)
+        insts = [i for i in house.instances if not i.is_structure and i.category not in G.NOT_TARGETS]
+        fields = [(i.category, i.colour, i.material, room_type(i.room)) for i in insts]
+        captions = {s for b in caption_strings(fields, tc, HashText()) for s in b}
+        for i in insts:
+            tg = G.describe(i, house, sc.goals.near_m, sc.seed + sc.goals.seed_offset, sc.goals.text)
+            low = " ".join(tg.text.lower().replace(".", " ").replace(",", " ").split())
+            assert tg.text not in captions and low not in {c.lower() for c in captions}, tg.text
+            assert _names(tg.text.lower(), cat.query_name(i.category)), tg.text      # the object word, always
+            if tg.paraphrase:
+                n_para += 1
+                assert tg.colour or tg.material or tg.size                          # names an attribute ...
+                for w in colour_words | material_words | {"small", "large"}:
+                    assert not _names(low, w), (w, tg.text)                          # ... by its synonym only
+                for attr, table in ((tg.colour, G.COLOUR_WORDS), (tg.material, G.MATERIAL_WORDS),
+                                    (tg.size, G.SIZE_WORDS)):
+                    assert not attr or _names(low, table[attr]), tg.text
+            n += 1
+    assert n > 40 and 0 < n_para < n

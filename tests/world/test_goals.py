@@ -1,5 +1,7 @@
 """Procedural goal sets: GOAT-Core rules, ground truth, goal images, determinism."""
 
+import re
+
 import numpy as np
 import pytest
 
@@ -49,10 +51,9 @@ def test_ground_truth_matches_instances(tiny_goals):
             assert len(r["query"].split()) <= 3 and r["query"] == cat.query_name(r["category"])
         if r["modality"] == "text":
             assert len(r["query"].split()) > 3
-            i0 = inst[r["instance_ids"][0]]
-            # the held-out evaluation family: attribute synonyms (docs/world.md), never the catalogue word
-            assert G.COLOUR_WORDS[i0.colour] in r["query"] and i0.room in r["query"]
-            assert G.MATERIAL_WORDS[i0.material] in r["query"]
+            # the object word is always named; a room only by its type, never with the house's index
+            assert re.search(rf"\b{re.escape(cat.query_name(r['category']))}\b", r["query"]), r["query"]
+            assert not re.search(r"\b(room|kitchen|bedroom|bathroom|office|hallway) \d", r["query"]), r["query"]
         assert r["split"] == cat.split_of(r["category"])
 
 
@@ -157,15 +158,72 @@ def test_repeats_only_when_the_pool_is_exhausted(tiny_goals):
 
 
 def test_text_goals_are_written_in_the_goal_family(tiny_goals):
-    import re
-
     sc, house, rows, imgs = tiny_goals
     pats = []
     for t in G.TEXT_TEMPLATES:
         p = re.escape(t)
-        for k, v in [("size", ".*"), ("colour", ".+"), ("material", ".+"), ("name", ".+"), ("rel", ".*"), ("room", ".+")]:
-            p = p.replace(re.escape("{" + k + "}"), v)
-        pats.append(re.compile("^" + p.replace(r"\ ", " ?") + "$"))
-    texts = [r["query"] for r in rows if r["modality"] == "text"]
-    assert texts and all(any(p.match(q) for p in pats) for q in texts), texts
-    assert len({next(i for i, p in enumerate(pats) if p.match(q)) for q in texts}) >= 2   # several templates used
+        for k, v in (("A_np", "[A-Z][^.,]*"), ("np", "[^.,]+"), ("name", "[^.,]+"), ("verb", "|".join(G.VERBS)),
+                     ("rel", "[^.]+"), ("room", "( in the [a-z ]+)?"), ("pred", "[^.]+"), ("second", "( [^.]+\\.)?")):
+            p = p.replace(re.escape("{" + k + "}"), f"({v})")
+        pats.append(re.compile("^" + p + "$"))
+    inst = {i.instance_id: i for i in house.instances}
+    used = set()
+    for r in (r for r in rows if r["modality"] == "text"):
+        tg = G.describe(inst[r["instance_ids"][0]], house, sc.goals.near_m, int(sc.seed) + int(sc.goals.seed_offset),
+                        sc.goals.text)
+        assert pats[tg.template].match(r["query"]), (G.TEXT_TEMPLATES[tg.template], r["query"])
+        used.add(tg.template)
+    assert len(used) >= 2   # several templates used
+
+
+def test_text_goal_ground_truth_fits_every_named_fact(tiny_goals):
+    """Each text goal's instances are exactly the reachable instances of its category that fit what the
+    description names (colour, material, size, room type, relations), recomputed from the house."""
+    sc, house, rows, _ = tiny_goals
+    inst = {i.instance_id: i for i in house.instances}
+    checked = 0
+    for r in (r for r in rows if r["modality"] == "text"):
+        target = inst[r["instance_ids"][0]]
+        tg = G.describe(target, house, sc.goals.near_m, int(sc.seed) + int(sc.goals.seed_offset), sc.goals.text)
+        assert tg.text == r["query"] and tg.paraphrase == r["paraphrase"]
+        for iid in r["instance_ids"]:
+            o = inst[iid]
+            assert o.category == target.category
+            assert not tg.colour or o.colour == tg.colour
+            assert not tg.material or o.material == tg.material
+            assert not tg.size or o.size == tg.size
+            assert not tg.room_type or G.room_type(house, o) == tg.room_type
+        # a same-category instance left out breaks one named fact
+        for o in house.instances:
+            if o.category == target.category and o.instance_id not in r["instance_ids"]:
+                assert not tg.matches(o, target, house) or not G._reachable(house, house.navigable(G.AGENT_RADIUS_M), o)
+        checked += 1
+    assert checked == 20
+
+
+def test_neighbourhood_by_hand():
+    """A vase on a table, a chair 0.3 m from the table, a picture above it: the facts the house holds."""
+    from pipeline.world.geometry import Part
+    from pipeline.world.house import Instance
+
+    def box(i, category, lo, hi, place="floor", support=-1):
+        p = Part("box", np.array(lo, float), np.array(hi, float), np.zeros(3), 0)
+        return Instance(i, category, "kitchen", "white", "wooden", "", np.zeros(3), "seen", False, [p], place, support)
+
+    table = box(0, "table", [0, 0, 0], [1.2, 0.75, 0.8])
+    vase = box(1, "vase", [0.5, 0.75, 0.3], [0.65, 1.0, 0.45], place="surface", support=0)
+    chair = box(2, "chair", [1.5, 0, 0], [1.9, 0.9, 0.4])
+    picture = box(3, "picture", [0.2, 1.4, 0.0], [1.0, 1.9, 0.03], place="wall")
+    far = box(4, "bed", [6, 0, 6], [7, 1, 8])
+
+    class H:
+        instances = [table, vase, chair, picture, far]
+
+    f = G.neighbourhood(table, H, near_m=1.0, far_m=3.0)
+    assert ("holding", "vase", 0.0) in f and ("below", "picture", 0.0) in f and ("near", "chair", 1.0) in f
+    assert not any(c == "bed" for _, c, _ in f)                       # 5 m away
+    assert not any(k == "near" and c in ("vase", "picture") for k, c, _ in f)   # named once, by its relation
+    assert G.neighbourhood(vase, H, 1.0, 3.0)[0] == ("on", "table", 0.0)
+    assert ("above", "table", 0.0) in G.neighbourhood(picture, H, 1.0, 3.0)
+    assert G.neighbourhood(far, H, 1.0, 3.0) == []                   # nothing within 3 m
+    assert G.relation_holds(chair, H, "near", "table", 1.0) and not G.relation_holds(chair, H, "near", "bed", 1.0)
