@@ -32,3 +32,15 @@ vlmaps:
   closing_iters: 3
   min_component_cells: 1   # the issue-22 dev-house study (conf/tune/vlmaps.yaml) chose 1 over 4 (37.2 vs 36.7 %)
   connectivity: 2
+# Per goal modality (object / text / image), keys of lagmemo / vlmaps above that a goal of that modality
+# is queried with instead (empty = the settings above), e.g. ++localize.by_modality.text.vlmaps.mode=threshold.
+# Chosen per modality by the dev-house studies (conf/tune/*.yaml, rule `per_modality_selection`); today's
+# defaults keep one setting for every modality until those studies have run.
+by_modality:
+  object: {lagmemo: {}, vlmaps: {}}
+  text: {lagmemo: {}, vlmaps: {}}
+  image: {lagmemo: {}, vlmaps: {}}
+# candidates.parquet, read by navigation: nav_candidates per method and goal, ground-plane positions at least
+# candidate_spacing_m apart whenever the map holds that many (predictions.parquet, which score reads, is unchanged)
+nav_candidates: 5
+candidate_spacing_m: 1.0

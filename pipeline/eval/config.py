@@ -1,10 +1,29 @@
 """Config schema of goal localisation and scoring."""
 
 from dataclasses import dataclass, field
-from typing import List
+from typing import Any, Dict, List
 
 from pipeline.baselines.config import VLMapsQueryConfig
 from pipeline.memory.config import QueryConfig
+
+
+@dataclass
+class ModalityQueryConfig:
+    """One goal modality's query settings: keys of ``localize.lagmemo`` (QueryConfig) / ``localize.vlmaps``
+    (VLMapsQueryConfig) that differ from those base settings; empty = the base. Keys are added with
+    Hydra's ``++``: ``++localize.by_modality.text.vlmaps.mode=threshold``."""
+
+    lagmemo: Dict[str, Any] = field(default_factory=dict)
+    vlmaps: Dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class ByModalityConfig:
+    """Per goal modality, the settings each method queries with (chosen on dev houses, conf/tune/*.yaml)."""
+
+    object: ModalityQueryConfig = field(default_factory=ModalityQueryConfig)
+    text: ModalityQueryConfig = field(default_factory=ModalityQueryConfig)
+    image: ModalityQueryConfig = field(default_factory=ModalityQueryConfig)
 
 
 @dataclass
@@ -21,6 +40,12 @@ class LocalizeConfig:
     object_template: str = "{}"       # text given to encode_text for an object goal ({} = the goal's query words, never its category)
     lagmemo: QueryConfig = field(default_factory=QueryConfig)
     vlmaps: VLMapsQueryConfig = field(default_factory=VLMapsQueryConfig)
+    # a goal of modality m is queried with lagmemo / vlmaps updated by by_modality.<m>.<method> (empty = as above)
+    by_modality: ByModalityConfig = field(default_factory=ByModalityConfig)
+    # candidates.parquet (navigation's candidate lists): this many per method and goal, ground-plane (x, z)
+    # positions at least candidate_spacing_m apart, whenever the map holds that many
+    nav_candidates: int = 5
+    candidate_spacing_m: float = 1.0
 
 
 @dataclass
@@ -109,9 +134,51 @@ def validate_localize(cfg) -> None:
     if not float(cfg.lagmemo.nms_radius) >= 0 or not float(cfg.lagmemo.mode_cell_m) > 0:
         raise UserError(f"localize.lagmemo.nms_radius={cfg.lagmemo.nms_radius} must be >= 0 and mode_cell_m="
                         f"{cfg.lagmemo.mode_cell_m} > 0")
+    if int(cfg.nav_candidates) < 1 or not float(cfg.candidate_spacing_m) >= 0:
+        raise UserError(f"localize.nav_candidates={cfg.nav_candidates} must be >= 1 and candidate_spacing_m="
+                        f"{cfg.candidate_spacing_m} >= 0")
     from pipeline.baselines.config import validate_vlmaps_query
 
     validate_vlmaps_query(cfg.vlmaps)
+    for m in MODALITIES:
+        validate_vlmaps_query(modality_query(cfg, "vlmaps", m))
+        q = modality_query(cfg, "lagmemo", m)
+        if str(q.location) not in ("mean", "mode") or not float(q.nms_radius) >= 0:
+            raise UserError(f"localize.by_modality.{m}.lagmemo: location={q.location!r} must be mean or mode and "
+                            f"nms_radius={q.nms_radius} >= 0")
+
+
+MODALITIES = ("object", "text", "image")
+
+
+def modality_query(cfg, method: str, modality: str):
+    """The query config a goal of ``modality`` is answered with by ``method`` (``lagmemo``: a
+    :class:`QueryConfig`, ``vlmaps``: a :class:`VLMapsQueryConfig`): ``localize.<method>`` updated by
+    ``localize.by_modality.<modality>.<method>``. ``cfg``: the ``localize`` node (or a dict). Unknown keys
+    are a UserError."""
+    import dataclasses
+
+    from omegaconf import OmegaConf
+
+    from pipeline.errors import UserError
+
+    schema = {"lagmemo": QueryConfig, "vlmaps": VLMapsQueryConfig}[method]
+    get = (lambda n, k, d=None: n.get(k, d)) if isinstance(cfg, dict) else (lambda n, k, d=None: getattr(n, k, d))
+    base = get(cfg, method)
+    by = get(cfg, "by_modality")
+    over = {}
+    if by is not None:
+        node = get(by, modality)
+        node = get(node, method) if node is not None else None
+        if node is not None:
+            over = OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else dict(node)
+    names = {f.name for f in dataclasses.fields(schema)}
+    bad = sorted(set(over) - names)
+    if bad:
+        raise UserError(f"localize.by_modality.{modality}.{method}: unknown keys {bad}; use keys of localize.{method} "
+                        f"({schema.__name__})")
+    merged = OmegaConf.merge(OmegaConf.structured(schema), base if base is not None else {}, over)
+    return OmegaConf.to_object(merged)
 
 
 def validate_eval(cfg) -> None:

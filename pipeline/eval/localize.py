@@ -2,7 +2,10 @@
 
 No runner import: the ``localize`` stage feeds it artifacts' contents.
 An *index* is any object with ``query(embedding [D], top_k) -> (xyz [k, 3], scores [k])``
-(``pipeline.memory.query.MemoryIndex``, ``pipeline.baselines.vlmaps.VLMapIndex``).
+(``pipeline.memory.query.MemoryIndex``, ``pipeline.baselines.vlmaps.VLMapIndex``), optionally
+``candidates(embedding, n, spacing_m)`` (navigation's spaced candidate list). A method's entry in the
+``indexes`` dict is an index or a :class:`PerModality` (one index per goal modality, from
+``localize.by_modality``): every goal is answered by its modality's index.
 """
 
 from __future__ import annotations
@@ -95,8 +98,29 @@ def one_blas_thread():
     return threadpool_limits(limits=1, user_api="blas")
 
 
+class PerModality:
+    """One method's indexes by goal modality (``localize.by_modality``): ``indexes`` {modality: index}
+    (modalities with the same query setting share one index object), ``settings`` {modality: the query
+    config as a dict}."""
+
+    def __init__(self, indexes: dict, settings: dict):
+        self.indexes = dict(indexes)
+        self.settings = dict(settings)
+
+    def for_modality(self, modality: str):
+        if modality not in self.indexes:
+            raise UserError(f"localize: no query setting for goal modality {modality!r} "
+                            f"(known: {', '.join(self.indexes)})")
+        return self.indexes[modality]
+
+
+def index_for(index, modality: str):
+    """The index that answers a goal of ``modality``: its modality's for a :class:`PerModality`, else itself."""
+    return index.for_modality(modality) if isinstance(index, PerModality) else index
+
+
 def query_methods(indexes: dict, enc: EncodedGoals, top_k: int = 5, progress: bool = False) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Query every index with every goal embedding.
+    """Query every index with every goal embedding (each goal with its modality's index, :func:`index_for`).
 
     Returns (predictions {method, goal_id, rank 1..k, x, y, z, score},
     queries {goal_id, modality, method, encode_ms, lookup_ms}: one row per goal and method).
@@ -107,7 +131,7 @@ def query_methods(indexes: dict, enc: EncodedGoals, top_k: int = 5, progress: bo
     for method, index in indexes.items():
         for gi in tqdm(range(len(enc.goal_ids)), desc=f"localize: {method}", disable=not progress):
             t0 = time.perf_counter()
-            xyz, scores = index.query(enc.embedding[gi], top_k=top_k)
+            xyz, scores = index_for(index, enc.modality[gi]).query(enc.embedding[gi], top_k=top_k)
             lookup = (time.perf_counter() - t0) * 1e3
             xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)[:top_k]
             scores = np.asarray(scores, dtype=np.float64).reshape(-1)[:top_k]
@@ -118,6 +142,38 @@ def query_methods(indexes: dict, enc: EncodedGoals, top_k: int = 5, progress: bo
         {"rank": "int32", "x": "float32", "y": "float32", "z": "float32", "score": "float32"})
     q = pd.DataFrame(qrows, columns=["goal_id", "modality", "method", "encode_ms", "lookup_ms"])
     return pred, q
+
+
+def candidate_list(index, embedding, n: int, spacing_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Up to ``n`` locations [n', 3] with ground-plane (x, z) positions at least ``spacing_m`` apart, and
+    scores [n'], best first: the index's own ``candidates`` walk (further down its ranking than the
+    top-k), or, for an index without one (the autoencoder ablation), its top-n spaced the same way."""
+    from pipeline.memory.ranking import spaced_top_k
+
+    if hasattr(index, "candidates"):
+        xyz, scores = index.candidates(embedding, n=int(n), spacing_m=float(spacing_m))
+    else:
+        xyz, scores = index.query(embedding, top_k=int(n))
+        xyz = np.asarray(xyz, np.float64).reshape(-1, 3)
+        pick = spaced_top_k(np.arange(len(xyz)), xyz, int(n), float(spacing_m))
+        xyz, scores = xyz[pick], np.asarray(scores).reshape(-1)[pick]
+    return np.asarray(xyz, np.float64).reshape(-1, 3)[:n], np.asarray(scores, np.float64).reshape(-1)[:n]
+
+
+def query_candidates(indexes: dict, enc: EncodedGoals, n: int = 5, spacing_m: float = 1.0,
+                     progress: bool = False) -> pd.DataFrame:
+    """Navigation's candidate lists (``candidates.parquet``, the columns of ``predictions.parquet``): per method
+    and goal, :func:`candidate_list` of the goal's modality index, ranks 1..n'."""
+    from tqdm import tqdm
+
+    rows = []
+    for method, index in indexes.items():
+        for gi in tqdm(range(len(enc.goal_ids)), desc=f"localize: {method} candidates", disable=not progress):
+            xyz, scores = candidate_list(index_for(index, enc.modality[gi]), enc.embedding[gi], n, spacing_m)
+            for r in range(len(xyz)):
+                rows.append((method, enc.goal_ids[gi], r + 1, *xyz[r], scores[r]))
+    return pd.DataFrame(rows, columns=PRED_COLUMNS).astype(
+        {"rank": "int32", "x": "float32", "y": "float32", "z": "float32", "score": "float32"})
 
 
 def lagmemo_method_name(memory_attrs: dict, reconstruct_keyframes: bool | None = None) -> str:

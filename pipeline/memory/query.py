@@ -32,7 +32,7 @@ import torch
 
 from pipeline.errors import UserError
 from pipeline.memory.config import QueryConfig
-from pipeline.memory.ranking import GROUND, as_query, distinct_top_k
+from pipeline.memory.ranking import GROUND, as_query, distinct_top_k, spaced_top_k
 
 
 def query_config(node=None) -> QueryConfig:
@@ -108,6 +108,14 @@ class MemoryIndex:
         s = self.scores(embedding)
         order = np.argsort(-s, kind="stable")
         pick = distinct_top_k(order, self.locations, top_k, self.nms_radius)
+        return self.locations[pick].copy(), s[pick].astype(np.float32)
+
+    def candidates(self, embedding, n: int = 5, spacing_m: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """Navigation's candidate list: walking down the whole entry ranking, up to ``n`` entry locations
+        [n', 3] with ground-plane positions at least ``spacing_m`` apart, and their scores [n'] (best first;
+        n' < n only when the memory holds fewer such locations)."""
+        s = self.scores(embedding)
+        pick = spaced_top_k(np.argsort(-s, kind="stable"), self.locations, int(n), float(spacing_m))
         return self.locations[pick].copy(), s[pick].astype(np.float32)
 
 

@@ -13,22 +13,38 @@ from pipeline.errors import UserError
 GROUND = (0, 2)   # world x, z: the ground plane (y is up)
 
 
-def distinct_top_k(order: np.ndarray, locations: np.ndarray, k: int, radius: float) -> np.ndarray:
-    """Greedy selection of k indices from ``order`` (best first) with ground-plane spacing > radius."""
-    if radius <= 0 or len(order) <= 1:
-        return order[:k]
+def _greedy(order: np.ndarray, locations: np.ndarray, k: int, too_close) -> tuple[list[int], list[int]]:
+    """(chosen, skipped) indices walking ``order`` (best first): an index is skipped when ``too_close(d)`` holds
+    for its ground-plane distance d to the nearest already chosen one; stops at k chosen."""
     chosen: list[int] = []
     skipped: list[int] = []
-    g = locations[:, GROUND]
+    g = np.asarray(locations)[:, GROUND]
     for i in order:
         if len(chosen) == k:
             break
-        if chosen and np.min(np.linalg.norm(g[chosen] - g[i], axis=1)) <= radius:
+        if chosen and too_close(np.min(np.linalg.norm(g[chosen] - g[i], axis=1))):
             skipped.append(int(i))
             continue
         chosen.append(int(i))
+    return chosen, skipped
+
+
+def distinct_top_k(order: np.ndarray, locations: np.ndarray, k: int, radius: float) -> np.ndarray:
+    """Greedy selection of k indices from ``order`` (best first) with ground-plane spacing > radius; when
+    fewer than k are that far apart, the skipped ones fill the remaining slots (the query's top-k)."""
+    if radius <= 0 or len(order) <= 1:
+        return order[:k]
+    chosen, skipped = _greedy(order, locations, k, lambda d: d <= radius)
     if len(chosen) < k:
         chosen += skipped[: k - len(chosen)]
+    return np.asarray(chosen, dtype=np.int64)
+
+
+def spaced_top_k(order: np.ndarray, locations: np.ndarray, k: int, spacing: float) -> np.ndarray:
+    """Up to k indices from ``order`` (best first) whose ground-plane positions are pairwise at least
+    ``spacing`` apart; never filled with closer ones, so fewer than k only when the ranking holds fewer
+    (navigation's candidate lists, ``localize.nav_candidates``)."""
+    chosen, _ = _greedy(order, locations, k, lambda d: d < spacing)
     return np.asarray(chosen, dtype=np.int64)
 
 

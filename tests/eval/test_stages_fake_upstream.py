@@ -203,3 +203,40 @@ def test_query_only_change_recomputes_localize_and_score_only(tmp_path, monkeypa
     # and a memory setting still rebuilds the memory (the key sees it), not the grid
     arts, computed = run(["memory.codebook.k1=7"])
     assert computed == {"memory", "localize", "score"}
+
+
+def test_candidates_table_beside_the_predictions(arts):
+    loc = arts["localize"]
+    pred, cand = loc.table("predictions"), loc.table("candidates")
+    assert list(cand.columns) == list(pred.columns)
+    assert set(cand["method"]) == {"lagmemo", "vlmaps"} and set(cand["goal_id"]) == set(pred["goal_id"])
+    for (m, g), c in cand.groupby(["method", "goal_id"]):
+        c = c.sort_values("rank")
+        assert list(c["rank"]) == list(range(1, len(c) + 1)) and (c["score"].diff().dropna() <= 1e-6).all()
+        xz = c[["x", "z"]].to_numpy()
+        d = np.linalg.norm(xz[:, None] - xz[None], axis=-1)[np.triu_indices(len(xz), 1)]
+        assert (d >= 1.0 - 1e-6).all(), (m, g)
+    # LagMemo's memory holds two places (chair, floor entry): two candidates; the 4 x 4 m VLMaps map holds 5
+    assert loc.attrs["mean_candidates"] == {"lagmemo": 2.0, "vlmaps": 5.0}
+    assert loc.attrs["nav_candidates"] == 5 and loc.attrs["candidate_spacing_m"] == 1.0
+
+
+def test_each_goal_is_answered_with_its_modality_setting(tmp_path, monkeypatch):
+    """A text-only VLMaps setting no cell can pass (floor 2 > any cosine) empties the text goal's top-5 and leaves
+    the object and image goals' as they were; the attrs record every modality's setting."""
+    import pipeline.perception
+
+    monkeypatch.setattr(pipeline.perception, "build_encoder", lambda cfg=None, instances=None: FakeEncoder())
+    base = [f"paths.artifacts={tmp_path}", "runtime.progress=false", "localize.vlmaps.mode=threshold"]
+    plain = run_target(compose(base), "localize", registry=registry(), report=lambda s: None)["localize"]
+    per = run_target(compose(base + ["++localize.by_modality.text.vlmaps.threshold_floor=2.0"]), "localize",
+                     registry=registry(), report=lambda s: None)["localize"]
+    a, b = plain.table("predictions"), per.table("predictions")
+    va, vb = a[a["method"] == "vlmaps"], b[b["method"] == "vlmaps"]
+    assert "t_table" in set(va["goal_id"]) and "t_table" not in set(vb["goal_id"])
+    for g in ("o_chair", "i_chair"):
+        pd.testing.assert_frame_equal(va[va["goal_id"] == g].reset_index(drop=True), vb[vb["goal_id"] == g].reset_index(drop=True))
+    pd.testing.assert_frame_equal(a[a["method"] == "lagmemo"].reset_index(drop=True),
+                                  b[b["method"] == "lagmemo"].reset_index(drop=True))
+    s = per.attrs["query_settings"]["vlmaps"]
+    assert s["text"]["threshold_floor"] == 2.0 and s["object"]["threshold_floor"] == s["image"]["threshold_floor"] == 0.0

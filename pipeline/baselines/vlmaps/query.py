@@ -36,6 +36,8 @@ suppressed, ``top_k`` times. Location = the peak cell at its top-surface height.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 from scipy import ndimage
 
@@ -222,19 +224,24 @@ class VLMapIndex:
         out[self._cells] = self._vocab_cos[:, other].max(1) if other.any() else -np.inf
         return out
 
-    def query(self, embedding: np.ndarray, top_k: int = 5) -> tuple[np.ndarray, np.ndarray]:
-        """Top-k goal locations: (xyz [k', 3] f32 world metres, scores [k'] f32), k' <= top_k, best first."""
+    def _ranked(self, embedding: np.ndarray, top_k: int) -> tuple[list[dict], np.ndarray]:
+        """(the mode's components, ranked, at most ``top_k``; the map the mode ranks cells on [Gz, Gx]: the goal
+        cosine smoothed as the mode smooths it (threshold: smoothed; labels: raw; contrast: the smoothed
+        goal-minus-vocabulary contrast, on which its peaks are picked))."""
         heat = self.heat_map(embedding)
         if self.cfg.mode == "contrast":
             sm = smooth_heat(heat - self.best_other(embedding), self.observed, float(self.cfg.smooth_sigma_cells))
             peaks = pick_peaks(sm, float(self.cfg.peak_spacing_m) / self.cell_m, int(top_k))
             comps = [{"cells": (np.array([iz]), np.array([ix])), "peak": float(sm[iz, ix]), "centre_izx": (iz, ix)}
                      for iz, ix in peaks]
-        elif self.cfg.mode == "labels":
-            comps = label_components(heat > self.best_other(embedding), heat, self.cfg, int(top_k))
-        else:
-            sm = smooth_heat(heat, self.observed, float(self.cfg.smooth_sigma_cells))
-            comps = components_from_heat(sm, self.cfg, int(top_k), self.cell_m)
+            return comps, sm
+        if self.cfg.mode == "labels":
+            return label_components(heat > self.best_other(embedding), heat, self.cfg, int(top_k)), heat
+        sm = smooth_heat(heat, self.observed, float(self.cfg.smooth_sigma_cells))
+        return components_from_heat(sm, self.cfg, int(top_k), self.cell_m), sm
+
+    def _locate(self, comps: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+        """World positions [k, 3] f32 (bounding-box centre at the mean top-surface height) and peaks [k] f32."""
         xyz = np.zeros((len(comps), 3), dtype=np.float32)
         scores = np.zeros(len(comps), dtype=np.float32)
         for i, c in enumerate(comps):
@@ -244,3 +251,40 @@ class VLMapIndex:
             xyz[i] = (x, float(hs.mean()) if len(hs) else np.nan, z)
             scores[i] = c["peak"]
         return xyz, scores
+
+    def query(self, embedding: np.ndarray, top_k: int = 5) -> tuple[np.ndarray, np.ndarray]:
+        """Top-k goal locations: (xyz [k', 3] f32 world metres, scores [k'] f32), k' <= top_k, best first."""
+        comps, _ = self._ranked(embedding, int(top_k))
+        return self._locate(comps)
+
+    def candidates(self, embedding: np.ndarray, n: int = 5, spacing_m: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """Navigation's candidate list: up to ``n`` locations [n', 3] f32 with ground-plane positions at least
+        ``spacing_m`` apart and their scores [n'] f32, best first. First the mode's components in its own
+        ranking (all of them for labels / threshold, so further than the top-k), each kept when it lies at
+        least ``spacing_m`` from the ones kept; then, while fewer than ``n``, greedy peaks of the map the mode
+        ranks on (:meth:`_ranked`) with the same spacing, among the observed cells at least ``spacing_m``
+        from every kept location and scoring no higher than the last one kept (the list continues the
+        ranking downwards). n' < n only when the map holds fewer such places."""
+        from pipeline.memory.ranking import spaced_top_k
+
+        n = int(n)
+        pool = n if self.cfg.mode == "contrast" else sys.maxsize
+        comps, rank_map = self._ranked(embedding, pool)
+        xyz, scores = self._locate(comps)
+        ok = np.isfinite(xyz[:, [0, 2]]).all(1)
+        pick = spaced_top_k(np.nonzero(ok)[0], xyz, n, float(spacing_m))
+        xyz, scores = xyz[pick], scores[pick]
+        if len(xyz) < n:
+            m = np.array(rank_map, dtype=np.float64, copy=True)
+            if len(xyz):
+                iz, ix = np.nonzero(np.isfinite(m))
+                wx, wz = cell_to_world(np.stack([iz, ix], 1).astype(np.float64), self.origin_xz, self.cell_m).T
+                d2 = (wx[:, None] - xyz[None, :, 0]) ** 2 + (wz[:, None] - xyz[None, :, 2]) ** 2     # [C, k]
+                drop = (d2 < float(spacing_m) ** 2).any(1) | (m[iz, ix] > float(scores.min()))
+                m[iz[drop], ix[drop]] = np.nan
+            peaks = pick_peaks(m, float(spacing_m) / self.cell_m, n - len(xyz))
+            extra = [{"cells": (np.array([iz]), np.array([ix])), "peak": float(m[iz, ix]), "centre_izx": (iz, ix)}
+                     for iz, ix in peaks]
+            ex, es = self._locate(extra)
+            xyz, scores = np.concatenate([xyz, ex]), np.concatenate([scores, es])
+        return xyz.astype(np.float32), scores.astype(np.float32)
