@@ -1,4 +1,5 @@
-"""Stage `score`: top-5 success per method and modality, failure breakdown, report and figures."""
+"""Stage `score`: top-5 success per method and modality, what each method returns (mean predictions per goal,
+share of goals with fewer than top-k), failure breakdown, report and figures."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from pipeline.eval.plots import house_image, pick_goals, success_bars, topdown_p
 from pipeline.eval.report import build_report
 from pipeline.runner import StageContext, StageSpec
 
-SPEC = StageSpec(name="score", version=2, inputs=("localize", "goals", "explore", "memory", "reconstruct"),
+SPEC = StageSpec(name="score", version=3, inputs=("localize", "goals", "explore", "memory", "reconstruct"),
                  config=("eval",))
 
 
@@ -49,7 +50,7 @@ def run(ctx: StageContext) -> dict:
     pred = loc.table("predictions")
     methods = list(loc.attrs.get("methods", list(dict.fromkeys(pred["method"]))))
     per_goal = per_goal_scores(pred, goals, float(cfg.success_radius_m), int(cfg.top_k), methods)
-    scores = aggregate_scores(per_goal, methods)
+    scores = aggregate_scores(per_goal, methods, int(cfg.top_k))
     ctx.out.write_table("scores", scores)
     ctx.out.write_table("per_goal", per_goal)
 

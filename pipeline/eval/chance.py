@@ -1,6 +1,6 @@
-"""Chance baselines of goal localisation: what k points succeed on without any memory.
+"""Chance baselines of goal localisation: what k points succeed on without any memory, and a floor-plan prior.
 
-Both use only the house's navigable map (explore ``map.zarr``: navigable [Gz, Gx] bool, attrs
+The chance rows use only the house's navigable map (explore ``map.zarr``: navigable [Gz, Gx] bool, attrs
 ``origin_xz`` = world (x, z) of cell [0, 0]'s centre, ``cell_m``; rows follow world z, columns x) and
 the success rule of :mod:`pipeline.eval.metrics` (ground-plane distance to the nearest ground-truth
 position within ``radius_m``):
@@ -11,11 +11,13 @@ position within ``radius_m``):
 * ``chance-layout``: one fixed, goal-independent layout of k points per house, computed from the
   navigable map alone (k-means of the navigable cell centres: the k points that cover the floor best
   in the mean-squared sense). No goal is looked at, so it is legitimate on test houses.
-* ``chance-room``: k uniform navigable points inside the rooms of the type the query names
-  ("... in the kitchen"), when it names one (:func:`room_type_named`; the longest room-type word
-  found wins), otherwise anywhere (= ``chance-random``; image goals always: their label is not read). It knows the house's room layout (the
-  explore map's ``rooms`` attrs: type and rectangle) and reads the query words only, the way a
-  user who can read a floor plan would guess. Exact probability as for ``chance-random``.
+* ``room-prior`` ("room prior (reads the floor plan)", :data:`LABELS`): k uniform navigable points
+  inside the rooms of the type the query names ("... in the kitchen"), when it names one
+  (:func:`room_type_named`; the longest room-type word found wins), otherwise anywhere (=
+  ``chance-random``; image goals always: their label is not read). It is **not chance**: it reads the
+  house's true room layout (the explore map's ``rooms`` attrs: type and rectangle), ground truth no
+  method is given, so the evaluation flags it (:data:`READS_GROUND_TRUTH`) as it flags ``perception=sim``.
+  Exact probability as for ``chance-random``.
 """
 
 from __future__ import annotations
@@ -24,7 +26,17 @@ import numpy as np
 
 from pipeline.world.catalogue import ROOM_TYPES
 
-CHANCE_METHODS = ("chance-random", "chance-room", "chance-layout")
+CHANCE_METHODS = ("chance-random", "chance-layout")     # chance rows: the navigable map only
+PRIOR_METHODS = ("room-prior",)                         # reads ground truth (the floor plan)
+BASELINE_METHODS = (*CHANCE_METHODS, *PRIOR_METHODS)    # the rows `make evaluate` adds beside the methods
+LABELS = {"room-prior": "room prior (reads the floor plan)"}
+READS_GROUND_TRUTH = {"room-prior": "the house's true room rectangles and room types"}
+
+
+def label(method: str) -> str:
+    """The name a report shows for ``method``, with "[reads ground truth]" for :data:`READS_GROUND_TRUTH` rows."""
+    name = LABELS.get(method, method)
+    return f"{name} [reads ground truth]" if method in READS_GROUND_TRUTH else name
 
 
 def navigable_xz(navigable: np.ndarray, origin_xz, cell_m: float) -> np.ndarray:
@@ -103,8 +115,8 @@ def chance_per_goal(goals, navigable: np.ndarray, origin_xz, cell_m: float, radi
                     layout_iters: int = 50, rooms=None) -> list[dict]:
     """Rows {method, goal_id, modality, success} of the chance baselines for every scorable goal
     (``goals``: DataFrame with goal_id, modality, query, positions, scorable). ``success`` is a
-    probability for ``chance-random`` / ``chance-room`` and 0/1 for ``chance-layout``. ``rooms``
-    (the explore map's room list) enables ``chance-room``."""
+    probability for ``chance-random`` / ``room-prior`` and 0/1 for ``chance-layout``. ``rooms``
+    (the explore map's room list) enables ``room-prior``."""
     cells = navigable_xz(navigable, origin_xz, cell_m)
     layout = coverage_layout(cells, k, layout_iters)
     g = goals[goals["scorable"].astype(bool)] if "scorable" in goals else goals
@@ -118,6 +130,6 @@ def chance_per_goal(goals, navigable: np.ndarray, origin_xz, cell_m: float, radi
         if rooms is not None:
             rt = room_type_named(goal.get("query", "")) if goal["modality"] != "image" else ""
             rc = cells_in_rooms(cells, rooms, rt) if rt else cells
-            rows.append({"method": "chance-room", "goal_id": goal["goal_id"], "modality": goal["modality"],
+            rows.append({"method": "room-prior", "goal_id": goal["goal_id"], "modality": goal["modality"],
                          "success": random_points_success(rc if len(rc) else cells, gt, radius_m, k)})
     return rows

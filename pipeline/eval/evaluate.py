@@ -10,10 +10,14 @@ jobs by default; upstream stages are shared through the artifact cache), then ag
 there instead of ``benchmarks/results`` (and leaves RESULTS.md alone); ``note=TEXT`` goes into the report.
 
 Aggregation (:func:`collect`, :func:`summarise`): one row per (house, run, method, goal) from each
-job's ``score`` artifact (``per_goal.parquet``) plus both chance baselines
-(:mod:`pipeline.eval.chance`); runs of one house (extra seeds) are averaged per goal. The house is
-the unit (:mod:`pipeline.eval.stats`): success per method and group (modalities, all goals, goals
-with one / several instances) is the mean of the per-house rates with a t-interval over houses; the
+job's ``score`` artifact (``per_goal.parquet``, with the number of predictions the method returned)
+plus the chance rows and the room prior (:mod:`pipeline.eval.chance`; the room prior reads the floor
+plan, ground truth, and is flagged so in every output); runs of one house (extra seeds) are averaged
+per goal. The house is the unit (:mod:`pipeline.eval.stats`): success per method and group
+(modalities, all goals, goals with one / several instances overall and within each modality, the
+open-vocabulary splits, the paraphrased text goals) is the mean of the per-house rates with a
+t-interval over houses; what each method returns (mean predictions per goal, share of goals with
+fewer than top-k) is reported per method and group beside it; the
 paired gap A - B (``methods``) gets the same interval and the exact sign-flip permutation test over
 the house gaps (primary); the cluster bootstrap stays beside them; McNemar's exact test (first run
 of every house) is a goal-level secondary. Seed and house variance, and the houses the power rule
@@ -35,7 +39,7 @@ import numpy as np
 import pandas as pd
 
 from pipeline.errors import UserError
-from pipeline.eval.chance import CHANCE_METHODS, chance_per_goal
+from pipeline.eval.chance import BASELINE_METHODS, READS_GROUND_TRUTH, chance_per_goal, label
 from pipeline.eval.failures import sum_counts
 from pipeline.eval.metrics import MODALITIES
 from pipeline.eval.stats import (bootstrap_pooled, discordant, house_interval, house_means, houses_for_power,
@@ -44,11 +48,16 @@ from pipeline.world.splits import check_split, default_seeds
 
 REPO = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = REPO / "benchmarks" / "results"
-LONG_COLUMNS = ["house", "run", "method", "goal_id", "modality", "n_instances", "split", "success"]
+LONG_COLUMNS = ["house", "run", "method", "goal_id", "modality", "n_instances", "split", "paraphrase", "n_predictions",
+                "success"]
 # report groups beyond the modalities: goals with one ground-truth instance (the hard ones) and with several
 INSTANCE_GROUPS = ("1 instance", "2+ instances")
 # and the open-vocabulary split of the goal's category (issue #22: unseen = never named in the sensor's training)
 SPLIT_GROUPS = ("seen", "synonym", "unseen")
+# text goals written with the held-out attribute synonyms (goals.parquet paraphrase)
+PARAPHRASE_GROUP = "paraphrase"
+# single- / multi-instance goals within each modality ("text, 1 instance")
+MODALITY_INSTANCE_GROUPS = tuple(f"{m}, {g}" for m in MODALITIES for g in INSTANCE_GROUPS)
 
 
 def evaluation_seeds(ecfg) -> list[int]:
@@ -99,18 +108,22 @@ def collect(sweep_dir: Path, artifacts_root: Path, ecfg, radius_m: float) -> tup
         house = _house_seed(arts["explore"])
         run = " ".join(o for o in r["overrides"] if not o.startswith("scene.seed="))
         pg = arts["score"].table("per_goal")
-        pg = pg.assign(success=pg["success"].astype(float))[["method", "goal_id", "modality", "success"]]
+        if "n_predictions" not in pg:
+            raise UserError(f"{f}: score artifact {arts['score'].path} has no n_predictions; rerun the score stage")
+        pg = pg.assign(success=pg["success"].astype(float))[["method", "goal_id", "modality", "n_predictions", "success"]]
         m = arts["explore"].zarr("map")
         goals = arts["goals"].table("goals")
         chance = pd.DataFrame(chance_per_goal(goals, np.asarray(m["navigable"][:]),
                                               m.attrs["origin_xz"], float(m.attrs["cell_m"]), radius_m,
                                               int(ecfg.chance_points), int(ecfg.layout_iters),
-                                              rooms=m.attrs.get("rooms") or None))
+                                              rooms=m.attrs.get("rooms") or None)).assign(n_predictions=int(ecfg.chance_points))
         n_inst = {g: len(list(p)) for g, p in zip(goals["goal_id"], goals["positions"])}   # one position per instance
         both = pd.concat([pg, chance], ignore_index=True).assign(house=house, run=run)
         both["n_instances"] = both["goal_id"].map(n_inst).fillna(1).astype(int)
         split = dict(zip(goals["goal_id"], goals["split"])) if "split" in goals else {}
         both["split"] = both["goal_id"].map(split).fillna("").astype(str)
+        para = dict(zip(goals["goal_id"], goals["paraphrase"].astype(bool))) if "paraphrase" in goals else {}
+        both["paraphrase"] = both["goal_id"].map(para).fillna(False).astype(bool)
         long.append(both[LONG_COLUMNS])
         a = arts["explore"].attrs
         houses.append({"house": house, "run": run, "job": f.parent.name, "scene": scene,
@@ -123,9 +136,15 @@ def collect(sweep_dir: Path, artifacts_root: Path, ecfg, radius_m: float) -> tup
 
 def _group(df: pd.DataFrame, name: str) -> pd.DataFrame:
     """Rows of one report group: a modality, ``average`` (all goals), an :data:`INSTANCE_GROUPS` or a
-    :data:`SPLIT_GROUPS` entry (the goal's open-vocabulary split)."""
+    :data:`SPLIT_GROUPS` entry (the goal's open-vocabulary split), :data:`PARAPHRASE_GROUP` or a
+    :data:`MODALITY_INSTANCE_GROUPS` entry ("text, 1 instance")."""
     if name == "average":
         return df
+    if name in MODALITY_INSTANCE_GROUPS:
+        mod, inst = name.split(", ")
+        return _group(_group(df, mod), inst)
+    if name == PARAPHRASE_GROUP:
+        return df[df["paraphrase"].astype(bool)] if "paraphrase" in df else df.iloc[0:0]
     if name in INSTANCE_GROUPS:
         if "n_instances" not in df:
             return df.iloc[0:0]
@@ -136,21 +155,42 @@ def _group(df: pd.DataFrame, name: str) -> pd.DataFrame:
     return df[df["modality"] == name]
 
 
+def main_groups() -> tuple[str, ...]:
+    """The columns of the main table."""
+    return (*MODALITIES, "average", *INSTANCE_GROUPS, *SPLIT_GROUPS, PARAPHRASE_GROUP)
+
+
 def groups() -> tuple[str, ...]:
-    return (*MODALITIES, "average", *INSTANCE_GROUPS, *SPLIT_GROUPS)
+    return (*main_groups(), *MODALITY_INSTANCE_GROUPS)
 
 
-def summarise(long: pd.DataFrame, ecfg) -> dict:
+def returned(long: pd.DataFrame, top_k: int = 5) -> list[dict]:
+    """What each method returns, per method and group: ``mean_predictions`` per goal and ``share_fewer`` (the
+    share of goals, every run counted, with fewer than ``top_k`` predictions). Empty without ``n_predictions``."""
+    if "n_predictions" not in long:
+        return []
+    out = []
+    for g in groups():
+        sub = _group(long, g)
+        for m, sm in sub.groupby("method", sort=False):
+            n = sm["n_predictions"].to_numpy(dtype=np.float64)
+            out.append({"method": m, "modality": g, "mean_predictions": float(n.mean()),
+                        "share_fewer": float((n < top_k).mean()), "n_goal_runs": int(len(n))})
+    return out
+
+
+def summarise(long: pd.DataFrame, ecfg, top_k: int = 5) -> dict:
     """Per-house and house-level success per method and group, the paired gap with the house-level
     sign-flip test, McNemar (goal-level secondary), seed and house variance, the power sizing
-    (module doc of :mod:`pipeline.eval.stats`)."""
+    (module doc of :mod:`pipeline.eval.stats`), what each method returns (:func:`returned`) and which rows
+    read ground truth."""
     pair = [str(m) for m in ecfg.methods]
     kw = {"n_boot": int(ecfg.n_boot), "ci": float(ecfg.ci), "seed": int(ecfg.boot_seed)}
     ci = float(ecfg.ci)
-    keys = ["house", "method", "goal_id", "modality"] + [c for c in ("n_instances", "split") if c in long]
+    keys = ["house", "method", "goal_id", "modality"] + [c for c in ("n_instances", "split", "paraphrase") if c in long]
     per_goal = long.groupby(keys, as_index=False)["success"].mean()         # runs (seeds) averaged per goal
-    methods = [m for m in dict.fromkeys(per_goal["method"]) if m not in CHANCE_METHODS] + \
-        [m for m in CHANCE_METHODS if m in set(per_goal["method"])]
+    methods = [m for m in dict.fromkeys(per_goal["method"]) if m not in BASELINE_METHODS] + \
+        [m for m in BASELINE_METHODS if m in set(per_goal["method"])]
 
     def row(values, hs):
         iv = house_interval(values, hs, ci).as_dict()
@@ -167,13 +207,17 @@ def summarise(long: pd.DataFrame, ecfg) -> dict:
             for h, hs in sm.groupby("house"):
                 per_house.append({"house": int(h), "method": m, "modality": g, "n": int(len(hs)),
                                   "success": float(hs["success"].mean())})
-            pooled.append({"method": m, "modality": g, **row(sm["success"].to_numpy(), sm["house"].to_numpy())})
+            pooled.append({"method": m, "modality": g, **row(sm["success"].to_numpy(), sm["house"].to_numpy()),
+                           "reads_ground_truth": m in READS_GROUND_TRUTH})
     runs_per_house = int(long.groupby("house")["run"].nunique().max())
     out = {"methods": methods, "pair": pair, "n_houses": int(per_goal["house"].nunique()),
            "houses": sorted(int(h) for h in per_goal["house"].unique()), "runs_per_house": runs_per_house,
            "per_house": per_house, "pooled": pooled, "gap": [], "mcnemar": None, "ci": ci,
-           "n_boot": int(ecfg.n_boot), "interval": "t over house means", "variance": {}, "power": None}
-    avg = long[long["method"].isin([m for m in methods if m not in CHANCE_METHODS])]
+           "n_boot": int(ecfg.n_boot), "interval": "t over house means", "variance": {}, "power": None,
+           "top_k": int(top_k), "returned": returned(long, int(top_k)),
+           "reads_ground_truth": {m: READS_GROUND_TRUTH[m] for m in methods if m in READS_GROUND_TRUTH},
+           "labels": {m: label(m) for m in methods}}
+    avg = long[long["method"].isin([m for m in methods if m not in BASELINE_METHODS])]
     for m, sm in avg.groupby("method"):
         out["variance"][m] = variance_components(sm["success"].to_numpy(), sm["house"].to_numpy(), sm["run"].to_numpy())
     if not all(m in set(per_goal["method"]) for m in pair) or len(pair) != 2:
@@ -226,7 +270,9 @@ def markdown(summary: dict, houses: pd.DataFrame, note: str = "") -> str:
     ci = round(100 * summary["ci"])
     pooled = {(p["method"], p["modality"]): p for p in summary["pooled"]}
     n_goals = {p["method"]: p["n_goals"] for p in summary["pooled"] if p["modality"] == "average"}
-    cols = [g for g in groups() if any(p["modality"] == g for p in summary["pooled"])]
+    cols = [g for g in main_groups() if any(p["modality"] == g for p in summary["pooled"])]
+    names = summary.get("labels") or {}
+    name = lambda m: names.get(m, label(m))  # noqa: E731
     lines = ["## Evaluation over test houses (`make evaluate`)", "",
              f"{summary['n_houses']} houses (seeds {', '.join(map(str, summary['houses']))}), "
              f"{summary['runs_per_house']} run(s) per house, averaged per goal. Top-5 success (%) within the success "
@@ -234,9 +280,14 @@ def markdown(summary: dict, houses: pd.DataFrame, note: str = "") -> str:
              "over the house means (the house is the unit; docs/evaluation.md). "
              "`1 instance` / `2+ instances`: goals by their number of ground-truth instances (several instances "
              "make a goal easier); `seen` / `synonym` / `unseen`: the open-vocabulary split of the goal's category "
-             "(synonym: asked by another word; unseen: never named in the sensor's training). chance-random: 5 uniform navigable points (exact expectation); chance-room: "
-             "5 uniform points in the rooms of the type the query names (anywhere when it names none); "
-             "chance-layout: a fixed 5-point layout per house from its navigable map alone (k-means).", ""]
+             "(synonym: asked by another word; unseen: never named in the sensor's training); `paraphrase`: text goals "
+             "whose attributes are named by held-out synonyms. Chance rows: chance-random, 5 uniform navigable points "
+             "(exact expectation); chance-layout, a fixed 5-point layout per house from its navigable map alone "
+             "(k-means). Rows marked **[reads ground truth]** are not chance and are no method's competitor: the room "
+             "prior (reads the floor plan) puts 5 uniform points in the true rooms of the type the query names "
+             "(anywhere when it names none), reading " + "; ".join(f"{label(m)}: {v}" for m, v in
+                                                                   summary.get("reads_ground_truth", {}).items())
+             + ".", ""]
     if note:
         lines += [note, ""]
     if summary.get("machine"):
@@ -248,7 +299,23 @@ def markdown(summary: dict, houses: pd.DataFrame, note: str = "") -> str:
               "|---|" + "---:|" * (len(cols) + 2)]
     for m in summary["methods"]:
         cells = [_cell(pooled.get((m, g))) for g in cols]
-        lines.append(f"| {m} | {' | '.join(cells)} | {n_goals.get(m, 0)} | {summary['n_houses']} |")
+        lines.append(f"| {name(m)} | {' | '.join(cells)} | {n_goals.get(m, 0)} | {summary['n_houses']} |")
+    sub = [g for g in MODALITY_INSTANCE_GROUPS if any(p["modality"] == g for p in summary["pooled"])]
+    if sub:
+        lines += ["", "Single- and multi-instance goals within each modality (top-5 success %, house-mean interval):", "",
+                  f"| Method | {' | '.join(sub)} |", "|---|" + "---:|" * len(sub)]
+        for m in summary["methods"]:
+            lines.append(f"| {name(m)} | " + " | ".join(_cell(pooled.get((m, g))) for g in sub) + " |")
+    ret = {(r["method"], r["modality"]): r for r in summary.get("returned", [])}
+    if ret:
+        rg = [g for g in (*MODALITIES, "average") if any(k[1] == g for k in ret)]
+        k = summary.get("top_k", 5)
+        lines += ["", f"What each method returns: mean predictions per goal / share of goals (every run) with fewer "
+                  f"than {k} (%):", "", f"| Method | {' | '.join(g.capitalize() for g in rg)} |", "|---|" + "---:|" * len(rg)]
+        for m in summary["methods"]:
+            cells = [f"{ret[(m, g)]['mean_predictions']:.2f} / {100 * ret[(m, g)]['share_fewer']:.1f}"
+                     if (m, g) in ret else "-" for g in rg]
+            lines.append(f"| {name(m)} | {' | '.join(cells)} |")
     if summary["gap"]:
         a, b = summary["pair"]
         lines += ["", f"Paired difference {a} - {b} (points; mean of the per-house gaps, {ci} % t-interval over "
@@ -284,7 +351,7 @@ def markdown(summary: dict, houses: pd.DataFrame, note: str = "") -> str:
     ph = ph[ph["modality"] == "average"].pivot_table(index="house", columns="method", values="success")
     meta = houses.drop_duplicates("house").set_index("house")
     lines += ["", "Per house (average success %, all modalities):", "",
-              "| House | rooms | area m^2 | " + " | ".join(summary["methods"]) + " |",
+              "| House | rooms | area m^2 | " + " | ".join(name(m) for m in summary["methods"]) + " |",
               "|---:|---:|---:|" + "---:|" * len(summary["methods"])]
     for h in ph.index:
         r, a = meta.loc[h, "n_rooms"], meta.loc[h, "floor_area_m2"]
@@ -327,7 +394,8 @@ def plot_houses(summary: dict, path: Path, dpi: int = 110) -> None:
         p = pooled[m]
         ax.errorbar(i + 0.15, 100 * p["value"], yerr=[[100 * (p["value"] - p["lo"])], [100 * (p["hi"] - p["value"])]],
                     fmt="s", color="k", capsize=4)
-    ax.set_xticks(range(len(summary["methods"])), summary["methods"], rotation=20)
+    ax.set_xticks(range(len(summary["methods"])), [f"{m} (reads GT)" if m in READS_GROUND_TRUTH else m
+                                                   for m in summary["methods"]], rotation=20)
     ax.set_ylabel("top-5 success (%)")
     ax.set_ylim(0, 100)
     ax.set_title(f"{summary['n_houses']} houses; pooled {round(100 * summary['ci'])} % interval (black)")
@@ -378,7 +446,7 @@ def main(argv: list[str]) -> int:
                 raise UserError(f"the evaluation multirun failed (exit {rc}); fix it and rerun (finished jobs are cached), "
                                 f"or aggregate what finished with sweep_dir={sweep_dir}")
         long, houses = collect(sweep_dir, root, ecfg, float(cfg.eval.success_radius_m))
-        summary = summarise(long, ecfg)
+        summary = summarise(long, ecfg, int(cfg.eval.top_k))
         from pipeline.eval.results import machine
 
         summary.update(machine=machine(), seconds=round(time.perf_counter() - t0, 1), aggregated_only="sweep_dir" in opts)

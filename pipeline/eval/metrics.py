@@ -63,11 +63,14 @@ def per_goal_scores(predictions: pd.DataFrame, goals: pd.DataFrame, radius_m: fl
                                        "n_predictions"])
 
 
-def aggregate_scores(per_goal: pd.DataFrame, methods: list[str] | None = None) -> pd.DataFrame:
-    """scores table: {method, modality (object/text/image/average), n, success (0-1), mean_best_distance_m}.
+def aggregate_scores(per_goal: pd.DataFrame, methods: list[str] | None = None, top_k: int = 5) -> pd.DataFrame:
+    """scores table: {method, modality (object/text/image/average), n, success (0-1), mean_best_distance_m,
+    mean_predictions, share_fewer}.
 
     ``average`` is over all scored goals of the method (not the mean of the three modality rates).
     ``mean_best_distance_m`` averages over goals with at least one prediction (NaN if none).
+    ``mean_predictions``: predictions the method returned per goal (at most ``top_k``); ``share_fewer``: the
+    share of goals with fewer than ``top_k`` (VLMaps' labels mode returns only the regions labelled as the goal).
     """
     methods = list(methods) if methods is not None else list(dict.fromkeys(per_goal["method"]))
     rows = []
@@ -77,7 +80,11 @@ def aggregate_scores(per_goal: pd.DataFrame, methods: list[str] | None = None) -
             sub = pm if mod == "average" else pm[pm["modality"] == mod]
             d = sub["best_distance_m"].to_numpy(dtype=np.float64)
             d = d[np.isfinite(d)]
+            npred = sub["n_predictions"].to_numpy(dtype=np.float64) if "n_predictions" in sub else np.zeros(0)
             rows.append({"method": m, "modality": mod, "n": int(len(sub)),
                          "success": float(sub["success"].mean()) if len(sub) else float("nan"),
-                         "mean_best_distance_m": float(d.mean()) if len(d) else float("nan")})
-    return pd.DataFrame(rows, columns=["method", "modality", "n", "success", "mean_best_distance_m"])
+                         "mean_best_distance_m": float(d.mean()) if len(d) else float("nan"),
+                         "mean_predictions": float(npred.mean()) if len(npred) else float("nan"),
+                         "share_fewer": float((npred < top_k).mean()) if len(npred) else float("nan")})
+    return pd.DataFrame(rows, columns=["method", "modality", "n", "success", "mean_best_distance_m",
+                                       "mean_predictions", "share_fewer"])

@@ -56,6 +56,23 @@ def markdown_table(df: pd.DataFrame, value: str = "success") -> str:
     return "\n".join(out)
 
 
+def returned_table(df: pd.DataFrame) -> str:
+    """Markdown table of what each method returns: "mean / share with fewer than top-k %" per modality."""
+    methods = list(dict.fromkeys(df["method"]))
+    out = ["| Method | Object | Text | Image | Average |", "|---|---:|---:|---:|---:|"]
+    if "mean_predictions" not in df:
+        return "\n".join(out)
+    cell = {(r["method"], r["modality"]): r for _, r in df.iterrows()}
+    for m in methods:
+        parts = []
+        for c in COLUMNS:
+            r = cell.get((m, c))
+            ok = r is not None and not math.isnan(float(r["mean_predictions"]))
+            parts.append(f"{float(r['mean_predictions']):.2f} / {_pct(float(r['share_fewer']))}" if ok else "-")
+        out.append(f"| {m} | " + " | ".join(parts) + " |")
+    return "\n".join(out)
+
+
 def failures_markdown(failures: pd.DataFrame, n_missed: int) -> str:
     from pipeline.eval.failures import REASONS
 
@@ -86,6 +103,12 @@ def build_report(scene: str, scores: pd.DataFrame, failures: pd.DataFrame | None
         "## Mean distance of the best top-5 prediction (m)",
         "",
         markdown_table(scores, "mean_best_distance_m"),
+        "",
+        "## Predictions returned per goal",
+        "",
+        f"Mean number of predictions per goal / share of goals with fewer than {meta.get('top_k', 5)} (%).",
+        "",
+        returned_table(scores),
         "",
         "## Goal counts",
         "",

@@ -52,7 +52,7 @@ def test_room_type_named():
     assert room_type_named("sofa") == "" and room_type_named("the bedroomy thing") == ""
 
 
-def test_chance_room_restricts_points_to_the_named_rooms():
+def test_room_prior_restricts_points_to_the_named_rooms():
     from pipeline.eval.chance import cells_in_rooms
 
     # 20 x 10 cells of 1 m; kitchen = x in [0, 4.5], the rest a bedroom; goal at x = 1, z = 5
@@ -69,8 +69,18 @@ def test_chance_room_restricts_points_to_the_named_rooms():
     xz = navigable_xz(nav, (0.0, 0.0), 1.0)
     near = ((xz - [1.0, 5.0]) ** 2).sum(1) <= 1.5 ** 2
     p_all, p_kitchen = near.sum() / len(xz), near.sum() / 50               # every near cell lies in the kitchen
-    assert r[("chance-room", "t")] == pytest.approx(1 - (1 - p_kitchen) ** 5)
-    assert r[("chance-room", "o")] == pytest.approx(1 - (1 - p_all) ** 5) == r[("chance-random", "o")]
-    assert r[("chance-room", "i")] == r[("chance-random", "i")]           # image labels are not read
-    assert r[("chance-room", "t")] > r[("chance-random", "t")]
-    assert "chance-room" not in set(pd.DataFrame(chance_per_goal(goals, nav, (0.0, 0.0), 1.0, 1.5, 5))["method"])
+    assert r[("room-prior", "t")] == pytest.approx(1 - (1 - p_kitchen) ** 5)
+    assert r[("room-prior", "o")] == pytest.approx(1 - (1 - p_all) ** 5) == r[("chance-random", "o")]
+    assert r[("room-prior", "i")] == r[("chance-random", "i")]           # image labels are not read
+    assert r[("room-prior", "t")] > r[("chance-random", "t")]
+    assert "room-prior" not in set(pd.DataFrame(chance_per_goal(goals, nav, (0.0, 0.0), 1.0, 1.5, 5))["method"])
+
+
+def test_room_prior_is_flagged_as_reading_ground_truth_and_is_not_a_chance_row():
+    from pipeline.eval.chance import BASELINE_METHODS, CHANCE_METHODS, READS_GROUND_TRUTH, label
+
+    assert "room-prior" in READS_GROUND_TRUTH and "room-prior" not in CHANCE_METHODS
+    assert set(CHANCE_METHODS) == {"chance-random", "chance-layout"} and not set(CHANCE_METHODS) & set(READS_GROUND_TRUTH)
+    assert "room-prior" in BASELINE_METHODS
+    assert label("room-prior") == "room prior (reads the floor plan) [reads ground truth]"
+    assert label("chance-random") == "chance-random"

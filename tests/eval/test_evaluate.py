@@ -132,7 +132,11 @@ def test_make_evaluate_quick_end_to_end(tmp_path):
     assert rc == 0
     j = json.loads((out / "evaluation.json").read_text())
     assert j["houses"] == [1000] and j["mcnemar"]["n_pairs"] == 60
-    assert {p["method"] for p in j["pooled"]} == {"lagmemo", "vlmaps", "chance-random", "chance-room", "chance-layout"}
+    assert {p["method"] for p in j["pooled"]} == {"lagmemo", "vlmaps", "chance-random", "room-prior", "chance-layout"}
+    assert j["reads_ground_truth"] == {"room-prior": "the house's true room rectangles and room types"}
+    assert {m: r for m, r in ((p["method"], p["reads_ground_truth"]) for p in j["pooled"])}["room-prior"] is True
+    assert {r["method"] for r in j["returned"]} >= {"lagmemo", "vlmaps"}
+    assert (back["n_predictions"] <= 5).all() and (back.loc[back["method"] == "chance-random", "n_predictions"] == 5).all()
     assert j["runs_per_house"] == 2 and j["gap"][0]["perm"]["exact"]
     assert {"1 instance", "2+ instances"} <= {p["modality"] for p in j["pooled"]}
     back = pd.read_parquet(out / "evaluation.parquet")
@@ -181,3 +185,50 @@ def test_open_vocabulary_split_groups(ecfg):
     gap = {g["modality"]: g for g in s["gap"]}
     assert gap["seen"]["value"] == pytest.approx(0.25) and gap["synonym"]["value"] == pytest.approx(0.5)
     assert "seen" not in {p["modality"] for p in summarise(long_table(), ecfg)["pooled"]}   # no column, no rows
+
+
+def test_room_prior_flagged_as_reading_ground_truth_in_the_outputs(ecfg, tmp_path):
+    long = long_table()
+    prior = long[long["method"] == "chance-random"].assign(method="room-prior", success=0.75)
+    long = pd.concat([long, prior], ignore_index=True)
+    s = summarise(long, ecfg)
+    assert s["methods"] == ["lagmemo", "vlmaps", "chance-random", "chance-layout", "room-prior"]
+    assert s["reads_ground_truth"] == {"room-prior": "the house's true room rectangles and room types"}
+    flags = {p["method"]: p["reads_ground_truth"] for p in s["pooled"] if p["modality"] == "average"}
+    assert flags == {"lagmemo": False, "vlmaps": False, "chance-random": False, "chance-layout": False, "room-prior": True}
+    assert "room-prior" not in s["variance"]                      # not a method: no seed / house spread
+    houses = pd.DataFrame([{"house": h, "run": "", "job": str(i), "scene": f"house_{h}", "n_rooms": 6,
+                            "floor_area_m2": 170.0, "overrides": []} for i, h in enumerate((1000, 1001))])
+    md = write_outputs(long, houses, s, tmp_path, {})
+    assert "| room prior (reads the floor plan) [reads ground truth] | " in md
+    assert "| chance-random | " in md and "chance-room" not in md
+    j = json.loads((tmp_path / "evaluation.json").read_text())
+    assert j["labels"]["room-prior"] == "room prior (reads the floor plan) [reads ground truth]"
+
+
+def test_predictions_returned_and_modality_instance_rows(ecfg, tmp_path):
+    t = long_table()
+    t["n_instances"] = np.where(t["goal_id"] == "g0", 3, 1)           # g0 (object) has three instances
+    t["paraphrase"] = t["goal_id"] == "g1"                             # g1 (text) is a paraphrase
+    # lagmemo always returns 5; vlmaps returns 2 on text goal g1 and 5 elsewhere; chance rows 5
+    t["n_predictions"] = np.where((t["method"] == "vlmaps") & (t["goal_id"] == "g1"), 2, 5)
+    s = summarise(t, ecfg)
+    ret = {(r["method"], r["modality"]): r for r in s["returned"]}
+    assert ret[("lagmemo", "text")]["mean_predictions"] == 5 and ret[("lagmemo", "text")]["share_fewer"] == 0
+    assert ret[("vlmaps", "text")]["mean_predictions"] == 2 and ret[("vlmaps", "text")]["share_fewer"] == 1
+    assert ret[("vlmaps", "average")]["mean_predictions"] == pytest.approx((2 * 2 + 6 * 5) / 8)
+    assert ret[("vlmaps", "average")]["share_fewer"] == pytest.approx(2 / 8)
+    pooled = {(p["method"], p["modality"]): p for p in s["pooled"]}
+    # object goals: g0 multi (lagmemo solves both houses), g3 single (house 1000 only)
+    assert pooled[("lagmemo", "object, 2+ instances")]["value"] == 1.0
+    assert pooled[("lagmemo", "object, 1 instance")]["value"] == pytest.approx(0.5)
+    assert pooled[("lagmemo", "object, 1 instance")]["n_goals"] == 2
+    assert ("lagmemo", "text, 2+ instances") not in pooled            # no multi-instance text goal
+    assert pooled[("vlmaps", "paraphrase")]["value"] == 1.0 and pooled[("vlmaps", "paraphrase")]["n_goals"] == 2
+    gap = {g["modality"] for g in s["gap"]}
+    assert {"object, 1 instance", "object, 2+ instances", "paraphrase"} <= gap
+    houses = pd.DataFrame([{"house": h, "run": "", "job": str(i), "scene": f"house_{h}", "n_rooms": 6,
+                            "floor_area_m2": 170.0, "overrides": []} for i, h in enumerate((1000, 1001))])
+    md = write_outputs(t, houses, s, tmp_path, {})
+    assert "| vlmaps | 5.00 / 0.0 | 2.00 / 100.0 | 5.00 / 0.0 | 4.25 / 25.0 |" in md
+    assert "| Method | object, 1 instance | object, 2+ instances | text, 1 instance | image, 1 instance |" in md

@@ -93,3 +93,11 @@ def test_per_goal_and_aggregate():
     # mean best distance ignores goals without predictions: b has o1 (3 m), t1 (1 m), i1 none, o2 none
     assert s.loc[("b", "average"), "mean_best_distance_m"] == pytest.approx(2.0)
     assert set(s.reset_index()["modality"]) == {"object", "text", "image", "average"}
+    # what each returns: a gives 1, 1, 1, 2 predictions (o1, o2, t1, i1), b 1, 0, 1, 0; all fewer than 5
+    assert s.loc[("a", "average"), "mean_predictions"] == pytest.approx(5 / 4)
+    assert s.loc[("b", "object"), "mean_predictions"] == pytest.approx(0.5)
+    assert s.loc[("a", "image"), "share_fewer"] == 1.0
+    s2 = aggregate_scores(pg, ["a", "b"], top_k=2).set_index(["method", "modality"])
+    assert s2.loc[("a", "image"), "share_fewer"] == 0.0 and s2.loc[("a", "average"), "share_fewer"] == pytest.approx(0.75)
+    from pipeline.eval.report import returned_table
+    assert "| a | 1.00 / 100.0 | 1.00 / 100.0 | 2.00 / 100.0 | 1.25 / 100.0 |" in returned_table(s.reset_index())

@@ -170,6 +170,9 @@ def test_scores_failures_and_report(arts):
     assert list(f["goal_id"]) == ["t_table"] and list(f["reason"]) == ["not_in_memory"]
     md = sc.file("report.md").read_text()
     assert "| lagmemo | 100.0 | 0.0 | 100.0 | 66.7 |" in md and "| not_in_memory | 0 | 1 | 0 | 1 |" in md
+    # the memory holds two entries: two predictions per goal, all goals fewer than 5
+    assert "## Predictions returned per goal" in md and "| lagmemo | 2.00 / 100.0 | 2.00 / 100.0 | 2.00 / 100.0 | 2.00 / 100.0 |" in md
+    assert s.loc[("lagmemo", "average"), "mean_predictions"] == 2.0
     for png in ("topdown_predictions.png", "success_bars.png"):
         assert sc.file(png).read_bytes()[:4] == b"\x89PNG"
 
