@@ -5,15 +5,22 @@
 # for every configuration.
 # `paper` = VLMaps' original label-set query (mode=labels, closing 3 iterations, VLMaps' mp3dcat
 # vocabulary), which was also the default when the study ran. Ties go to the earlier configuration, i.e. to the paper.
+# Per-modality query settings (written before the run that uses them): after the overall selection, each
+# goal modality takes, among the configurations that build the same grid (every configuration here: they are
+# all query settings), the one with the highest success on that modality's goals (rule
+# `per_modality_selection`; LagMemo's study has the same rule). `threshold-min-cells-1` and
+# `contrast-min-cells-1` are the two other modes with today's min_component_cells; both studies grew from
+# 10 to 12 configurations for them.
 # Run 2026-12-18: `labels-min-cells-1` was selected (37.2 % vs 36.7 %) and became the default
 # (localize.vlmaps.min_component_cells=1), so the configurations now pin min_component_cells=4 where the run used it.
 method: vlmaps
 scene: eval_house          # size and layout drawn from each seed, demo quality settings
 houses: [2, 3, 4]          # dev seeds (pipeline/world/splits.py: 0-999); never test seeds
-budget: 10                 # number of configurations, equal for every method
+budget: 12                 # number of configurations, equal for every method
 metric: average            # modality of the score used for the selection
 start: paper
 selection: highest pooled success over all goals of the study houses; ties go to the earlier configuration
+per_modality_selection: per goal modality (object, text, image), among the configurations with the selected configuration's overrides outside localize. (the same memory / grid; they differ in query settings only), the highest pooled success on that modality's goals of the study houses; ties go to the selected configuration, then to the earlier one
 configs:
   - {name: paper, overrides: [localize.vlmaps.mode=labels, localize.vlmaps.closing_iters=3, localize.vlmaps.min_component_cells=4]}
   - {name: labels-no-closing, overrides: [localize.vlmaps.mode=labels, localize.vlmaps.closing_iters=0, localize.vlmaps.min_component_cells=4]}
@@ -25,3 +32,5 @@ configs:
   - {name: contrast, overrides: [localize.vlmaps.mode=contrast, localize.vlmaps.min_component_cells=4]}
   - {name: contrast-smooth-2, overrides: [localize.vlmaps.mode=contrast, localize.vlmaps.smooth_sigma_cells=2.0, localize.vlmaps.min_component_cells=4]}
   - {name: current-default, overrides: [localize.vlmaps.min_component_cells=4]}
+  - {name: threshold-min-cells-1, overrides: [localize.vlmaps.mode=threshold]}
+  - {name: contrast-min-cells-1, overrides: [localize.vlmaps.mode=contrast]}

@@ -13,7 +13,13 @@ per-modality success and (LagMemo) the miss causes.
 ``python -m pipeline.eval.tune method=vlmaps [quick=true] [only=name,...] [overrides ...]`` runs every
 configuration on every study house through ``score`` (in process, sequentially; shared upstream
 stages come from the cache), pools the method's success over all goals of the houses and selects
-by the rule: the highest pooled success, ties to the earlier configuration. ``quick=true`` adds the
+by the rule: the highest pooled success, ties to the earlier configuration. Then, per goal modality
+(``per_modality_selection``, :func:`select_per_modality`): among the configurations that build the same
+memory / grid as that choice (the same overrides outside ``localize.``; they differ in query settings
+only), the one with the highest pooled success on that modality's goals, ties to the overall choice,
+then to the earlier configuration. Since a goal's result depends only on the memory and its own
+query setting, the per-modality choice's pooled success is exact without a rerun; the study prints
+the ``localize.by_modality`` overrides that adopt it. ``quick=true`` adds the
 cheap settings of ``conf/tune/quick.yaml`` (a smoke run, not a study result: it selects nothing). Writes
 ``benchmarks/results/tune_<method>.{json,md}`` (``out=DIR`` elsewhere) and the markdown as the
 ``tune_<method>`` section of ``benchmarks/RESULTS.md``.
@@ -38,7 +44,8 @@ REPO = Path(__file__).resolve().parents[2]
 STUDIES = REPO / "conf" / "tune"
 QUICK = STUDIES / "quick.yaml"
 DEFAULT_OUT = REPO / "benchmarks" / "results"
-STUDY_KEYS = ("method", "scene", "houses", "budget", "metric", "start", "selection", "configs")
+STUDY_KEYS = ("method", "scene", "houses", "budget", "metric", "start", "selection", "per_modality_selection", "configs")
+MODALITIES = ("object", "text", "image")
 
 
 def load_study(method: str) -> dict:
@@ -97,6 +104,61 @@ def select(results: list[dict]) -> dict:
     return best
 
 
+def build_overrides(overrides: list[str]) -> tuple[str, ...]:
+    """The overrides that change what is built (memory, grid, ...): all but the query settings (``localize.``)."""
+    return tuple(sorted(o for o in overrides if not o.lstrip("+").startswith("localize.")))
+
+
+def query_overrides(overrides: list[str], method: str) -> dict[str, str]:
+    """{key: value} of the ``localize.<method>.<key>=value`` overrides (the method's query settings)."""
+    out = {}
+    for o in overrides:
+        k, _, v = o.lstrip("+").partition("=")
+        if k.startswith(f"localize.{method}."):
+            out[k[len(f"localize.{method}."):]] = v
+    return out
+
+
+def select_per_modality(study: dict, results: list[dict]) -> dict:
+    """The per-modality choice (module doc): {modality: {name, success, n_goals}}, the exact ``pooled``
+    success of the combination, and ``overrides`` that adopt it (the overall choice's build overrides plus
+    ``++localize.by_modality.<m>.<method>.<key>=<value>`` for every query key any chosen configuration sets)."""
+    method = study["method"]
+    overall = select(results)
+    same = [r for r in results if build_overrides(r["overrides"]) == build_overrides(overall["overrides"])]
+    same = [overall] + [r for r in same if r is not overall]            # ties: the overall choice, then earlier
+    out, n_s, n_g = {}, 0.0, 0
+    for m in MODALITIES:
+        have = [r for r in same if m in r.get("pooled_by_modality", {})]
+        if not have:
+            continue
+        best = have[0]
+        for r in have[1:]:
+            if r["pooled_by_modality"][m] > best["pooled_by_modality"][m]:
+                best = r
+        n = int(best.get("n_by_modality", {}).get(m, 0))
+        out[m] = {"name": best["name"], "success": best["pooled_by_modality"][m], "n_goals": n}
+        n_s += best["pooled_by_modality"][m] * n
+        n_g += n
+    chosen = {m: next(r for r in results if r["name"] == c["name"]) for m, c in out.items()}
+    keys = sorted({k for r in chosen.values() for k in query_overrides(r["overrides"], method)})
+    defaults = _query_defaults(method, keys) if keys else {}
+    adopt = list(build_overrides(overall["overrides"]))
+    for m, r in chosen.items():
+        q = query_overrides(r["overrides"], method)
+        adopt += [f"++localize.by_modality.{m}.{method}.{k}={q.get(k, defaults[k])}" for k in keys]
+    return {"by_modality": out, "pooled": n_s / n_g if n_g else float("nan"), "n_goals": n_g,
+            "overall": overall["name"], "candidates": [r["name"] for r in same], "overrides": adopt}
+
+
+def _query_defaults(method: str, keys: list[str]) -> dict[str, str]:
+    """Today's default values of ``localize.<method>.<key>`` (as override strings)."""
+    from pipeline import runner
+
+    node = runner.compose([]).localize[method]
+    return {k: str(node[k]) for k in keys}
+
+
 def run_study(study: dict, extra: list[str], only: list[str] | None = None, progress: bool = True,
               on_config=None) -> list[dict]:
     """Score every configuration (or those named in ``only``) on every house; one result dict per configuration.
@@ -108,7 +170,7 @@ def run_study(study: dict, extra: list[str], only: list[str] | None = None, prog
     bar = tqdm(total=len(configs) * len(study["houses"]), desc=f"tune {study['method']}", disable=not progress)
     for c in configs:
         per_house, n_succ, n_goals = {}, 0.0, 0
-        mod_s, mod_n = {}, {}
+        mod_s, mod_n = {}, {}               # per modality: successes and goals, pooled over the houses
         for h in study["houses"]:
             cfg = runner.compose([f"scene={study['scene']}", f"scene.seed={h}", *extra, *c["overrides"],
                                   "runtime.progress=false"])
@@ -130,7 +192,8 @@ def run_study(study: dict, extra: list[str], only: list[str] | None = None, prog
             bar.update(1)
         results.append({"name": c["name"], "overrides": list(c["overrides"]), "per_house": per_house,
                         "pooled": n_succ / n_goals if n_goals else float("nan"), "n_goals": n_goals,
-                        "pooled_by_modality": {m: mod_s[m] / mod_n[m] for m in sorted(mod_s)}})
+                        "pooled_by_modality": {m: mod_s[m] / mod_n[m] for m in sorted(mod_s)},
+                        "n_by_modality": {m: mod_n[m] for m in sorted(mod_n)}})
         if on_config is not None:
             on_config(results)
     bar.close()
@@ -162,8 +225,26 @@ def markdown(study: dict, results: list[dict], chosen: dict, quick: bool, comple
         mods = [f"{100 * pm[m]:.1f}" if m in pm else "-" for m in ("object", "text", "image")]
         lines.append(f"| {r['name']}{mark} | `{' '.join(r['overrides']) or '-'}` | {' | '.join(cells)} | "
                      f"{' | '.join(mods)} | {100 * r['pooled']:.1f} | {r['n_goals']} |")
-    lines += ["", *breakdown_lines(study, chosen)]
+    lines += ["", *breakdown_lines(study, chosen), "", *per_modality_lines(study, results, quick, complete)]
     return "\n".join(lines) + "\n"
+
+
+def per_modality_lines(study: dict, results: list[dict], quick: bool, complete: bool) -> list[str]:
+    """The per-modality choice (:func:`select_per_modality`) as markdown lines."""
+    pm = select_per_modality(study, results)
+    if not pm["by_modality"]:
+        return []
+    what = "Per-modality choice" if complete and not quick else "Per-modality choice so far (not a study result)"
+    out = [f"{what} (rule: {study.get('per_modality_selection', '-')}); candidates sharing the build of "
+           f"`{pm['overall']}`: {', '.join(f'`{n}`' for n in pm['candidates'])}.", "",
+           "| Modality | Configuration | success | goals |", "|---|---|---:|---:|"]
+    for m, c in pm["by_modality"].items():
+        out.append(f"| {m} | {c['name']} | {100 * c['success']:.1f} | {c['n_goals']} |")
+    out += ["", f"Pooled success of the per-modality choice: {100 * pm['pooled']:.1f} over {pm['n_goals']} goals "
+            f"(overall choice `{pm['overall']}`: "
+            f"{100 * next(r['pooled'] for r in results if r['name'] == pm['overall']):.1f}). Adopt with: "
+            f"`{' '.join(pm['overrides']) or '(no overrides: today defaults)'}`."]
+    return out
 
 
 def breakdown_lines(study: dict, r: dict) -> list[str]:
@@ -223,6 +304,8 @@ def write(study: dict, results: list[dict], quick: bool, extra: list[str], out: 
     (out / f"{name}.json").write_text(json.dumps({
         "study": study, "quick": quick, "extra_overrides": extra, "complete": complete, "results": results,
         "selected": chosen["name"] if complete and not quick else None, "best_so_far": chosen["name"],
+        "per_modality": select_per_modality(study, results),
+        "selected_per_modality": select_per_modality(study, results)["by_modality"] if complete and not quick else None,
         "seconds": round(seconds, 1)}, indent=1))
     return md
 

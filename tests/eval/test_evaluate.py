@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from pipeline.eval.evaluate import summarise, write_outputs
-from pipeline.eval.tune import breakdown_lines, markdown as tune_markdown, select
+from pipeline.eval.tune import breakdown_lines, markdown as tune_markdown, select, select_per_modality
 from pipeline.runner import compose
 
 
@@ -232,3 +232,57 @@ def test_predictions_returned_and_modality_instance_rows(ecfg, tmp_path):
     md = write_outputs(t, houses, s, tmp_path, {})
     assert "| vlmaps | 5.00 / 0.0 | 2.00 / 100.0 | 5.00 / 0.0 | 4.25 / 25.0 |" in md
     assert "| Method | object, 1 instance | object, 2+ instances | text, 1 instance | image, 1 instance |" in md
+
+
+def _res(name, overrides, by_mod, n=(20, 20, 20)):
+    n_by = dict(zip(("object", "text", "image"), n))
+    pooled = sum(by_mod[m] * n_by[m] for m in by_mod) / sum(n_by.values())
+    return {"name": name, "overrides": overrides, "pooled": pooled, "n_goals": sum(n_by.values()),
+            "per_house": {2: {"success": pooled}}, "pooled_by_modality": dict(by_mod), "n_by_modality": n_by}
+
+
+def test_per_modality_choice_by_hand():
+    """VLMaps: every configuration is a query setting; labels wins overall, threshold on text, contrast on image."""
+    res = [_res("paper", ["localize.vlmaps.mode=labels", "localize.vlmaps.closing_iters=3"],
+                {"object": 0.6, "text": 0.2, "image": 0.3}),
+           _res("threshold", ["localize.vlmaps.mode=threshold"], {"object": 0.4, "text": 0.35, "image": 0.3}),
+           _res("contrast", ["localize.vlmaps.mode=contrast"], {"object": 0.3, "text": 0.3, "image": 0.4}),
+           _res("contrast-b", ["localize.vlmaps.mode=contrast", "localize.vlmaps.smooth_sigma_cells=2.0"],
+                {"object": 0.3, "text": 0.3, "image": 0.4})]          # ties with contrast: the earlier wins
+    study = {"method": "vlmaps", "houses": [2], "scene": "eval_house", "budget": 4, "metric": "average",
+             "selection": "highest", "per_modality_selection": "per modality"}
+    pm = select_per_modality(study, res)
+    assert pm["overall"] == "paper"
+    assert {m: c["name"] for m, c in pm["by_modality"].items()} == {"object": "paper", "text": "threshold",
+                                                                    "image": "contrast"}
+    assert pm["pooled"] == pytest.approx((0.6 + 0.35 + 0.4) / 3) and pm["n_goals"] == 60
+    o = set(pm["overrides"])
+    assert {"++localize.by_modality.object.vlmaps.mode=labels", "++localize.by_modality.text.vlmaps.mode=threshold",
+            "++localize.by_modality.image.vlmaps.mode=contrast", "++localize.by_modality.object.vlmaps.closing_iters=3",
+            "++localize.by_modality.text.vlmaps.closing_iters=3"} <= o          # closing: today's default (3)
+    md = tune_markdown(study, res, select(res), quick=False, complete=True)
+    assert "| text | threshold | 35.0 | 20 |" in md and "Per-modality choice (rule: per modality)" in md
+    # the adopted overrides compose and give each modality its setting
+    from pipeline.eval.config import modality_query
+
+    loc = compose(pm["overrides"]).localize
+    assert [modality_query(loc, "vlmaps", m).mode for m in ("object", "text", "image")] == ["labels", "threshold",
+                                                                                          "contrast"]
+
+
+def test_per_modality_choice_stays_on_the_selected_memory():
+    """LagMemo: a per-modality winner that builds another memory is not a candidate (its memory is not the one
+    adopted); among the configurations on the selected memory, nms 0 wins on object goals."""
+    res = [_res("paper", ["memory.codebook.k1=32", "localize.lagmemo.nms_radius=0.0"],
+                {"object": 0.9, "text": 0.3, "image": 0.1}),
+           _res("default", [], {"object": 0.5, "text": 0.5, "image": 0.5}),
+           _res("nms-0", ["localize.lagmemo.nms_radius=0.0"], {"object": 0.6, "text": 0.4, "image": 0.45})]
+    study = {"method": "lagmemo", "houses": [2], "per_modality_selection": "rule"}
+    pm = select_per_modality(study, res)
+    assert pm["overall"] == "default" and pm["candidates"] == ["default", "nms-0"]
+    assert {m: c["name"] for m, c in pm["by_modality"].items()} == {"object": "nms-0", "text": "default",
+                                                                    "image": "default"}
+    assert set(pm["overrides"]) == {"++localize.by_modality.object.lagmemo.nms_radius=0.0",
+                                    "++localize.by_modality.text.lagmemo.nms_radius=1.0",
+                                    "++localize.by_modality.image.lagmemo.nms_radius=1.0"}
+    assert pm["pooled"] == pytest.approx((0.6 + 0.5 + 0.5) / 3)

@@ -60,7 +60,7 @@ def test_tuning_studies_use_dev_houses_only(path):
 def test_tuning_studies_have_equal_budgets():
     studies = [load_study(p.stem) for p in STUDY_FILES]
     assert {s["method"] for s in studies} == {"lagmemo", "vlmaps"}
-    for key in ("houses", "budget", "metric", "selection", "scene"):
+    for key in ("houses", "budget", "metric", "selection", "per_modality_selection", "scene"):
         assert len({str(s[key]) for s in studies}) == 1, key
 
 
