@@ -10,7 +10,7 @@ first, one default); a test checks that every study shares houses, budget, metri
 selection. Every configuration's result stores per-house success, per-house and pooled
 per-modality success and (LagMemo) the miss causes.
 
-``python -m pipeline.eval.tune method=vlmaps [quick=true] [only=name,...] [overrides ...]`` runs every
+``python -m pipeline.eval.tune method=vlmaps [quick=true] [only=name,...] [houses=2,...] [overrides ...]`` runs every
 configuration on every study house through ``score`` (in process, sequentially; shared upstream
 stages come from the cache), pools the method's success over all goals of the houses and selects
 by the rule: the highest pooled success, ties to the earlier configuration. Then, per goal modality
@@ -20,7 +20,8 @@ only), the one with the highest pooled success on that modality's goals, ties to
 then to the earlier configuration. Since a goal's result depends only on the memory and its own
 query setting, the per-modality choice's pooled success is exact without a rerun; the study prints
 the ``localize.by_modality`` overrides that adopt it. ``quick=true`` adds the
-cheap settings of ``conf/tune/quick.yaml`` (a smoke run, not a study result: it selects nothing). Writes
+cheap settings of ``conf/tune/quick.yaml`` (a smoke run, not a study result: it selects nothing); ``houses=``
+runs a subset of the study's houses (likewise a smoke run that selects nothing). Writes
 ``benchmarks/results/tune_<method>.{json,md}`` (``out=DIR`` elsewhere) and the markdown as the
 ``tune_<method>`` section of ``benchmarks/RESULTS.md``.
 """
@@ -213,6 +214,8 @@ def markdown(study: dict, results: list[dict], chosen: dict, quick: bool, comple
              f"metric: {study['metric']} top-5 success, selection: {study['selection']}."
              + (" **Quick mode** (conf/tune/quick.yaml: tiny houses, fast profiles): proves the machinery only."
                 if quick else "")
+             + (f" **Houses subset** of the study's {study['houses_subset']}: proves the machinery only."
+                if study.get("houses_subset") else "")
              + ("" if complete else f" **Incomplete**: {len(results)} of {study['budget']} configurations run."), "",
              f"Run on {machine_line()}.", "",
              "| Configuration | Overrides | " + " | ".join(f"house {h}" for h in houses)
@@ -265,7 +268,8 @@ def breakdown_lines(study: dict, r: dict) -> list[str]:
 def main(argv: list[str]) -> int:
     from pipeline.config import resolve_path
 
-    opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv if a.split("=", 1)[0] in ("method", "quick", "only", "out")}
+    opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv
+            if a.split("=", 1)[0] in ("method", "quick", "only", "out", "houses")}
     extra = [a for a in argv if a.split("=", 1)[0] not in opts]
     try:
         if "method" not in opts:
@@ -275,6 +279,11 @@ def main(argv: list[str]) -> int:
         if quick:
             extra = list(OmegaConf.load(QUICK).overrides) + extra
         only = [s for s in opts.get("only", "").split(",") if s]
+        if opts.get("houses"):
+            hs = [int(h) for h in opts["houses"].split(",") if h]
+            if not hs or not set(hs) <= set(study["houses"]):
+                raise UserError(f"tune: houses={opts['houses']} must be a subset of the study's houses {study['houses']}")
+            study = {**study, "houses": hs, "houses_subset": list(study["houses"])}
         out = resolve_path(opts.get("out", DEFAULT_OUT))
         t0 = time.perf_counter()
         results = run_study(study, extra, only,
@@ -296,7 +305,7 @@ def main(argv: list[str]) -> int:
 def write(study: dict, results: list[dict], quick: bool, extra: list[str], out: Path, seconds: float) -> str:
     """``tune_<method>.{json,md}`` in ``out`` for the configurations run so far; returns the markdown."""
     chosen = select(results)
-    complete = len(results) == int(study["budget"])
+    complete = len(results) == int(study["budget"]) and not study.get("houses_subset")
     md = markdown(study, results, chosen, quick, complete)
     out.mkdir(parents=True, exist_ok=True)
     name = f"tune_{study['method']}"

@@ -229,6 +229,8 @@ def describe(inst: Instance, house: House, near_m: float, phrasing_seed: int = 0
         n = min(int(rng.integers(2, int(tc.max_neighbours) + 1)), len(near))
         groups.append(near[:n])
     order = [groups[i] for i in rng.permutation(len(groups))]
+    if len(order) > 1 and order[0][0][0] == "holding":      # "with a cup on it" reads as a second sentence
+        order[0], order[1] = order[1], order[0]
     first = order[0] if order else []
     second = order[1] if len(order) > 1 and rng.random() < float(tc.p_second) else []
     g.relations = list(first) + list(second)
