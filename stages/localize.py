@@ -60,7 +60,7 @@ def build_queries(cfg, inputs) -> tuple:
     memory, vlmaps, explore = (inputs[n] for n in ("memory", "vlmaps", "explore"))
     gt = reads_ground_truth(encoder=cfg.perception.encoder)   # only gt-fed ablation encoders read instances
     encoder = build_encoder(cfg.perception, instances=_instances(explore) if gt else None)
-    indexes = {}
+    indexes, vocab_emb = {}, {}
     for m in cfg.localize.methods:
         if m not in ("lagmemo", "vlmaps"):
             raise UserError(f"localize.methods: unknown method {m!r}; choose from lagmemo, vlmaps")
@@ -74,8 +74,12 @@ def build_queries(cfg, inputs) -> tuple:
                     built[key] = MemoryIndex.from_artifact(memory, q)
                 else:
                     qcfg = query_config(q)
-                    vocab = (encoder.encode_text(list(qcfg.vocabulary))
-                             if qcfg.mode != "threshold" and qcfg.vocabulary else None)
+                    vocab = None
+                    if qcfg.mode != "threshold" and qcfg.vocabulary:
+                        words = tuple(qcfg.vocabulary)
+                        if words not in vocab_emb:
+                            vocab_emb[words] = encoder.encode_text(list(words))
+                        vocab = vocab_emb[words]
                     built[key] = VLMapIndex.from_artifact(vlmaps, qcfg, vocab)
             per[mod] = built[key]
         name = lagmemo_method_name(memory.attrs) if m == "lagmemo" else "vlmaps"

@@ -136,11 +136,14 @@ def test_make_evaluate_quick_end_to_end(tmp_path):
     assert j["reads_ground_truth"] == {"room-prior": "the house's true room rectangles and room types"}
     assert {m: r for m, r in ((p["method"], p["reads_ground_truth"]) for p in j["pooled"])}["room-prior"] is True
     assert {r["method"] for r in j["returned"]} >= {"lagmemo", "vlmaps"}
-    assert (back["n_predictions"] <= 5).all() and (back.loc[back["method"] == "chance-random", "n_predictions"] == 5).all()
     assert j["runs_per_house"] == 2 and j["gap"][0]["perm"]["exact"]
     assert {"1 instance", "2+ instances"} <= {p["modality"] for p in j["pooled"]}
     back = pd.read_parquet(out / "evaluation.parquet")
     assert (back["n_instances"] >= 1).all() and (back["n_instances"] >= 2).any()
+    assert (back["n_predictions"] <= 5).all() and (back.loc[back["method"] == "chance-random", "n_predictions"] == 5).all()
+    assert "paraphrase" in back and back.loc[back["paraphrase"], "modality"].eq("text").all()
+    md = (out / "evaluation.md").read_text()
+    assert "room prior (reads the floor plan) [reads ground truth]" in md and "What each method returns" in md
     assert (out / "evaluation_houses.png").stat().st_size > 0
 
 
