@@ -90,6 +90,7 @@ RELATION_PHRASES: dict[str, tuple[str, ...]] = {
     "near": ("near the {other}", "next to the {other}", "beside the {other}", "close to the {other}"),
     "closest": ("closest to the {other}",),
 }
+TEXT_RNG_STREAM = 38      # the wording's own random stream (keyed with the goal seed and the instance id)
 ABOVE_OVERLAP_M = 0.3     # a wall object is above a floor object when their footprints come this close
 
 
@@ -210,7 +211,7 @@ def describe(inst: Instance, house: House, near_m: float, phrasing_seed: int = 0
 
     tc = text_cfg if text_cfg is not None else TextGoalConfig()
     name = cat.query_name(inst.category)
-    rng = np.random.default_rng([int(phrasing_seed), 38, int(inst.instance_id)])
+    rng = np.random.default_rng([int(phrasing_seed), TEXT_RNG_STREAM, int(inst.instance_id)])
     para = bool(rng.random() < float(tc.paraphrase_share))
     g = TextGoal("", para)
     g.colour = inst.colour if rng.random() < float(tc.p_colour) else ""
