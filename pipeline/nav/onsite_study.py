@@ -4,7 +4,7 @@
 
 For each dev house the pipeline runs (or is reused) up to ``localize``; for every scorable goal and both
 memory methods (LagMemo, VLMaps) the navigation agent's candidate list
-(:func:`pipeline.nav.run.candidate_table`, ``nav.top_k``) is visited candidate by candidate exactly as
+(``candidates.parquet`` of localize, :func:`pipeline.nav.run.candidate_table`, ``nav.top_k``) is visited candidate by candidate exactly as
 the agent visits it (:meth:`pipeline.nav.policy.Navigator.visit`: the approach drive with its views of the
 candidate, facing it, repositioning when it is hidden, the look turns) on the map the exploration built,
 from a start cell ``study.start_m`` from the candidate. The verifier records the masks of every frame that
@@ -243,7 +243,7 @@ def study_house(cfg, arts, start_m: float, legacy: bool, max_goals: int, seed: i
     from pipeline.nav.planner import yaw_towards
     from pipeline.nav.planner import StuckMonitor
     from pipeline.nav.policy import Navigator, SubtaskOutcome, _Budget
-    from pipeline.nav.run import _fixed_list, build_sim, candidate_table
+    from pipeline.nav.run import _fixed_list, build_sim, candidate_table, localize_candidates
     from pipeline.nav.score import footprint_distance
     from pipeline.nav.sim import AgentView
     from pipeline.nav.verify import GoalQuery, ObjectVerifier
@@ -260,8 +260,7 @@ def study_house(cfg, arts, start_m: float, legacy: bool, max_goals: int, seed: i
     gimg = goals_art.zarr("goal_images")["rgb"] if (goals_art.path / "goal_images.zarr").exists() else None
     emb_t = loc.arrow("goal_embeddings")
     embeddings = dict(zip(emb_t.column("goal_id").to_pylist(), _fixed_list(emb_t.column("embedding"))))
-    pred = loc.table("predictions")
-    methods_run = list(loc.attrs.get("methods", list(dict.fromkeys(pred["method"]))))
+    pred, methods_run = localize_candidates(loc)
     m = explore.zarr("map")
     grid = Grid(float(m.attrs["origin_xz"][0]), float(m.attrs["origin_xz"][1]), float(m.attrs["cell_m"]),
                 tuple(int(v) for v in m.attrs["shape"]))

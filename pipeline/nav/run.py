@@ -25,6 +25,16 @@ def build_sim(scene, explore_cfg, on_observe=None):
     return ProceduralSim(generate_house(scene), scene, explore_cfg, on_observe=on_observe)
 
 
+def localize_candidates(loc) -> tuple[pd.DataFrame, list[str]]:
+    """(the navigation candidate lists of a ``localize`` artifact, the localize methods run):
+    ``candidates.parquet`` (``localize.nav_candidates`` per goal and method, spaced
+    ``localize.candidate_spacing_m`` apart, the predictions' columns)."""
+    if not (loc.path / "candidates.parquet").exists():
+        raise UserError(f"localize artifact {loc.path} has no candidates.parquet; rerun the localize stage")
+    cand = loc.table("candidates")
+    return cand, list(loc.attrs.get("methods", list(dict.fromkeys(cand["method"]))))
+
+
 def candidate_table(pred: pd.DataFrame, source: str, methods_run: list[str], top_k: int) -> dict:
     """goal_id -> [K, 4] candidates (world x, y, z and the method's retrieval score) of the localize method
     behind ``source`` (lagmemo / vlmaps), rank order."""
@@ -67,8 +77,7 @@ def navigate(ctx, on_observe=None) -> dict:
     gimg = goals_art.zarr("goal_images")["rgb"] if (goals_art.path / "goal_images.zarr").exists() else None
     emb_t = loc.arrow("goal_embeddings")
     embeddings = dict(zip(emb_t.column("goal_id").to_pylist(), _fixed_list(emb_t.column("embedding"))))
-    pred = loc.table("predictions")
-    methods_run = list(loc.attrs.get("methods", list(dict.fromkeys(pred["method"]))))
+    pred, methods_run = localize_candidates(loc)
 
     m = explore.zarr("map")
     grid = Grid(float(m.attrs["origin_xz"][0]), float(m.attrs["origin_xz"][1]), float(m.attrs["cell_m"]),
