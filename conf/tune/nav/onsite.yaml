@@ -1,0 +1,17 @@
+# Dev-house navigation study of the on-site verification rule: the object-hypothesis verifier (today's
+# default, its settings from `make study-verify`) against the frame rule (the best mask of a 12 x 30 deg
+# scan, its thresholds from `make calibrate-verify`). Written down before it was run. Run:
+# `make tune-nav ARGS=study=onsite`. One verifier serves every method, so one rule is chosen for all of
+# them, on the same dev houses, episodes and start poses, by the mean over `methods` of their SR (primary
+# rule: STOP within 1.0 m of the target's footprint). lagmemo_noverify does not verify: it is the
+# reference for the verification gain and the same in both configurations. Ties go to the earlier
+# configuration, i.e. to the default.
+scene: eval_house
+houses: [2, 3, 4]          # dev seeds (pipeline/world/splits.py: 0-999); never test seeds
+episodes: 1                # the first episode (20 subtasks) of each house: the 2-core time budget
+methods: [lagmemo, vlmaps, frontier, lagmemo_noverify]
+budget: 2
+selection: highest mean SR over methods on the study houses; ties go to the earlier configuration
+configs:
+  - {name: hypothesis, overrides: []}
+  - {name: frame, overrides: [nav.verify.rule=frame]}
