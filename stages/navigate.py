@@ -34,4 +34,8 @@ def preflight(cfg) -> None:
 def run(ctx: StageContext) -> dict:
     from pipeline.nav.run import navigate
 
+    goals = ctx.inputs["goals"]
+    if int(goals.attrs.get("n_goals", 1)) == 0:      # config validation refuses n_episodes=0; a set can still be empty
+        raise UserError(f"scene {ctx.scene}: the goal set {goals.path} has no goals, so there is nothing to navigate; "
+                        "check scene.goals (n_episodes, subtasks_per_episode) or the scene's query folder")
     return navigate(ctx)

@@ -170,6 +170,8 @@ def validate_scene(scene) -> None:
 
     safe = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,127}")  # names folders: no '/', '..' or spaces
     scale = scene.get("depth_scale")
+    g = scene.goals
+    w = list(g.modality_weights)
     _finite(scene, "scene", ("area_m2",), "conf/scene/*.yaml")
     _check([
         (scene.kind in ("procedural", "goat_core"), f"scene.kind={scene.kind!r} is not known; use 'procedural' or 'goat_core'"),
@@ -186,6 +188,12 @@ def validate_scene(scene) -> None:
         (int(scene.max_frames) >= 0, f"scene.max_frames={scene.max_frames} must be >= 0 (0 = all)"),
         (scene.kind != "procedural" or int(scene.n_rooms) >= 1, f"scene.n_rooms={scene.n_rooms} must be >= 1"),
         (scene.kind != "procedural" or float(scene.area_m2) > 0, f"scene.area_m2={scene.area_m2} must be > 0"),
+        # a goal set with nothing in it leaves localize, navigate and both scorers nothing to do
+        (scene.kind != "procedural" or (int(g.n_episodes) >= 1 and int(g.subtasks_per_episode) >= 1),
+         f"scene.goals.n_episodes={g.n_episodes} and subtasks_per_episode={g.subtasks_per_episode} must both be >= 1 "
+         f"(the goal set would be empty: nothing to localize or navigate)"),
+        (scene.kind != "procedural" or (len(w) == 3 and all(float(v) >= 0 for v in w) and sum(map(float, w)) > 0),
+         f"scene.goals.modality_weights={list(w)}: need three non-negative weights (object, text, image), not all 0"),
     ], "conf/scene/*.yaml")
     validate_camera(scene.camera, "scene.camera")
     validate_camera(scene.goals.camera, "scene.goals.camera")

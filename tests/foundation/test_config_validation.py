@@ -31,6 +31,10 @@ REPO = Path(__file__).resolve().parents[2]
     ("localize.top_k=0", "localize.top_k=0 must be >= 1"),
     ("eval.success_radius_m=-1", "eval.success_radius_m=-1.0 must be > 0"),
     ("runtime.verify=never", "runtime.verify must be one of small, full"),
+    ("scene.goals.n_episodes=0", r"scene.goals.n_episodes=0 and subtasks_per_episode=\d+ must both be >= 1"),
+    ("scene.goals.subtasks_per_episode=0", r"scene.goals.n_episodes=\d+ and subtasks_per_episode=0 must both be >= 1"),
+    ("scene.goals.modality_weights=[0,0,0]", r"modality_weights=\[0.0, 0.0, 0.0\]: need three non-negative"),
+    ("scene.goals.modality_weights=[1,-1,1]", r"need three non-negative weights"),
 ])
 def test_bad_value_fails_before_any_stage(tmp_path, override, match):
     cfg = compose(["scene=tiny", f"paths.artifacts={tmp_path}", "runtime.progress=false", override])
@@ -38,6 +42,22 @@ def test_bad_value_fails_before_any_stage(tmp_path, override, match):
         run_target(cfg, "score", report=lambda m: None)
     assert "\n" not in str(ei.value)
     assert not (tmp_path / "tiny").exists()  # nothing ran, nothing was written
+
+
+@pytest.mark.parametrize("target", ["goals", "navigate", "score_nav"])
+def test_a_goal_set_with_no_episodes_is_refused_before_any_stage(tmp_path, target):
+    """``n_episodes=0`` used to reach navigate and die inside it (pandas: "No objects to concatenate")."""
+    cfg = compose(["scene=tiny", f"paths.artifacts={tmp_path}", "runtime.progress=false", "scene.goals.n_episodes=0"])
+    with pytest.raises(UserError, match="scene.goals.n_episodes=0 .*nothing to localize or navigate") as ei:
+        run_target(cfg, target, report=lambda m: None)
+    assert "\n" not in str(ei.value) and not (tmp_path / "tiny").exists()
+
+
+def test_cli_no_episodes_is_one_line_exit_2(tmp_path):
+    r = _cli(["stage=navigate", "scene=tiny", "scene.goals.n_episodes=0"], tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().count("\n") == 0 and "scene.goals.n_episodes=0" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "tiny").exists()
 
 
 def test_artifacts_path_that_is_a_file(tmp_path):
