@@ -22,8 +22,10 @@ of files up to ``small_bytes`` (``verify="small"``) or of all files
 (``verify="full"``); zarr chunks also carry a crc32c checksum, so a damaged
 chunk fails on read whatever the mode. Any file under an artifact that the
 manifest does not list is damage too (a planted chunk where zarr expects a fill
-value), and :meth:`Artifact.arrow` / :meth:`Artifact.file` hash the file they
-open whatever its size. A damaged or incomplete artifact is moved aside as
+value), and so is a symlink anywhere under an artifact (a listed file or chunk
+replaced by a link, even to identical bytes: the store only writes regular
+files, so a link is never followed or served); :meth:`Artifact.arrow` /
+:meth:`Artifact.file` hash the file they open whatever its size. A damaged or incomplete artifact is moved aside as
 ``<key>.corrupt-<UTC time>`` and reported as missing, so the runner recomputes
 it; :meth:`Store.check` (``status``) reports without moving.
 
@@ -41,6 +43,7 @@ import os
 import re
 import shutil
 import socket
+import stat
 import time
 import uuid
 from datetime import datetime, timezone
@@ -172,9 +175,12 @@ class Artifact:
                 return f"{self.path / MANIFEST}: lists {rel!r}, a path outside the artifact"
             p = self.path / rel
             try:
-                size = p.stat().st_size
+                st = p.lstat()
             except OSError:
                 return f"{p}: missing"
+            if stat.S_ISLNK(st.st_mode):     # whatever it points at, the store wrote a regular file here
+                return f"{p}: a symlink where the store wrote a file"
+            size = st.st_size
             if not isinstance(info, dict) or size != info.get("size"):
                 return f"{p}: {size} bytes, the manifest says {info.get('size') if isinstance(info, dict) else info}"
             if (mode == "full" or size <= small_bytes) and file_hash(p) != info.get("xxh3"):
@@ -194,6 +200,8 @@ class Artifact:
                 rel = (d / n).relative_to(self.path).as_posix()
                 if rel not in listed:
                     return f"{d / n}: a file the manifest does not list"
+                if (d / n).is_symlink():     # the manifest itself (the listed files are checked in problem())
+                    return f"{d / n}: a symlink where the store wrote a file"
         return None
 
     def _verified(self, p: Path) -> Path:
@@ -207,6 +215,8 @@ class Artifact:
         info = self.manifest.get("files", {}).get(rel)
         if not isinstance(info, dict):
             raise DamagedArtifact(f"{p}: not listed in the artifact's manifest; rerun to recompute the artifact")
+        if p.is_symlink():
+            raise DamagedArtifact(f"{p}: a symlink where the store wrote a file (damaged); rerun to recompute the artifact")
         if p.stat().st_size != info.get("size") or file_hash(p) != info.get("xxh3"):
             raise DamagedArtifact(f"{p}: content differs from the manifest (damaged); rerun to recompute the artifact")
         self._hashed.add(rel)
