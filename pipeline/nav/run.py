@@ -185,17 +185,18 @@ def _run_parallel(units, workers: int, init_args: tuple, run_args: tuple, progre
     """[(MethodRun, seconds)] of every (method, episode) unit, in ``units`` order, on ``workers`` spawned
     processes (``init_args`` for :func:`_worker_init`; ``run_args`` = embeddings, goal images, start pose,
     nav config, turn, min frontier cells). Each episode starts from its own copy of the start map and the
-    start pose, so the results are the in-process ones (a test compares the two)."""
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    start pose, so the results are the in-process ones (a test compares the two). The workers die with
+    this process (:func:`pipeline.workers.process_pool`): a killed run leaves none behind."""
+    from concurrent.futures import as_completed
 
     from tqdm import tqdm
+
+    from pipeline.workers import process_pool
 
     embeddings, gimg, *rest = run_args
     gimg = None if gimg is None else np.asarray(gimg[:])        # the zarr array, read once for pickling
     out = [None] * len(units)
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                             initargs=init_args) as ex:
+    with process_pool(workers, _worker_init, init_args) as ex:
         futs = {ex.submit(_worker_run, n, v, q, c, embeddings, gimg, *rest): i for i, (n, v, q, c) in enumerate(units)}
         for f in tqdm(as_completed(futs), total=len(futs), desc=f"navigate ({workers} workers)", disable=not progress):
             out[futs[f]] = f.result()
