@@ -11,6 +11,7 @@ defaults:
   - eval: default
   - nav: default
   - scene: demo
+  - override hydra/job_logging: pipeline   # a full disk never breaks logging (pipeline/logfile.py)
   - _self_
 
 stage: score

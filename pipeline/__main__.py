@@ -19,28 +19,49 @@ def main() -> None:
     argv = sys.argv[1:]
     if argv and argv[0] in COMMANDS:
         sys.argv = [sys.argv[0], *argv[1:], f"command={argv[0]}"]
-    preflight_overrides(sys.argv[1:])
+    cfg = preflight_overrides(sys.argv[1:])
+    if cfg is not None:
+        sys.argv += prepare_outputs(cfg)
     from pipeline.cli import app
 
     app()
 
 
-def preflight_overrides(argv: list[str]) -> None:
+def preflight_overrides(argv: list[str]):
     """Every bad override is one line and exit 2 before Hydra composes or creates anything
-    (:mod:`pipeline.overrides`); a single run is also composed once to catch the rest."""
+    (:mod:`pipeline.overrides`); a single run is also composed once to catch the rest (and its
+    composed config is returned; None for a multirun or an information flag)."""
     from pipeline.errors import UserError
     from pipeline.overrides import check_overrides, override_args, trial_compose
 
     args, multirun, info = override_args(argv)
     if info:
-        return
+        return None
     try:
         check_overrides(args)
-        if not multirun:
-            trial_compose(args)
+        return None if multirun else trial_compose(args)
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)
+
+
+def prepare_outputs(cfg) -> list[str]:
+    """Before Hydra creates its run folder and log file: the artifact root must be a folder (or one that
+    can be made; else one line, exit 2), and Hydra's outputs go where they fit (``<root>/_hydra``, else the
+    temp dir; a full or read-only disk everywhere: nowhere). Returns the Hydra overrides for "nowhere"."""
+    from pipeline.config import choose_hydra_base, resolve_path
+    from pipeline.errors import UserError
+    from pipeline.store import check_root
+
+    root = resolve_path(cfg.paths.artifacts)
+    try:
+        check_root(root)
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
+    if choose_hydra_base(root) is None:
+        return ["hydra.output_subdir=null", "hydra/job_logging=stdout"]
+    return []
 
 
 if __name__ == "__main__":

@@ -73,6 +73,10 @@ def _run(cfg: DictConfig) -> None:
     from pipeline import runner
 
     runner.configure_threads(cfg)
+    if cfg.command in ("run", "status", "clean"):
+        from pipeline.store import check_root
+
+        check_root(resolve_path(cfg.paths.artifacts))     # a root that is a file: one line, exit 2
     if cfg.command == "status":
         _print_status(*runner.status(cfg))
         return
@@ -118,9 +122,13 @@ def _task_overrides() -> list[str]:
 
 def _write_job_result(cfg: DictConfig, arts: dict, scores: dict, elapsed: float) -> None:
     """Each job leaves result.json in its Hydra output dir; the sweep callback tabulates them."""
+    from pipeline.config import hydra_outputs_off
+
     try:
         hc = HydraConfig.get()
     except ValueError:
+        return
+    if hydra_outputs_off():             # no folder could take Hydra's outputs: write nothing
         return
     out = resolve_path(hc.runtime.output_dir) / "result.json"
     try:

@@ -106,15 +106,81 @@ def register() -> None:
 _RUN_ID = f"{datetime.now(timezone.utc):%Y-%m-%d/%H-%M-%S-%f}-{os.getpid()}"
 
 
+#: bytes a Hydra output folder must take before a run uses it: Hydra writes its .hydra/*.yaml (about 14 kB
+#: for the default config) and the log file before the task starts, so a probe of 4x that catches a full disk
+HYDRA_PROBE_BYTES = 65536
+
+#: the Hydra output base chosen by the command line (:func:`choose_hydra_base`) before Hydra starts:
+#: unset (the resolver decides), a folder, or None (no Hydra outputs at all: every candidate is full or read-only)
+_HYDRA_BASE: dict = {}
+
+
+def _temp_hydra_base() -> Path:
+    return Path(tempfile.gettempdir()) / "lagmemo-hydra"
+
+
 def hydra_dir(artifacts: str, kind: str = "runs") -> str:
     """``<artifacts>/_hydra/<kind>/<date>/<time>-<pid>``; under the system temp dir instead when the
-    artifact root is read-only (a read-only store still serves cached runs)."""
+    artifact root is read-only (a read-only store still serves cached runs). The command line decides
+    first (:func:`choose_hydra_base`: a full disk too); with no usable folder at all the run folder is an
+    existing one (the working directory) in which Hydra writes nothing (``hydra.output_subdir=null`` and
+    console-only logging, :func:`hydra_outputs_off`)."""
+    if "base" in _HYDRA_BASE:
+        base = _HYDRA_BASE["base"]
+        return os.getcwd() if base is None else str(Path(base) / kind / _RUN_ID)
     root = resolve_path(artifacts)
     probe = root
     while not probe.exists() and probe != probe.parent:
         probe = probe.parent
-    base = root / "_hydra" if os.access(probe, os.W_OK) else Path(tempfile.gettempdir()) / "lagmemo-hydra"
+    base = root / "_hydra" if os.access(probe, os.W_OK) else _temp_hydra_base()
     return str(base / kind / _RUN_ID)
+
+
+def _probe_dir(d: Path, nbytes: int) -> bool:
+    """True if folder ``d`` can be created and take ``nbytes`` (written, fsynced, removed); on failure the
+    folders this probe created are removed again."""
+    made: list[Path] = []
+    probe = d / f".lagmemo-probe-{os.getpid()}"
+    try:
+        for p in [*reversed(d.parents), d]:
+            if not p.exists():
+                p.mkdir()
+                made.append(p)
+        with open(probe, "wb") as fh:
+            fh.write(b"\0" * nbytes)
+            fh.flush()
+            os.fsync(fh.fileno())
+        return True
+    except OSError:
+        for p in [probe, *reversed(made)]:
+            try:
+                p.rmdir() if p is not probe else p.unlink()
+            except OSError:
+                pass
+        return False
+    finally:
+        try:
+            probe.unlink()
+        except OSError:
+            pass
+
+
+def choose_hydra_base(root: Path, kind: str = "runs", nbytes: int = HYDRA_PROBE_BYTES) -> Path | None:
+    """Where this process's Hydra run folder goes, decided before Hydra creates anything: ``<root>/_hydra``
+    when its run folder can be made and take ``nbytes``, else the system temp dir's ``lagmemo-hydra``, else
+    None (full or read-only everywhere: no Hydra outputs). Recorded for :func:`hydra_dir`."""
+    base: Path | None = None
+    for cand in (Path(root) / "_hydra", _temp_hydra_base()):
+        if _probe_dir(cand / kind / _RUN_ID, nbytes):
+            base = cand
+            break
+    _HYDRA_BASE["base"] = base
+    return base
+
+
+def hydra_outputs_off() -> bool:
+    """True when :func:`choose_hydra_base` found no folder for Hydra's outputs (nothing is written)."""
+    return "base" in _HYDRA_BASE and _HYDRA_BASE["base"] is None
 
 
 register()

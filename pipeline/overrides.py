@@ -189,12 +189,12 @@ def check_codebook_sizing(args: list[str]) -> None:
                             "memory.codebook.sizing=fixed")
 
 
-def trial_compose(args: list[str]) -> None:
-    """Compose the config once with Hydra's compose API; any composition error becomes one line."""
+def trial_compose(args: list[str]):
+    """Compose the config once with Hydra's compose API and return it; any composition error becomes one line."""
     from pipeline.runner import compose
 
     try:
-        compose(args)
+        return compose(args)
     except UserError:
         raise
     except Exception as e:  # Hydra's ConfigCompositionException, OmegaConf errors, a missing file

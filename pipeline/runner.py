@@ -44,7 +44,7 @@ from omegaconf import DictConfig, OmegaConf
 import pipeline
 from pipeline.config import CONF_DIR, NON_SEMANTIC_GROUPS, REPO_ROOT, resolve_path, semantic
 from pipeline.errors import StageError, StageFailed, UserError
-from pipeline.store import Artifact, ArtifactWriter, Store
+from pipeline.store import Artifact, ArtifactWriter, Store, check_root
 
 log = logging.getLogger("pipeline")
 
@@ -343,8 +343,7 @@ def run_target(cfg: DictConfig, stage: str | None = None, registry: Mapping[str,
     report = report or log.info
     scene = str(cfg.scene.name)
     store = store_for(cfg)
-    if store.root.exists() and not store.root.is_dir():
-        raise UserError(f"paths.artifacts={store.root} is a file, not a folder; point it at a folder")
+    check_root(store.root)
     store.scene_dir(scene)  # a one-line UserError for an unsafe scene.name, before any work
     check_config_values(cfg)
     configure_determinism(cfg)
@@ -444,6 +443,7 @@ def status(cfg: DictConfig, registry: Mapping[str, Stage] | None = None) -> tupl
     registry = registry if registry is not None else load_registry()
     target = cfg.stage
     store = store_for(cfg)
+    check_root(store.root)
     scene = str(cfg.scene.name)
     if scene != "all":
         store.scene_dir(scene)  # a one-line UserError for an unsafe scene.name

@@ -102,6 +102,22 @@ def confined(base: Path, path: Path, what: str = "path") -> Path:
     return path
 
 
+def check_root(root: Path) -> Path:
+    """``root`` if it is a folder or can be made one (its nearest existing parent is a folder), else a
+    one-line UserError: a root that is a file (or lies under one) holds no store. Changes nothing, so
+    every command checks it before anything is written (``python -m pipeline``: before Hydra starts)."""
+    root = Path(root)
+    p = root
+    while not p.exists() and not p.is_symlink() and p != p.parent:
+        p = p.parent
+    if not p.is_dir():
+        what = "is a file, not a folder" if p == root else f"lies under {p}, which is a file, not a folder"
+        if p == root and not root.exists():
+            what = "is a broken symlink, not a folder"
+        raise UserError(f"paths.artifacts={root} {what}; point paths.artifacts (or LAGMEMO_ARTIFACTS) at a folder")
+    return root
+
+
 def file_hash(path: Path, block: int = 1 << 22) -> str:
     """xxh3-64 hex digest of a file's bytes."""
     h = xxhash.xxh3_64()
@@ -280,8 +296,15 @@ class ArtifactWriter:
         self.attrs: dict[str, Any] = {}
         #: relative path -> (size, xxh3) of files hashed while they were written
         self.hashes: dict[str, tuple[int, str]] = {}
-        (self.path / WRITER_INFO).write_text(json.dumps(
-            {"pid": os.getpid(), "host": socket.gethostname(), "start_time": datetime.now(timezone.utc).isoformat()}))
+        info = self.path / WRITER_INFO
+        try:
+            info.write_text(json.dumps(
+                {"pid": os.getpid(), "host": socket.gethostname(), "start_time": datetime.now(timezone.utc).isoformat()}))
+        except BaseException as e:  # a full disk: no tmp dir is left behind by a write that never started
+            shutil.rmtree(self.path, ignore_errors=True)
+            if isinstance(e, OSError) and e.errno and not e.filename:   # a failed write names no file
+                raise OSError(e.errno, e.strerror, str(info)) from e
+            raise
 
     def write_arrays(self, name: str, arrays: dict[str, np.ndarray], attrs: dict | None = None,
                      chunks: dict[str, tuple] | None = None) -> Path:
@@ -593,7 +616,18 @@ class Store:
         that ``latest.json`` does not reference. Nothing else: only the store's own names, only inside
         the root. ``report(row)`` is called for each directory before it is removed; ``dry_run``
         removes nothing. Returns the removed (or, dry, the removable) paths."""
+        check_root(self.root)
         removed: list[Path] = []
+        failed: list[OSError] = []
+
+        def rmtree(p: Path) -> bool:
+            errors: list[OSError] = []
+            shutil.rmtree(p, onerror=lambda fn, path, exc: errors.append(exc[1]))
+            if errors and p.exists():
+                failed.append(errors[0])
+                return False
+            return True
+
         for row in self.removable(scene, unreferenced):
             p = confined(self.root, row["path"], "folder to remove")
             if dry_run:
@@ -601,20 +635,32 @@ class Store:
                     report(row)
                 removed.append(p)
                 continue
-            if row["kind"] == "tmp":  # re-check under the lock: a writer may have started since
-                key = TMP_RE.fullmatch(p.name).group(1)
+            key_lock = p.parent / f"{TMP_RE.fullmatch(p.name).group(1)}.lock" if row["kind"] == "tmp" else None
+            if key_lock is not None and key_lock.exists():  # re-check under the lock: a writer may have started since
                 try:
-                    with FileLock(str(p.parent / f"{key}.lock"), timeout=0):
+                    with FileLock(str(key_lock), timeout=0):
                         if report:
                             report(row)
-                        shutil.rmtree(p, ignore_errors=True)
+                        if not rmtree(p):
+                            continue
                 except Timeout:
                     continue
-            else:
-                if report:
+                except OSError as e:  # the lock file cannot be made: a read-only store
+                    failed.append(e)
+                    continue
+            else:  # no lock file: no writer ever held it (a writer takes the lock before it makes its tmp dir),
+                if report:  # and a new writer starts in a new tmp dir, so nothing is made on a full disk
                     report(row)
-                shutil.rmtree(p, ignore_errors=True)
+                if not rmtree(p):
+                    continue
             removed.append(p)
+        if failed:
+            e = failed[0]
+            from pipeline.errors import describe
+
+            raise OSError(e.errno, f"could not remove {len(failed)} of {len(failed) + len(removed)} "
+                                   f"director{'y' if len(failed) + len(removed) == 1 else 'ies'} ({describe(e)}); "
+                                   f"is the artifact store writable?")
         return removed
 
 
