@@ -20,6 +20,7 @@ from pipeline.errors import UserError
 from pipeline.viewer.data import SceneData, load_scene, mask_crops, resolve_artifacts
 from pipeline.viewer.nav import NavData, Playback, outcome_line, playback
 from pipeline.viewer.query import QueryEngine, QueryResult
+from pipeline.viewer.text import clean, md_text, one_line
 
 log = logging.getLogger("pipeline.viewer")
 
@@ -69,6 +70,7 @@ class ViewerState:
     n_queries: int = 0
     last_draw_ms: float | None = None
     nav: dict = field(default_factory=dict)         # navigation playback: method, goal_id, step, agent, nodes
+    crops: list = field(default_factory=list)       # [size, size, 3] u8 mask crops shown for the picked entry
 
 
 class Viewer:
@@ -241,19 +243,25 @@ class Viewer:
     def pick_entry(self, entry: int) -> dict:
         info = self.entry_info(entry)
         self.state.picked_entry = int(entry)
-        lab = ", ".join(f"{t} ({s:.2f})" for t, s in info["labels"]) or "-"
+        lab = ", ".join(f"{md_text(t)} ({s:.2f})" for t, s in info["labels"]) or "\\-"
         x, y, z = info["xyz"]
         if self.server is not None:
+            crops = mask_crops(self.data.arts, self.data.entry_features[info["row"]], int(self.view.n_thumbnails),
+                               int(self.view.thumbnail_px))
+            if not crops:
+                what = "crops: none (the perceive artifact has no masks)"
+            else:
+                what = "crops: the perceive masks closest in feature (the per-entry mask association is not stored)"
             self._entry_md.content = (
                 f"**entry {info['entry']}** (coarse {info['coarse']}, fine {info['fine']})  \n"
                 f"{info['n_gaussians']} Gaussians, seen in {info['occupancy']} views, at ({x:.2f}, {y:.2f}, {z:.2f}) m  \n"
-                f"nearest labels: {lab}  \n"
-                f"crops: the perceive masks closest in feature (the per-entry mask association is not stored)")
-            crops = mask_crops(self.data.arts, self.data.entry_features[info["row"]], int(self.view.n_thumbnails),
-                               int(self.view.thumbnail_px))
-            for i, img in enumerate(self._thumbs):
-                img.image = crops[i][0] if i < len(crops) else np.zeros_like(img.image)
-                img.label = crops[i][1] if i < len(crops) else "-"
+                f"nearest labels: {lab}  \n{what}")
+            for i, img in enumerate(self._thumbs):      # no black squares: a missing crop is not shown
+                if i < len(crops):
+                    img.image, img.label, img.visible = crops[i][0], clean(crops[i][1]), True
+                else:
+                    img.visible = False
+            self.state.crops = [c for c, _ in crops]
             self.server.scene.add_icosphere("/picked_entry", radius=float(self.view.entry_radius_m) * 1.8,
                                             color=(255, 255, 0), position=info["xyz"], opacity=0.6)
         return info
@@ -334,11 +342,12 @@ class Viewer:
     def run_query(self, text: str | None = None, goal_id: str | None = None) -> QueryResult:
         """Query (free ``text`` or a ``goal_id`` of the goal set) and draw the result; returns it."""
         with self._lock:
-            res = self.engine.query_goal(goal_id) if goal_id else self.engine.query_text(text or "")
+            res = self.engine.query_goal(goal_id) if goal_id else self.engine.query_text(clean(text or ""))
             lines = self.result_lines(res)
             if self.server is not None:
                 self.draw_result(res)
-                self._result_md.content = (f"**{res.modality}: {res.text}**  \n" + "  \n".join(lines) +
+                self._result_md.content = (f"**{md_text(res.modality)}: {md_text(res.text)}**  \n" +
+                                           "  \n".join(md_text(line) for line in lines) +
                                            f"  \nencode {res.encode_ms:.1f} ms, total {res.total_ms:.1f} ms")
             self.state.result, self.state.lines = res, lines
             self.state.n_queries += 1
@@ -427,8 +436,8 @@ class Viewer:
                                                         NAV_COLOURS["agent"], 4.0, r))
                 self._nav_add("trail", self._polyline("/nav/trail", pb.trail(k), NAV_COLOURS["trail"], 4.0, 0.05))
             if getattr(self, "_nav_md", None) is not None:
-                self._nav_md.content = (f"{self.state.nav['line']}  \nstep {k} / {pb.n_poses - 1}: "
-                                        f"{self.state.nav['action']} ({self.state.nav['phase']})")
+                self._nav_md.content = (f"{md_text(self.state.nav['line'])}  \nstep {k} / {pb.n_poses - 1}: "
+                                        f"{md_text(self.state.nav['action'])} ({md_text(self.state.nav['phase'])})")
         return x, z, yaw
 
     def play(self, fps: float | None = None) -> None:
@@ -457,56 +466,45 @@ class Viewer:
         gui = self.server.gui
         with gui.add_folder("Navigation"):
             if self.nav is None or self.nav.subtasks.empty:
-                self._nav_md = gui.add_markdown(self.nav_missing or "the navigate artifact has no subtasks")
+                self._nav_md = gui.add_markdown(md_text(self.nav_missing or "the navigate artifact has no subtasks"))
                 return
             n = self.nav
             methods = [m for m in n.methods if m in set(n.subtasks["method"])]
-            self._nav_method = gui.add_dropdown("method", options=methods, initial_value=methods[0])
+            self._nav_method = gui.add_dropdown("method", options=[clean(m) for m in methods], initial_value=clean(methods[0]))
             eps = [str(e) for e in n.episodes(methods[0])]
             self._nav_episode = gui.add_dropdown("episode", options=eps, initial_value=eps[0])
             subs = [str(t) for t in n.subtask_ids(methods[0], int(eps[0]))]
             self._nav_subtask = gui.add_dropdown("subtask", options=subs, initial_value=subs[0])
             self._nav_step = gui.add_slider("step", min=0, max=1, step=1, initial_value=0)
             play, pause = gui.add_button("Play"), gui.add_button("Pause")
-            self._nav_md = gui.add_markdown("-")
+            self._nav_md = gui.add_markdown("\\-")
 
         def load() -> None:
             pb = self.select_subtask(str(self._nav_method.value), int(self._nav_episode.value), int(self._nav_subtask.value))
             self._nav_step.max = max(pb.n_poses - 1, 1)
             self._nav_step.value = 0
 
-        @self._nav_method.on_update
-        def _(event) -> None:
+        def method_changed() -> None:
             e = [str(x) for x in n.episodes(str(self._nav_method.value))]
             self._nav_episode.options = e
             if self._nav_episode.value not in e:
                 self._nav_episode.value = e[0]
             self._nav_subtask_options()
-            self._safe(load)
+            load()
 
-        @self._nav_episode.on_update
-        def _(event) -> None:
+        def episode_changed() -> None:
             self._nav_subtask_options()
-            self._safe(load)
+            load()
 
-        @self._nav_subtask.on_update
-        def _(event) -> None:
-            self._safe(load)
-
-        @self._nav_step.on_update
-        def _(event) -> None:
-            if self.playback is not None:
-                self._safe(lambda: self.show_step(int(self._nav_step.value)))
-
-        @play.on_click
-        def _(event) -> None:
-            self.play()
-
-        @pause.on_click
-        def _(event) -> None:
-            self._play_stop.set()
-
-        self._safe(load)
+        nav_md = self._nav_md
+        self._nav_method.on_update(lambda event: self._safe(method_changed, nav_md))
+        self._nav_episode.on_update(lambda event: self._safe(episode_changed, nav_md))
+        self._nav_subtask.on_update(lambda event: self._safe(load, nav_md))
+        self._nav_step.on_update(lambda event: self._safe(
+            lambda: self.show_step(int(self._nav_step.value)) if self.playback is not None else None, nav_md))
+        play.on_click(lambda event: self._safe(self.play, nav_md))
+        pause.on_click(lambda event: self._play_stop.set())
+        self._safe(load, nav_md)
 
     def _nav_subtask_options(self) -> None:
         s = [str(t) for t in self.nav.subtask_ids(str(self._nav_method.value), int(self._nav_episode.value))]
@@ -519,13 +517,13 @@ class Viewer:
         g = self.data.goals
         out = []
         for _, r in g.iterrows():
-            q = "image" if r["modality"] == "image" else str(r["query"])[:40]
-            out.append(f"{r['goal_id']} | {r['modality']} | {q}")
+            q = "image" if r["modality"] == "image" else clean(r["query"])[:40]
+            out.append(clean(f"{r['goal_id']} | {r['modality']} | {q}"))
         return out
 
     def _build_gui(self) -> None:
         gui, d = self.server.gui, self.data
-        gui.add_markdown(f"**LagMemo viewer: {d.scene}**  \n{d.n} Gaussians, {len(d.entries)} memory entries, "
+        gui.add_markdown(f"**LagMemo viewer: {md_text(d.scene)}**  \n{d.n} Gaussians, {len(d.entries)} memory entries, "
                          f"{len(d.keyframes)} keyframes, {len(d.goals)} goals  \n"
                          f"markers: orange L<rank> = LagMemo, blue V<rank> = VLMaps (with scores); green = true "
                          f"instances and their {d.radius_m:g} m success discs; red = trajectory and keyframes")
@@ -538,13 +536,7 @@ class Viewer:
             self._goal_img = gui.add_image(np.zeros((8, 8, 3), np.uint8), label="goal image", visible=False)
             self._result_md = gui.add_markdown("type a query or pick a goal")
 
-        @run_text.on_click
-        def _(event) -> None:
-            self._safe(lambda: self.run_query(text=self._text.value))
-            self._safe(self.pick_top_entry)
-
-        @run_goal.on_click
-        def _(event) -> None:
+        def run_goal_query() -> None:
             if d.goals.empty:
                 return
             gid = self._goal.value.split(" | ")[0]
@@ -552,47 +544,69 @@ class Viewer:
             self._goal_img.visible = img is not None
             if img is not None:
                 self._goal_img.image = img
-            self._safe(lambda: self.run_query(goal_id=gid))
-            self._safe(self.pick_top_entry)
+            self.run_query(goal_id=gid)
+
+        @run_text.on_click
+        def _(event) -> None:
+            if self._safe(lambda: self.run_query(text=self._text.value)):
+                self._safe(self.pick_top_entry, self._entry_md)
+
+        @run_goal.on_click
+        def _(event) -> None:
+            if self._safe(run_goal_query):
+                self._safe(self.pick_top_entry, self._entry_md)
 
         with gui.add_folder("Gaussians"):
             colour = gui.add_dropdown("colour by", options=["rgb", "coarse", "fine"], initial_value="rgb")
             show = gui.add_checkbox("show splats", initial_value=True)
             show_entries = gui.add_checkbox("show memory entries", initial_value=True)
 
-        @colour.on_update
-        def _(event) -> None:
+        def recolour() -> None:
             self.state.colour_by = str(colour.value)
             self._draw_gaussians()
 
-        @show.on_update
-        def _(event) -> None:
+        def show_splats() -> None:
             self._splats.visible = bool(show.value)
 
-        @show_entries.on_update
-        def _(event) -> None:
+        def show_memory_entries() -> None:
             if self._entries is not None:
                 self._entries.visible = bool(show_entries.value)
+
+        colour.on_update(lambda event: self._safe(recolour))
+        show.on_update(lambda event: self._safe(show_splats))
+        show_entries.on_update(lambda event: self._safe(show_memory_entries))
 
         with gui.add_folder("Memory entry"):
             first = int(d.entries["entry"].iloc[0]) if len(d.entries) else 0
             self._entry_id = gui.add_number("entry id", initial_value=first, step=1)
             self._entry_md = gui.add_markdown("click an entry (sphere) or type its id")
-            self._thumbs = [gui.add_image(np.zeros((int(self.view.thumbnail_px),) * 2 + (3,), np.uint8), label="-")
-                            for _ in range(int(self.view.n_thumbnails))]
+            self._thumbs = [gui.add_image(np.zeros((int(self.view.thumbnail_px),) * 2 + (3,), np.uint8), label="",
+                                          visible=False) for _ in range(int(self.view.n_thumbnails))]
 
         @self._entry_id.on_update
         def _(event) -> None:
-            self._safe(lambda: self.pick_entry(int(self._entry_id.value)))
+            self._safe(lambda: self.pick_entry(int(self._entry_id.value)), self._entry_md)
 
+        if len(d.entries):            # the panel opens on this entry: show it (its crops) now, not after a click
+            self._safe(lambda: self.pick_entry(first), self._entry_md)
+        else:
+            self._entry_md.content = "this memory has no kept entries"
         self._build_nav_gui()
 
-    def _safe(self, fn) -> None:
-        """GUI callbacks: a UserError becomes a line in the result panel, never a traceback."""
+    def _safe(self, fn, panel=None) -> bool:
+        """Run a GUI callback: any exception becomes one line in ``panel`` (default: the query result panel),
+        never a traceback, and the server stays up. True if ``fn`` returned without raising."""
         try:
             fn()
-        except UserError as e:
-            self._result_md.content = f"error: {e}"
+            return True
+        except Exception as e:  # a panel callback must never take the viewer down
+            msg = one_line(e)
+            if not isinstance(e, UserError):
+                log.warning("viewer callback failed: %s", clean(msg))
+            target = panel if panel is not None else getattr(self, "_result_md", None)
+            if target is not None:
+                target.content = f"error: {md_text(msg)}"
+            return False
 
 
 def open_viewer(cfg, overrides: list[str] | None = None) -> Viewer:

@@ -13,6 +13,7 @@ import pytest
 
 from pipeline.runner import compose, run_target
 from pipeline.viewer.app import open_viewer
+from pipeline.viewer.text import md_text
 from pipeline.viewer.browser import (browser_page, canvas_crop, changed_fraction, chromium_path, distinct_colours,
                                      open_viewer_page, screenshot, type_query)
 
@@ -114,6 +115,7 @@ def test_picking_an_entry_shows_its_info(viewer):
     assert info["n_gaussians"] == int(e["n_gaussians"]) and viewer.state.picked_entry == int(e["entry"])
     assert len(info["labels"]) == min(int(viewer.view.n_labels), len(viewer._label_bank()[0]))
     assert "entry" in viewer._entry_md.content and any(t.label != "-" for t in viewer._thumbs)
+    assert viewer.state.crops and all(c.max() > 0 for c in viewer.state.crops)   # the masks' pixels, not black
     for by in ("coarse", "fine"):
         c = viewer.gaussian_colours(by)
         ids = viewer.data.coarse if by == "coarse" else viewer.data.entry
@@ -128,7 +130,7 @@ def test_navigation_panel_absent_then_playing_tinys_navigate_artifact(tiny, view
     along the logged poses."""
     ov, _ = tiny
     assert viewer.nav is None and "make navigate SCENE=tiny" in viewer.nav_missing
-    assert viewer._nav_md.content == viewer.nav_missing
+    assert viewer._nav_md.content == md_text(viewer.nav_missing)   # escaped: shown literally
     nav_ov = ["nav.method=lagmemo", "nav.max_episodes=1", "nav.max_subtasks=2"]
     arts = run_target(compose(ov + nav_ov), "score_nav", report=lambda s: None)
     sub, steps = arts["navigate"].table("subtasks"), arts["navigate"].table("steps")
