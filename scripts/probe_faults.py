@@ -180,14 +180,14 @@ class Probe:
             return out
 
         while alive() and time.monotonic() - t1 < 30:
-            time.sleep(0.5)
-        left = alive()
+            time.sleep(0.2)
+        left, gone_s = alive(), time.monotonic() - t1
         for pid in left:
             os.kill(pid, signal.SIGKILL)
         st = cli(["status", "stage=navigate", *TINY], self.root)
         writing = "being written" in st.stdout
         self.report(8, "killed navigate run", f"{len(pids)} child processes, {len(left)} alive "
-                    f"{time.monotonic() - t1:.0f}s after the kill; status: "
+                    f"{gone_s:.1f}s after the kill; status: "
                     f"{'a live writer listed' if writing else 'no live writer'}", 0, 0, not left and not writing)
 
     # ------------------------------------------------------------------ viewer (case 9)
