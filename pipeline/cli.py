@@ -138,6 +138,7 @@ def _write_job_result(cfg: DictConfig, arts: dict, scores: dict, elapsed: float)
             "keys": {n: a.key for n, a in arts.items()}, "scores": scores, "seconds": round(elapsed, 2),
         }, indent=2))
     except OSError as e:
+        out.unlink(missing_ok=True)       # a full disk: no half-written result for the sweep summary to trip on
         log.warning("could not write %s (%s)", out, e.strerror or e)
 
 
