@@ -138,7 +138,10 @@ def _write_job_result(cfg: DictConfig, arts: dict, scores: dict, elapsed: float)
             "keys": {n: a.key for n, a in arts.items()}, "scores": scores, "seconds": round(elapsed, 2),
         }, indent=2))
     except OSError as e:
-        out.unlink(missing_ok=True)       # a full disk: no half-written result for the sweep summary to trip on
+        try:                              # a full disk: no half-written result for the sweep summary to trip on
+            out.unlink(missing_ok=True)
+        except OSError:
+            pass
         log.warning("could not write %s (%s)", out, e.strerror or e)
 
 
