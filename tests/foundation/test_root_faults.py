@@ -179,3 +179,17 @@ def test_log_file_on_a_full_disk_is_one_warning_not_a_traceback(tmp_path, capsys
     assert "Logging error" not in capsys.readouterr().err
     assert h.failed is not None and sum("cannot be written" in m for m in seen) == 1
     assert seen[0] == "record 0" and seen[-1] == "record 4"     # the run's own records still reach the console
+
+
+def test_runs_log_through_the_tolerant_file_handler():
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from pipeline.config import CONF_DIR
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+        cfg = compose("config", return_hydra_config=True)
+    GlobalHydra.instance().clear()
+    assert cfg.hydra.job_logging.handlers.file["class"] == "pipeline.logfile.TolerantFileHandler"
+    assert cfg.hydra.job_logging.root.handlers == ["console", "file"]
