@@ -22,6 +22,8 @@ def main() -> None:
     cfg = preflight_overrides(sys.argv[1:])
     if cfg is not None:
         sys.argv += prepare_outputs(cfg)
+    else:
+        check_sweep_root(sys.argv[1:])
     from pipeline.cli import app
 
     app()
@@ -62,6 +64,33 @@ def prepare_outputs(cfg) -> list[str]:
     if choose_hydra_base(root) is None:
         return ["hydra.output_subdir=null", "hydra/job_logging=stdout"]
     return []
+
+
+def check_sweep_root(argv: list[str]) -> None:
+    """A multirun: the artifact root (composed without the swept overrides) must be a folder, else one line and
+    exit 2 before Hydra creates its sweep folder under it. (Where the sweep folder goes stays Hydra's
+    resolver's choice: launcher jobs in other processes resolve it again.)"""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from pipeline.config import resolve_path
+    from pipeline.errors import UserError
+    from pipeline.overrides import override_args
+    from pipeline.runner import compose
+    from pipeline.store import check_root
+
+    args, multirun, info = override_args(argv)
+    if not multirun or info:
+        return
+    try:
+        fixed = [a for a, ov in zip(args, OverridesParser.create().parse_overrides(args)) if not ov.is_sweep_override()]
+        root = resolve_path(compose(fixed).paths.artifacts)
+    except Exception:  # anything Hydra refuses is Hydra's to report
+        return
+    try:
+        check_root(root)
+    except UserError as e:
+        print(f"error: {e}", file=sys.stderr)
+        sys.exit(2)
 
 
 if __name__ == "__main__":

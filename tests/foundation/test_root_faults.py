@@ -84,6 +84,14 @@ def test_a_root_that_is_a_file_is_one_line_exit_2(tmp_path, args, under):
     assert f.read_text() == "not a folder" and sorted(p.name for p in tmp_path.iterdir()) == ["store"]
 
 
+def test_a_sweep_over_a_root_that_is_a_file_is_one_line_exit_2(tmp_path):
+    f = tmp_path / "store"
+    f.write_text("not a folder")
+    r = cli(["-m", "stage=goals", "scene.seed=0,1"], f)
+    assert r.returncode == 2, r.stderr
+    assert one_line(r).startswith(f"error: paths.artifacts={f} is a file") and f.read_text() == "not a folder"
+
+
 def test_with_no_writable_folder_anywhere_hydra_writes_nothing(tmp_path):
     """The root and the temp dir's Hydra folder both full: status still works, and writes no file at all."""
     import tempfile
