@@ -216,7 +216,7 @@ class Artifact:
                 rel = (d / n).relative_to(self.path).as_posix()
                 if rel not in listed:
                     return f"{d / n}: a file the manifest does not list"
-                if (d / n).is_symlink():     # the manifest itself (the listed files are checked in problem())
+                if rel == MANIFEST and (d / n).is_symlink():   # the listed files are checked in problem()
                     return f"{d / n}: a symlink where the store wrote a file"
         return None
 

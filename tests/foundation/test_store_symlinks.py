@@ -95,3 +95,15 @@ def test_reading_a_symlinked_table_through_the_api_is_damage(tmp_path):
     _relink(f, f.with_name("copy.bin"))
     with pytest.raises(DamagedArtifact, match="a symlink"):
         c.table("result")
+
+
+def test_a_symlinked_manifest_or_folder_is_damage(tmp_path):
+    arts = _run(tmp_path / "root")
+    m = arts["c"].path / "manifest.json"
+    _relink(m, tmp_path / "manifest.json")
+    assert "manifest.json: a symlink" in arts["c"].problem()
+    a = arts["a"].path / "data.zarr" / "x"
+    shutil.copytree(a, tmp_path / "x")
+    shutil.rmtree(a)
+    a.symlink_to(tmp_path / "x", target_is_directory=True)
+    assert "a symlink" in arts["a"].problem("full")
