@@ -94,16 +94,17 @@ def test_a_sweep_over_a_root_that_is_a_file_is_one_line_exit_2(tmp_path):
 
 def test_with_no_writable_folder_anywhere_hydra_writes_nothing(tmp_path):
     """The root and the temp dir's Hydra folder both full: status still works, and writes no file at all."""
-    import tempfile
-
-    root = tmp_path / "root"
+    root, tmp = tmp_path / "root", tmp_path / "tmp"           # a private temp dir: other runs on the machine
     root.mkdir()
-    hydra_tmp = Path(tempfile.gettempdir()) / "lagmemo-hydra"
-    before_tmp = tree(hydra_tmp)
-    env = hook_env([root, hydra_tmp], "full")
+    tmp.mkdir()
+    env = {**hook_env([root, tmp / "lagmemo-hydra"], "full"), "TMPDIR": str(tmp)}
+    probe = ("from pathlib import Path; from pipeline.config import choose_hydra_base; "
+             f"print(choose_hydra_base(Path({str(root)!r})))")
+    out = subprocess.run([sys.executable, "-c", probe], cwd=REPO, env={**os.environ, **env}, capture_output=True, text=True)
+    assert out.stdout.strip() == "None", out.stderr                  # both candidates refused: no Hydra outputs
     r = cli(["status", "stage=goals"], root, env)
     assert r.returncode == 0 and r.stderr == "", r.stderr
-    assert "goals" in r.stdout and tree(root) == set() and tree(hydra_tmp) == before_tmp
+    assert "goals" in r.stdout and tree(root) == set() and not (tmp / "lagmemo-hydra").exists()
     assert not (REPO / "result.json").exists() and not (REPO / ".hydra").exists()
 
 
