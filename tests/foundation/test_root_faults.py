@@ -108,11 +108,12 @@ def test_with_no_writable_folder_anywhere_hydra_writes_nothing(tmp_path):
     assert not (REPO / "result.json").exists() and not (REPO / ".hydra").exists()
 
 
-def test_hydra_folder_goes_to_the_temp_dir_when_the_root_is_full(tmp_path):
+def test_hydra_folder_goes_to_the_temp_dir_when_the_root_is_full(tmp_path, monkeypatch):
     from pipeline import config
 
     root = tmp_path / "root"
     real = config._probe_dir
+    monkeypatch.setattr(config, "_temp_hydra_base", lambda: tmp_path / "tmp" / "lagmemo-hydra")
     try:
         assert config.choose_hydra_base(root, nbytes=1024) == root / "_hydra"
         d = Path(config.hydra_dir(str(root)))
