@@ -333,7 +333,12 @@ class ArtifactWriter:
         sink = pa.BufferOutputStream()
         pq.write_table(table, sink, compression="zstd", write_page_checksum=True)
         buf = sink.getvalue()
-        p.write_bytes(buf)
+        try:
+            p.write_bytes(buf)
+        except OSError as e:  # a failed write names no file (e.g. a full disk)
+            if e.filename or not e.errno:
+                raise
+            raise OSError(e.errno, e.strerror, str(p)) from e
         self.hashes[p.name] = (buf.size, xxhash.xxh3_64(memoryview(buf)).hexdigest())
         return p
 

@@ -118,9 +118,11 @@ class Probe:
 
     # ------------------------------------------------------------------ bad input and the store (cases 6-7)
     def no_episodes(self) -> None:
+        listing = lambda: sorted(p for p in self.root.rglob("*") if "_hydra" not in p.parts)  # noqa: E731
+        before = listing()
         r = cli(["stage=navigate", "scene.goals.n_episodes=0", *TINY], self.root)
         self.report(6, "goal set without episodes", last_line(r), r.returncode, 2,
-                    r.stderr.strip().count("\n") == 0 and not (self.root / "tiny" / "navigate").exists())
+                    r.stderr.strip().count("\n") == 0 and listing() == before)
 
     def symlink_out(self) -> None:
         r = cli(["stage=goals", *TINY], self.root)
