@@ -22,8 +22,10 @@ of files up to ``small_bytes`` (``verify="small"``) or of all files
 (``verify="full"``); zarr chunks also carry a crc32c checksum, so a damaged
 chunk fails on read whatever the mode. Any file under an artifact that the
 manifest does not list is damage too (a planted chunk where zarr expects a fill
-value), and :meth:`Artifact.arrow` / :meth:`Artifact.file` hash the file they
-open whatever its size. A damaged or incomplete artifact is moved aside as
+value), and so is a symlink anywhere under an artifact (a listed file or chunk
+replaced by a link, even to identical bytes: the store only writes regular
+files, so a link is never followed or served); :meth:`Artifact.arrow` /
+:meth:`Artifact.file` hash the file they open whatever its size. A damaged or incomplete artifact is moved aside as
 ``<key>.corrupt-<UTC time>`` and reported as missing, so the runner recomputes
 it; :meth:`Store.check` (``status``) reports without moving.
 
@@ -41,6 +43,7 @@ import os
 import re
 import shutil
 import socket
+import stat
 import time
 import uuid
 from datetime import datetime, timezone
@@ -97,6 +100,22 @@ def confined(base: Path, path: Path, what: str = "path") -> Path:
     if rp != rb and rb not in rp.parents:
         raise UserError(f"{what} {path} resolves to {rp}, outside {rb}; refusing to read or write there")
     return path
+
+
+def check_root(root: Path) -> Path:
+    """``root`` if it is a folder or can be made one (its nearest existing parent is a folder), else a
+    one-line UserError: a root that is a file (or lies under one) holds no store. Changes nothing, so
+    every command checks it before anything is written (``python -m pipeline``: before Hydra starts)."""
+    root = Path(root)
+    p = root
+    while not p.exists() and not p.is_symlink() and p != p.parent:
+        p = p.parent
+    if not p.is_dir():
+        what = "is a file, not a folder" if p == root else f"lies under {p}, which is a file, not a folder"
+        if p == root and not root.exists():
+            what = "is a broken symlink, not a folder"
+        raise UserError(f"paths.artifacts={root} {what}; point paths.artifacts (or LAGMEMO_ARTIFACTS) at a folder")
+    return root
 
 
 def file_hash(path: Path, block: int = 1 << 22) -> str:
@@ -172,9 +191,12 @@ class Artifact:
                 return f"{self.path / MANIFEST}: lists {rel!r}, a path outside the artifact"
             p = self.path / rel
             try:
-                size = p.stat().st_size
+                st = p.lstat()
             except OSError:
                 return f"{p}: missing"
+            if stat.S_ISLNK(st.st_mode):     # whatever it points at, the store wrote a regular file here
+                return f"{p}: a symlink where the store wrote a file"
+            size = st.st_size
             if not isinstance(info, dict) or size != info.get("size"):
                 return f"{p}: {size} bytes, the manifest says {info.get('size') if isinstance(info, dict) else info}"
             if (mode == "full" or size <= small_bytes) and file_hash(p) != info.get("xxh3"):
@@ -194,6 +216,8 @@ class Artifact:
                 rel = (d / n).relative_to(self.path).as_posix()
                 if rel not in listed:
                     return f"{d / n}: a file the manifest does not list"
+                if rel == MANIFEST and (d / n).is_symlink():   # the listed files are checked in problem()
+                    return f"{d / n}: a symlink where the store wrote a file"
         return None
 
     def _verified(self, p: Path) -> Path:
@@ -207,6 +231,8 @@ class Artifact:
         info = self.manifest.get("files", {}).get(rel)
         if not isinstance(info, dict):
             raise DamagedArtifact(f"{p}: not listed in the artifact's manifest; rerun to recompute the artifact")
+        if p.is_symlink():
+            raise DamagedArtifact(f"{p}: a symlink where the store wrote a file (damaged); rerun to recompute the artifact")
         if p.stat().st_size != info.get("size") or file_hash(p) != info.get("xxh3"):
             raise DamagedArtifact(f"{p}: content differs from the manifest (damaged); rerun to recompute the artifact")
         self._hashed.add(rel)
@@ -270,8 +296,15 @@ class ArtifactWriter:
         self.attrs: dict[str, Any] = {}
         #: relative path -> (size, xxh3) of files hashed while they were written
         self.hashes: dict[str, tuple[int, str]] = {}
-        (self.path / WRITER_INFO).write_text(json.dumps(
-            {"pid": os.getpid(), "host": socket.gethostname(), "start_time": datetime.now(timezone.utc).isoformat()}))
+        info = self.path / WRITER_INFO
+        try:
+            info.write_text(json.dumps(
+                {"pid": os.getpid(), "host": socket.gethostname(), "start_time": datetime.now(timezone.utc).isoformat()}))
+        except BaseException as e:  # a full disk: no tmp dir is left behind by a write that never started
+            shutil.rmtree(self.path, ignore_errors=True)
+            if isinstance(e, OSError) and e.errno and not e.filename:   # a failed write names no file
+                raise OSError(e.errno, e.strerror, str(info)) from e
+            raise
 
     def write_arrays(self, name: str, arrays: dict[str, np.ndarray], attrs: dict | None = None,
                      chunks: dict[str, tuple] | None = None) -> Path:
@@ -300,7 +333,12 @@ class ArtifactWriter:
         sink = pa.BufferOutputStream()
         pq.write_table(table, sink, compression="zstd", write_page_checksum=True)
         buf = sink.getvalue()
-        p.write_bytes(buf)
+        try:
+            p.write_bytes(buf)
+        except OSError as e:  # a failed write names no file (e.g. a full disk)
+            if e.filename or not e.errno:
+                raise
+            raise OSError(e.errno, e.strerror, str(p)) from e
         self.hashes[p.name] = (buf.size, xxhash.xxh3_64(memoryview(buf)).hexdigest())
         return p
 
@@ -583,7 +621,18 @@ class Store:
         that ``latest.json`` does not reference. Nothing else: only the store's own names, only inside
         the root. ``report(row)`` is called for each directory before it is removed; ``dry_run``
         removes nothing. Returns the removed (or, dry, the removable) paths."""
+        check_root(self.root)
         removed: list[Path] = []
+        failed: list[OSError] = []
+
+        def rmtree(p: Path) -> bool:
+            errors: list[OSError] = []
+            shutil.rmtree(p, onerror=lambda fn, path, exc: errors.append(exc[1]))
+            if errors and p.exists():
+                failed.append(errors[0])
+                return False
+            return True
+
         for row in self.removable(scene, unreferenced):
             p = confined(self.root, row["path"], "folder to remove")
             if dry_run:
@@ -591,20 +640,32 @@ class Store:
                     report(row)
                 removed.append(p)
                 continue
-            if row["kind"] == "tmp":  # re-check under the lock: a writer may have started since
-                key = TMP_RE.fullmatch(p.name).group(1)
+            key_lock = p.parent / f"{TMP_RE.fullmatch(p.name).group(1)}.lock" if row["kind"] == "tmp" else None
+            if key_lock is not None and key_lock.exists():  # re-check under the lock: a writer may have started since
                 try:
-                    with FileLock(str(p.parent / f"{key}.lock"), timeout=0):
+                    with FileLock(str(key_lock), timeout=0):
                         if report:
                             report(row)
-                        shutil.rmtree(p, ignore_errors=True)
+                        if not rmtree(p):
+                            continue
                 except Timeout:
                     continue
-            else:
-                if report:
+                except OSError as e:  # the lock file cannot be made: a read-only store
+                    failed.append(e)
+                    continue
+            else:  # no lock file: no writer ever held it (a writer takes the lock before it makes its tmp dir),
+                if report:  # and a new writer starts in a new tmp dir, so nothing is made on a full disk
                     report(row)
-                shutil.rmtree(p, ignore_errors=True)
+                if not rmtree(p):
+                    continue
             removed.append(p)
+        if failed:
+            e = failed[0]
+            from pipeline.errors import describe
+
+            raise OSError(e.errno, f"could not remove {len(failed)} of {len(failed) + len(removed)} "
+                                   f"director{'y' if len(failed) + len(removed) == 1 else 'ies'} ({describe(e)}); "
+                                   f"is the artifact store writable?")
         return removed
 
 
