@@ -53,7 +53,7 @@ def run_method(name, *a, **k):
 
 episodes.run_method = run_method
 run.build_sim = lambda scene, explore_cfg, on_observe=None: types.SimpleNamespace(intrinsics=None)
-verify.Verifier = lambda *a, **k: None
+verify.build_verifier = lambda *a, **k: None
 perception.build_segmenter = lambda *a, **k: None
 perception.build_encoder = lambda *a, **k: None
 
@@ -63,8 +63,8 @@ if __name__ == "__main__":
     lock = store.lock("tiny", "navigate", "0123456789abcdef")
     lock.acquire()
     writer = store.begin("tiny", "navigate", "0123456789abcdef")
-    units = [("lagmemo", False, None, {}), ("vlmaps", False, None, {})]
-    run._run_parallel(units, 2, (None, None, None, None, None), ({}, None, (0.0, 0.0, 0.0), None, 30.0, 8), False)
+    units = [("lagmemo", False, None, {}, "rank", 0), ("vlmaps", False, None, {}, "rank", 0)]
+    run._run_parallel(units, 2, (None, None, None, None, None), ({}, None, {0: (0.0, 0.0, 0.0)}, None, 30.0, 8), False)
 """
 
 
