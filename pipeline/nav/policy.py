@@ -172,23 +172,25 @@ class Navigator:
         return "unreachable"
 
     # ------------------------------------------------------------------ search
-    def _accept(self, verdict, obs, rank: int) -> None:
-        """Verified: go to the traversable cells near the matched pixels, face them, stop."""
+    def _walk_to(self, xz: np.ndarray, rank: int, outcome: str) -> None:
+        """Accepted: go to the traversable cells within ``stop_near_m`` of the object's ground points
+        ``xz`` [P, 2] and face their median (STOP follows)."""
         o = self.out
-        pts = pixels_to_world(verdict.pixels, obs.depth, obs.c2w, self.agent.intrinsics) if verdict.pixels is not None \
-            else np.zeros((0, 3))
-        o.accepted_rank = rank
-        if len(pts) == 0:
-            o.outcome = "verified"
-            return
-        xz = pts[:, [0, 2]]
         centre = np.median(xz, axis=0)
-        o.accepted_xz = [float(centre[0]), float(centre[1])]
-        o.outcome = "verified"
+        o.accepted_rank, o.accepted_xz, o.outcome = rank, [float(centre[0]), float(centre[1])], outcome
         goal = self._goal_near(xz, float(self.cfg.stop_near_m), float(self.cfg.approach_max_m))
         if goal is not None:
             self.drive(goal, "approach")
         self._face(float(centre[0]), float(centre[1]), "face")
+
+    def _accept(self, verdict, obs, rank: int) -> None:
+        """Frame rule, verified: walk to the matched pixels' points (stop in place when none has depth)."""
+        pts = pixels_to_world(verdict.pixels, obs.depth, obs.c2w, self.agent.intrinsics) if verdict.pixels is not None \
+            else np.zeros((0, 3))
+        if len(pts) == 0:
+            self.out.accepted_rank, self.out.outcome = rank, "verified"
+            return
+        self._walk_to(pts[:, [0, 2]], rank, "verified")
 
     def _scan(self, goal: GoalQuery, rank: int) -> bool:
         o = self.out
@@ -338,18 +340,9 @@ class Navigator:
                 self._look(hyp, goal, obs, "look")
 
     def _accept_hypothesis(self, hyp: Hypothesis, rank: int, outcome: str) -> None:
-        """Walk to the traversable cells within ``stop_near_m`` of the object's back-projected points,
-        face it and stop."""
-        o = self.out
+        """Hypothesis rule, accepted: walk to the object's back-projected points (its position if none)."""
         xz = hyp.footprint_xz()
-        if len(xz) == 0:
-            xz = hyp.xyz[[0, 2]][None]
-        centre = np.median(xz, axis=0)
-        o.accepted_rank, o.accepted_xz, o.outcome = rank, [float(centre[0]), float(centre[1])], outcome
-        goal = self._goal_near(xz, float(self.cfg.stop_near_m), float(self.cfg.approach_max_m))
-        if goal is not None:
-            self.drive(goal, "approach")
-        self._face(float(centre[0]), float(centre[1]), "face")
+        self._walk_to(xz if len(xz) else hyp.xyz[[0, 2]][None], rank, outcome)
 
     def visit(self, goal: GoalQuery, rank: int, xyz, memory_score: float = 0.0) -> Hypothesis | None:
         """Drive to one candidate (approach frames within ``verify.view_m`` join its hypothesis) and
