@@ -44,8 +44,9 @@ planner:
   stuck_collisions: 3
   recovery_turn_deg: 90.0
 # On-site verification (pipeline/nav/config.py VerifyConfig). rule=hypothesis: object hypotheses at the
-# candidate; its values come from the dev-house candidate study (python -m pipeline.nav.onsite_study,
-# houses 2-4, the same rule for LagMemo's and VLMaps' candidate lists; docs/navigation.md).
+# candidate; gate_m through image_query, accept, memory_weight and floor_margin are the choices of the
+# dev-house study `make study-verify` (houses 2-4, the first 30 goals of each, both memories' candidate
+# lists, its selection rule in pipeline/nav/onsite_study.py; benchmarks/results/onsite_study.md).
 # rule=frame: the best mask of a 12-turn scan; its text_threshold, image_mode, image_threshold come from
 # the per-frame calibration study (python -m pipeline.nav.calibrate; balanced accuracy, object + text
 # pooled; embedding over ORB by AUC 0.73 vs 0.54).
@@ -62,12 +63,12 @@ verify:
     chest of drawers, plant, sink, stairs, ceiling, toilet, stool, towel, mirror, tv monitor, shower, column,
     bathtub, counter, fireplace, lighting, beam, railing, shelving, blinds, gym equipment, seating, board panel,
     furniture, appliances, clothes, objects, misc]   # VLMaps' mp3dcat list without "void"
-  same_label_cos: 0.8
-  image_query: whole
+  same_label_cos: 0.7
+  image_query: central
   pick: best
-  fusion: mean
-  distractor_weight: {object: 1.0, text: 1.0, image: 0.0}
-  accept: {object: 0.0, text: 0.0, image: 0.5}
+  fusion: score_mean
+  distractor_weight: {object: 1.0, text: 1.0, image: 1.0}
+  accept: {object: -0.0849, text: 0.0202, image: 0.4489}
   memory_weight: 0.0
   floor_margin: 0.05
   frontier_min_views: 2

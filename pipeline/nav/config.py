@@ -115,12 +115,12 @@ class VerifyConfig:
     reposition_m: float = 1.5         # not in view on arrival: move to a cell this close that the map says sees it
     object_radius_m: float = 0.3      # line of sight on the map: occupied cells this close to the candidate are the object
     distractors: List[str] = field(default_factory=lambda: list(MP3D_NAMES))
-    same_label_cos: float = 0.8       # distractor names this close to the query name the goal (dropped)
-    image_query: str = "whole"        # image goals: whole picture | central object | mean of both
+    same_label_cos: float = 0.7       # distractor names this close to the query name the goal (dropped)
+    image_query: str = "central"        # image goals: whole picture | central object | mean of both
     pick: str = "best"                # per frame, the gated mask with the best score | nearest to the candidate
-    fusion: str = "mean"              # views fused by the mean feature | the mean of the views' scores
-    distractor_weight: PerModality = field(default_factory=lambda: PerModality(1.0, 1.0, 0.0))
-    accept: PerModality = field(default_factory=lambda: PerModality(0.0, 0.0, 0.5))   # combined score threshold
+    fusion: str = "score_mean"              # views fused by the mean feature | the mean of the views' scores
+    distractor_weight: PerModality = field(default_factory=lambda: PerModality(1.0, 1.0, 1.0))
+    accept: PerModality = field(default_factory=lambda: PerModality(-0.0849, 0.0202, 0.4489))   # combined score threshold
     memory_weight: float = 0.0        # combined = on-site + this x (candidate's memory score - the list's best)
     floor_margin: float = 0.05        # no candidate passed: return to the best visited one within this of the threshold
     frontier_min_views: int = 2       # frontier search accepts an object seen (gated) in this many frames

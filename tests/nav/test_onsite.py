@@ -140,9 +140,9 @@ def test_fusion_and_distractor_relative_score():
                                                      memory_weight=0.5), INTR)
     assert v3.combined_score(hyp, goal) == pytest.approx(1.0 - 0.1, abs=1e-6)
     assert v.combined_score(Hypothesis([0, 0, 2]), goal) == float("-inf")     # no view: never accepted
-    # per-modality weights and thresholds: image goals default to no distractor term
+    # per-modality weights and thresholds
     im = v.goal_vectors(GoalQuery("i", "image", E[0]))
-    assert im.distractor_weight == 0.0 and im.threshold == VerifyConfig().accept.image
+    assert im.distractor_weight == VerifyConfig().distractor_weight.image and im.threshold == VerifyConfig().accept.image
 
 
 def test_central_mask_of_a_goal_picture():
