@@ -76,7 +76,7 @@ def test_gating_picks_the_object_at_the_candidate_not_the_better_match_beside_it
     beside it: the best-mask frame rule takes the wrong one, the gate keeps only the right one."""
     labels, depth = two_object_frame()
     right, wrong = unit([1.0, 0.3, 0, 0]), unit([1.0, 0, 0, 0])
-    v = ObjectVerifier(FakeSegmenter(labels), FakeEncoder([right, wrong]), vcfg(gate_m=0.8), INTR)
+    v = ObjectVerifier(FakeSegmenter(labels), FakeEncoder([right, wrong]), vcfg(gate_m=0.8, fusion="mean"), INTR)
     goal = GoalQuery("g", "object", E[0])
     rgb = np.zeros((30, 40, 3), np.uint8)
     frame = v._sensor(rgb, depth, goal.embedding, 0.5)              # the frame rule's best mask
@@ -120,7 +120,7 @@ def test_fusion_and_distractor_relative_score():
     cos 0.707 - its best distractor cosine; the fused mean feature is e0 (score 1)."""
     a, b = unit([1, 1, 0, 0]), unit([1, -1, 0, 0])
     names = {"chair": E[1], "goalword": E[0]}
-    cfg = vcfg(distractors=["chair", "goalword"], same_label_cos=0.9)
+    cfg = vcfg(distractors=["chair", "goalword"], same_label_cos=0.9, fusion="mean")
     v = ObjectVerifier(FakeSegmenter(np.zeros((30, 40))), FakeEncoder([a], names), cfg, INTR)
     goal = GoalQuery("g", "object", E[0])
     gv = v.goal_vectors(goal)
@@ -137,7 +137,7 @@ def test_fusion_and_distractor_relative_score():
     assert v2.onsite_score(hyp, goal) == pytest.approx(s, abs=1e-6)
     # the memory term: combined = on-site + memory_weight x (score - the list's best)
     v3 = ObjectVerifier(v.segmenter, v.encoder, vcfg(distractors=["chair", "goalword"], same_label_cos=0.9,
-                                                     memory_weight=0.5), INTR)
+                                                     fusion="mean", memory_weight=0.5), INTR)
     assert v3.combined_score(hyp, goal) == pytest.approx(1.0 - 0.1, abs=1e-6)
     assert v.combined_score(Hypothesis([0, 0, 2]), goal) == float("-inf")     # no view: never accepted
     # per-modality weights and thresholds

@@ -46,7 +46,13 @@ def test_visit_score_matches_the_verifier_on_the_same_frames():
         frames.append(frame(F, C))
     v = Visit(0, "g", "object", "lagmemo", 1, cand, 0.0, True, True, frames)
     gv = ver.goal_vectors(goal)
-    assert visit_score(v, gv.query, gv.distractors, BASE) == pytest.approx(ver.onsite_score(hyp, goal), abs=1e-5)
+    settings = {k: cfg[k] for k in BASE if k in cfg}                 # the verifier's own (default) settings
+    settings.update(distractor_weight=cfg.distractor_weight.object, image_distractor_weight=cfg.distractor_weight.image)
+    assert visit_score(v, gv.query, gv.distractors, settings) == pytest.approx(ver.onsite_score(hyp, goal), abs=1e-5)
+    for fusion in ("mean", "score_mean"):
+        cfg.fusion = fusion
+        assert visit_score(v, gv.query, gv.distractors, {**settings, "fusion": fusion}) == \
+            pytest.approx(ver.onsite_score(hyp, goal), abs=1e-5)
 
 
 def test_visit_score_respects_view_range_look_turns_and_gate():
