@@ -238,18 +238,14 @@ def select(visits: list, queries: dict, names: np.ndarray, start: dict) -> dict:
 
 def study_house(cfg, arts, start_m: float, legacy: bool, max_goals: int, seed: int, progress: bool = True):
     """Visits of every candidate of every goal of one house -> ([Visit], {(goal, house): (whole, central)}, names)."""
-    from pipeline.camera import Intrinsics
-    from pipeline.nav.maps import map_from_exploration
     from pipeline.nav.planner import yaw_towards
     from pipeline.nav.planner import StuckMonitor
     from pipeline.nav.policy import Navigator, SubtaskOutcome, _Budget
-    from pipeline.nav.run import _fixed_list, build_sim, candidate_table, localize_candidates
+    from pipeline.nav.run import agent_inputs, build_sim, candidate_table
     from pipeline.nav.score import footprint_distance
     from pipeline.nav.sim import AgentView
     from pipeline.nav.verify import GoalQuery, ObjectVerifier
     from pipeline.perception import build_encoder, build_segmenter
-    from pipeline.world.geometry import Grid
-    from pipeline.world.tables import c2w_from_trajectory
 
     nav, house = cfg.nav, int(cfg.scene.seed)
     explore, goals_art, loc = arts["explore"], arts["goals"], arts["localize"]
@@ -257,16 +253,7 @@ def study_house(cfg, arts, start_m: float, legacy: bool, max_goals: int, seed: i
     goals = goals[goals["scorable"].astype(bool)] if "scorable" in goals else goals
     if max_goals > 0:
         goals = goals.head(max_goals)
-    gimg = goals_art.zarr("goal_images")["rgb"] if (goals_art.path / "goal_images.zarr").exists() else None
-    emb_t = loc.arrow("goal_embeddings")
-    embeddings = dict(zip(emb_t.column("goal_id").to_pylist(), _fixed_list(emb_t.column("embedding"))))
-    pred, methods_run = localize_candidates(loc)
-    m = explore.zarr("map")
-    grid = Grid(float(m.attrs["origin_xz"][0]), float(m.attrs["origin_xz"][1]), float(m.attrs["cell_m"]),
-                tuple(int(v) for v in m.attrs["shape"]))
-    intr = Intrinsics.from_dict(explore.attrs["intrinsics"])
-    base = map_from_exploration(explore.zarr("frames")["depth"], c2w_from_trajectory(explore.arrow("trajectory")), grid,
-                                cfg.explore, float(explore.attrs["floor_y"]), intr, nav.map)
+    gimg, embeddings, pred, methods_run, base, _ = agent_inputs(explore, goals_art, loc, cfg.explore, nav.map)
     sim = build_sim(cfg.scene, cfg.explore)
     ver = _recording(ObjectVerifier)(build_segmenter(cfg.perception, intrinsics=sim.intrinsics),
                                      build_encoder(cfg.perception), nav.verify, sim.intrinsics)

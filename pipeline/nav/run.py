@@ -57,15 +57,34 @@ def true_instances(goals: pd.DataFrame) -> dict:
     return {str(r.goal_id): goal_positions(r.positions) for r in goals.itertuples()}
 
 
+def agent_inputs(explore, goals_art, loc, explore_cfg, map_cfg, progress: bool = False) -> tuple:
+    """What the agent starts from, read from the artifacts: (goal pictures [N, h, w, 3] or None, goal
+    embeddings {goal_id: [D]}, localize's candidate table, the localize methods run, the start map
+    rebuilt from the exploration's depth and poses (:func:`pipeline.nav.maps.map_from_exploration`),
+    the exploration's intrinsics)."""
+    from pipeline.camera import Intrinsics
+    from pipeline.nav.maps import map_from_exploration
+    from pipeline.world.geometry import Grid
+    from pipeline.world.tables import c2w_from_trajectory
+
+    gimg = goals_art.zarr("goal_images")["rgb"] if (goals_art.path / "goal_images.zarr").exists() else None
+    emb_t = loc.arrow("goal_embeddings")
+    embeddings = dict(zip(emb_t.column("goal_id").to_pylist(), _fixed_list(emb_t.column("embedding"))))
+    cand, methods_run = localize_candidates(loc)
+    m = explore.zarr("map")
+    grid = Grid(float(m.attrs["origin_xz"][0]), float(m.attrs["origin_xz"][1]), float(m.attrs["cell_m"]),
+                tuple(int(v) for v in m.attrs["shape"]))
+    intr = Intrinsics.from_dict(explore.attrs["intrinsics"])
+    base = map_from_exploration(explore.zarr("frames")["depth"], c2w_from_trajectory(explore.arrow("trajectory")), grid,
+                                explore_cfg, float(explore.attrs["floor_y"]), intr, map_cfg, progress=progress)
+    return gimg, embeddings, cand, methods_run, base, intr
+
+
 def navigate(ctx, on_observe=None) -> dict:
     from pipeline.nav.config import GT_CANDIDATE_SOURCES, candidate_order, method_names, reads_ground_truth
     from pipeline.nav.episodes import query_view, run_method, select_subtasks, start_poses
-    from pipeline.nav.maps import map_from_exploration
     from pipeline.nav.verify import build_verifier
     from pipeline.perception import reads_ground_truth as perception_gt
-    from pipeline.world.geometry import Grid
-    from pipeline.world.tables import c2w_from_trajectory
-    from pipeline.camera import Intrinsics
 
     nav, scene, ex, perc = ctx.cfg.nav, ctx.cfg.scene, ctx.cfg.explore, ctx.cfg.perception
     explore, goals_art, loc = ctx.inputs["explore"], ctx.inputs["goals"], ctx.inputs["localize"]
@@ -74,26 +93,15 @@ def navigate(ctx, on_observe=None) -> dict:
                         "buffer; navigation verifies from pixels only: use perception=default or fast")
     goals = goals_art.table("goals")
     queries = select_subtasks(query_view(goals), int(nav.max_episodes), int(nav.max_subtasks))
-    gimg = goals_art.zarr("goal_images")["rgb"] if (goals_art.path / "goal_images.zarr").exists() else None
-    emb_t = loc.arrow("goal_embeddings")
-    embeddings = dict(zip(emb_t.column("goal_id").to_pylist(), _fixed_list(emb_t.column("embedding"))))
-    pred, methods_run = localize_candidates(loc)
-
-    m = explore.zarr("map")
-    grid = Grid(float(m.attrs["origin_xz"][0]), float(m.attrs["origin_xz"][1]), float(m.attrs["cell_m"]),
-                tuple(int(v) for v in m.attrs["shape"]))
-    c2w = c2w_from_trajectory(explore.arrow("trajectory"))
-    intr = Intrinsics.from_dict(explore.attrs["intrinsics"])
     t0 = time.perf_counter()
-    base = map_from_exploration(explore.zarr("frames")["depth"], c2w, grid, ex, float(explore.attrs["floor_y"]), intr,
-                                nav.map, progress=ctx.progress)
+    gimg, embeddings, pred, methods_run, base, intr = agent_inputs(explore, goals_art, loc, ex, nav.map, ctx.progress)
     map_s = time.perf_counter() - t0
     sim = build_sim(scene, ex, on_observe)
     # experiment setup (not agent input): start poses on the simulator's true navigable grid, reachable to the
     # explored map, from (nav.start_seed, scene.seed, episode) only: the same for every method
-    if not (sim.grid.shape == grid.shape and np.allclose([sim.grid.origin_x, sim.grid.origin_z, sim.grid.cell_m],
-                                                           [grid.origin_x, grid.origin_z, grid.cell_m])):
-        raise UserError(f"explore's map grid {grid.to_dict()} differs from the house's {sim.grid.to_dict()}; rerun explore")
+    if not (sim.grid.shape == base.grid.shape and np.allclose([sim.grid.origin_x, sim.grid.origin_z, sim.grid.cell_m],
+                                                           [base.grid.origin_x, base.grid.origin_z, base.grid.cell_m])):
+        raise UserError(f"explore's map grid {base.grid.to_dict()} differs from the house's {sim.grid.to_dict()}; rerun explore")
     episodes = [int(e) for e in dict.fromkeys(queries["episode"])]
     starts = start_poses(sim.navigable, base.explored, sim.grid, episodes, int(nav.start_seed), int(scene.seed))
     if (sim.intrinsics.width, sim.intrinsics.height) != (intr.width, intr.height):
