@@ -610,34 +610,44 @@ def _write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def dev_study_args(argv: list[str], cli_opts: tuple, where: str) -> tuple[dict, list, str, list[int]]:
+    """(the study's own ``key=value`` options, the config overrides, the scene, the dev house seeds) of a
+    dev-house study's command line: ``houses=`` (default: the study houses of ``conf/tune/lagmemo.yaml``
+    for its scene, else the scene's own seed), refused unless every house is a dev seed."""
+    from pipeline import runner
+    from pipeline.eval.tune import load_study
+    from pipeline.world.splits import check_split
+
+    opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv if a.split("=", 1)[0] in cli_opts}
+    extra = [a for a in argv if a.split("=", 1)[0] not in cli_opts]
+    st = load_study("lagmemo")
+    scene = opts.get("scene", str(st["scene"]))
+    try:
+        if "houses" in opts:
+            houses = [int(h) for h in opts["houses"].split(",") if h.strip()]
+        elif scene == str(st["scene"]):
+            houses = [int(h) for h in st["houses"]]
+        else:
+            houses = [int(runner.compose([f"scene={scene}", *extra]).scene.seed)]
+    except ValueError as e:
+        raise UserError(f"{where}: houses={opts.get('houses')!r} is not a comma-separated list of seeds") from e
+    try:
+        check_split(houses, "dev")
+    except ValueError as e:
+        raise UserError(f"{where}: {e}; studies run on dev houses only (houses=...)") from e
+    return opts, extra, scene, houses
+
+
 def main(argv: list[str]) -> int:
     from omegaconf import OmegaConf
 
     from pipeline import runner
     from pipeline.config import resolve_path
     from pipeline.eval.results import machine
-    from pipeline.eval.tune import load_study
     from pipeline.nav.config import validate_nav
-    from pipeline.world.splits import check_split
 
-    opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv if a.split("=", 1)[0] in CLI_OPTS}
-    extra = [a for a in argv if a.split("=", 1)[0] not in CLI_OPTS]
     try:
-        st = load_study("lagmemo")
-        scene = opts.get("scene", str(st["scene"]))
-        try:
-            if "houses" in opts:
-                houses = [int(h) for h in opts["houses"].split(",") if h.strip()]
-            elif scene == str(st["scene"]):
-                houses = [int(h) for h in st["houses"]]
-            else:
-                houses = [int(runner.compose([f"scene={scene}", *extra]).scene.seed)]
-        except ValueError as e:
-            raise UserError(f"calibrate: houses={opts.get('houses')!r} is not a comma-separated list of seeds") from e
-        try:
-            check_split(houses, "dev")
-        except ValueError as e:
-            raise UserError(f"calibrate: {e}; the verifier is calibrated on dev houses only (houses=...)") from e
+        opts, extra, scene, houses = dev_study_args(argv, CLI_OPTS, "calibrate")
         out = resolve_path(opts.get("out", DEFAULT_OUT))
         out.mkdir(parents=True, exist_ok=True)
         t0 = time.perf_counter()

@@ -386,28 +386,17 @@ def main(argv: list[str]) -> int:
     from pipeline import runner
     from pipeline.config import resolve_path
     from pipeline.eval.results import machine
-    from pipeline.eval.tune import load_study
-    from pipeline.nav.calibrate import _plain, _write
+    from pipeline.nav.calibrate import _plain, _write, dev_study_args
     from pipeline.nav.config import validate_nav
-    from pipeline.world.splits import check_split
 
-    opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv if a.split("=", 1)[0] in CLI_OPTS}
-    extra = [a for a in argv if a.split("=", 1)[0] not in CLI_OPTS]
     try:
-        st = load_study("lagmemo")
-        scene = opts.get("scene", str(st["scene"]))
+        opts, extra, scene, houses = dev_study_args(argv, CLI_OPTS, "study-verify")
         try:
-            houses = [int(h) for h in opts["houses"].split(",") if h.strip()] if "houses" in opts \
-                else [int(h) for h in st["houses"]]
             start_m, max_goals = float(opts.get("start_m", 2.5)), int(opts.get("max_goals", 0))
             seed = int(opts.get("seed", 0))
         except ValueError as e:
-            raise UserError(f"study-verify: bad option ({e}); houses=2,3,4 start_m=2.5 max_goals=0 seed=0") from None
+            raise UserError(f"study-verify: bad option ({e}); start_m=2.5 max_goals=0 seed=0") from None
         legacy = opts.get("legacy", "true").lower() in ("1", "true", "yes")
-        try:
-            check_split(houses, "dev")
-        except ValueError as e:
-            raise UserError(f"study-verify: {e}; the verifier is studied on dev houses only (houses=...)") from e
         t0 = time.perf_counter()
         visits, queries, names, cfg = [], {}, None, None
         for h in houses:

@@ -110,3 +110,12 @@ def test_selection_prefers_the_gate_that_separates_right_from_wrong():
     assert res["settings"]["gate_m"] == 0.8
     lists = res["lists"]
     assert lists["right"].sum() == 6 and (lists["accepted"] > 0).sum() == 6      # every right one, no wrong one
+
+
+def test_study_refuses_test_houses(capsys):
+    from pipeline.nav.onsite_study import main
+
+    assert main(["houses=1000"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "dev houses only" in err[0]
+    assert main(["houses=2", "start_m=far"]) == 2
