@@ -151,7 +151,7 @@ def _interval(house_values: np.ndarray, labels: np.ndarray, ecfg) -> dict:
 def summarise_nav(long: pd.DataFrame, ecfg) -> dict:
     """Per-house and pooled SR / SR(0.25 m) / SPL per method and group, paired gaps of the first
     ``nav_methods`` entry against every other method (sign-flip p primary, McNemar secondary), failure counts."""
-    methods = [m for m in [*ecfg.nav_methods, *ecfg.nav_ablations] if m in set(long["method"])] + \
+    methods = [m for m in dict.fromkeys([*ecfg.nav_methods, *ecfg.nav_ablations]) if m in set(long["method"])] + \
         [m for m in dict.fromkeys(long["method"]) if m not in set(ecfg.nav_methods) | set(ecfg.nav_ablations)]
     perm = {"exact_max": int(ecfg.perm_exact_max), "n_mc": int(ecfg.perm_n_mc), "seed": int(ecfg.perm_seed)}
     df = long.assign(**{k: long[k].astype(float) for k in METRICS})

@@ -208,3 +208,13 @@ def test_make_evaluate_nav_quick_end_to_end(tmp_path):
     back = pd.read_parquet(out / "evaluation_nav.parquet")
     assert set(back["part"]) == {"main", "ablation"} and set(back["house"]) == {1000}
     assert (out / "evaluation_nav_failures.png").stat().st_size > 0
+
+
+def test_a_method_in_both_lists_is_reported_once(ecfg):
+    """A study that names a method among the main methods and the ablations gets one row per method."""
+    from omegaconf import OmegaConf
+
+    e = OmegaConf.merge(ecfg, {"nav_methods": ["lagmemo", "vlmaps", "oracle_goal"], "nav_ablations": ["oracle_goal"]})
+    s = summarise_nav(subtask_table(), e)
+    assert s["methods"] == ["lagmemo", "vlmaps", "oracle_goal", "frontier"]
+    assert sum(1 for p in s["pooled"] if p["method"] == "oracle_goal" and p["modality"] == "average") == 1
