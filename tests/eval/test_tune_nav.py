@@ -9,6 +9,7 @@ from omegaconf import OmegaConf
 from pipeline.errors import UserError
 from pipeline.eval import tune_nav
 from pipeline.eval.tune_nav import check_nav_study, config_result, load_nav_study, main, select
+from pipeline.runner import compose
 
 
 def study(**over):
@@ -27,8 +28,13 @@ def test_the_shipped_studies_follow_the_rules_and_share_their_protocol():
     for s in studies:
         assert all(0 <= h < 1000 for h in s["houses"]) and len(s["configs"]) == s["budget"]
         assert sum(1 for c in s["configs"] if not c["overrides"]) == 1
-    for k in ("scene", "houses", "episodes", "methods", "selection"):
+    for k in ("scene", "houses", "episodes", "selection"):
         assert len({str(s[k]) for s in studies}) == 1, k
+    # the same verifying methods everywhere; a study may add a method that does not verify (a reference whose
+    # result the configurations cannot change, e.g. lagmemo_noverify for the verification gain)
+    methods = compose([]).nav.methods
+    verifying = [tuple(m for m in s["methods"] if methods[m].verify) for s in studies]
+    assert len(set(verifying)) == 1 and all(m in methods for s in studies for m in s["methods"])
 
 
 @pytest.mark.parametrize("over, words", [
