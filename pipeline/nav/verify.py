@@ -236,7 +236,6 @@ class ObjectVerifier(Verifier):
         super().__init__(segmenter, encoder, cfg)
         self.intr = intrinsics
         names = [str(n) for n in cfg.distractors]
-        self.names = names
         self.name_emb = np.asarray(encoder.encode_text(names), np.float32) if names else np.zeros((0, 1), np.float32)
         self._goals: dict[str, GoalVectors] = {}
         self._rays = None
