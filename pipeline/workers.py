@@ -74,3 +74,17 @@ def process_pool(workers: int, initializer: Callable[..., Any] | None = None, in
 
     return ProcessPoolExecutor(int(workers), mp_context=mp.get_context("spawn"), initializer=_init,
                                initargs=(os.getpid(), float(poll_s), initializer, tuple(initargs)))
+
+
+def live_pids(pids) -> list[int]:
+    """The processes of ``pids`` still running (zombies and vanished ones excluded)."""
+    import psutil
+
+    out = []
+    for pid in pids:
+        try:
+            if psutil.Process(int(pid)).status() != psutil.STATUS_ZOMBIE:
+                out.append(int(pid))
+        except psutil.NoSuchProcess:
+            pass
+    return out

@@ -171,19 +171,11 @@ class Probe:
         p.wait()
         t1 = time.monotonic()
 
-        def alive() -> list[int]:
-            out = []
-            for pid in pids:
-                try:
-                    if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
-                        out.append(pid)
-                except psutil.NoSuchProcess:
-                    pass
-            return out
+        from pipeline.workers import live_pids
 
-        while alive() and time.monotonic() - t1 < 30:
+        while live_pids(pids) and time.monotonic() - t1 < 30:
             time.sleep(0.2)
-        left, gone_s = alive(), time.monotonic() - t1
+        left, gone_s = live_pids(pids), time.monotonic() - t1
         for pid in left:
             os.kill(pid, signal.SIGKILL)
         st = cli(["status", "stage=navigate", *TINY], self.root)

@@ -79,16 +79,18 @@ class Visit:
     steps: int = 0
 
 
-def _recording(verifier_cls):
-    class Recording(verifier_cls):
-        """The navigation verifier, also keeping every frame it scored for a hypothesis (the study only)."""
+def _recording_verifier(*args):
+    """The navigation verifier, also keeping every frame it scores for a hypothesis (``hyp.records``:
+    features, centres, eligibility, source, camera distance to the candidate); the study only."""
+    from pipeline.nav.verify import ObjectVerifier
 
+    class Recording(ObjectVerifier):
         def observe(self, hyp, fm, goal, source=""):
             d = float(np.hypot(fm.camera[0] - hyp.xyz[0], fm.camera[2] - hyp.xyz[2]))
             hyp.__dict__.setdefault("records", []).append((fm.features, fm.centres, fm.ok, source, d))
             return super().observe(hyp, fm, goal, source)
 
-    return Recording
+    return Recording(*args)
 
 
 # -- offline scores ------------------------------------------------------------------------------------
@@ -244,7 +246,7 @@ def study_house(cfg, arts, start_m: float, legacy: bool, max_goals: int, seed: i
     from pipeline.nav.run import agent_inputs, build_sim, candidate_table
     from pipeline.nav.score import footprint_distance
     from pipeline.nav.sim import AgentView
-    from pipeline.nav.verify import GoalQuery, ObjectVerifier
+    from pipeline.nav.verify import GoalQuery
     from pipeline.perception import build_encoder, build_segmenter
 
     nav, house = cfg.nav, int(cfg.scene.seed)
@@ -255,8 +257,8 @@ def study_house(cfg, arts, start_m: float, legacy: bool, max_goals: int, seed: i
         goals = goals.head(max_goals)
     gimg, embeddings, pred, methods_run, base, _ = agent_inputs(explore, goals_art, loc, cfg.explore, nav.map)
     sim = build_sim(cfg.scene, cfg.explore)
-    ver = _recording(ObjectVerifier)(build_segmenter(cfg.perception, intrinsics=sim.intrinsics),
-                                     build_encoder(cfg.perception), nav.verify, sim.intrinsics)
+    ver = _recording_verifier(build_segmenter(cfg.perception, intrinsics=sim.intrinsics),
+                              build_encoder(cfg.perception), nav.verify, sim.intrinsics)
     boxes = {int(i.instance_id): (np.asarray(i.box_min, float), np.asarray(i.box_max, float)) for i in sim.house.instances}
     cands = {meth: candidate_table(pred, meth, methods_run, int(nav.top_k)) for meth in METHODS}
     rng = np.random.default_rng([int(seed), house])

@@ -15,6 +15,8 @@ from pathlib import Path
 import psutil
 import pytest
 
+from pipeline.workers import live_pids
+
 REPO = Path(__file__).resolve().parents[2]
 
 #: a parent that starts two workers through pipeline.workers, lets them go idle (or keeps them busy), and waits
@@ -68,17 +70,6 @@ if __name__ == "__main__":
 """
 
 
-def _alive(pids: list[int]) -> list[int]:
-    out = []
-    for pid in pids:
-        try:
-            if psutil.Process(pid).status() != psutil.STATUS_ZOMBIE:
-                out.append(pid)
-        except psutil.NoSuchProcess:
-            pass
-    return out
-
-
 def _start(tmp_path: Path, code: str, arg: Path, marks: Path, env: dict) -> tuple[subprocess.Popen, list[int]]:
     """Start the parent script; wait until both workers marked themselves; (parent, every descendant pid)."""
     script = tmp_path / "parent.py"
@@ -104,9 +95,9 @@ def _kill_and_wait(p: subprocess.Popen, kids: list[int], timeout_s: float = 20.0
     os.kill(p.pid, signal.SIGKILL)
     p.wait(timeout=30)
     t0 = time.monotonic()
-    while _alive(kids) and time.monotonic() - t0 < timeout_s:
+    while live_pids(kids) and time.monotonic() - t0 < timeout_s:
         time.sleep(0.2)
-    left = _alive(kids)
+    left = live_pids(kids)
     for pid in left:                                          # do not leave them to the next test
         try:
             os.kill(pid, signal.SIGKILL)
