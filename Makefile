@@ -7,7 +7,7 @@ SCENE ?= demo
 ARGS ?=
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install test test-slow localize navigate status clean view view-shot sweep ablate bench calibrate calibrate-verify study-verify evaluate evaluate-nav tune tune-nav train-sensor sensor-card check-repro diagnose help
+.PHONY: install test test-slow localize navigate status clean view view-shot sweep ablate bench calibrate calibrate-verify study-verify evaluate evaluate-nav tune tune-nav train-sensor sensor-ladder sensor-card check-repro diagnose help
 
 help:
 	@echo "make install | test | test-slow | localize SCENE=demo ARGS='...' | navigate SCENE=demo | status | clean | view SCENE=demo | sweep | ablate | bench | evaluate | evaluate-nav | tune METHOD=vlmaps | tune-nav | calibrate-verify | study-verify | diagnose | train-sensor | sensor-card | check-repro SCENE=tiny"
@@ -96,6 +96,10 @@ diagnose: install
 # The offline vision-language model: retrain its image tower (train houses only) / measure its card (test houses).
 train-sensor: install
 	$(BIN)/python -m pipeline.perception.train_tinyvlm $(ARGS)
+
+# The sensor ladder: tinyvlm grown one change per rung on dev houses (conf/perception/ladder.yaml).
+sensor-ladder: install
+	$(BIN)/python -m pipeline.perception.ladder $(ARGS)
 
 sensor-card: install
 	$(BIN)/python -m pipeline.perception.sensor_card --out benchmarks/results/sensor_card.json $(ARGS)

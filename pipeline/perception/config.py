@@ -160,8 +160,17 @@ class TinyVLMTrainConfig:
     min_px: int = 20               # smallest ground-truth mask used (pixels at 160x120)
     crop_size: int = 24            # side of the square crop (pixels)
     crop_margin: float = 0.1       # bbox margin, fraction of its side (as open_clip)
+    context: float = 0.0           # > 0: a second, unmasked crop of the bbox grown this many times (8 channels)
     width: int = 24                # channels of the first conv stage (x2 per stage, 4 stages)
     epochs: int = 6
+    schedule: str = "onecycle"     # learning-rate schedule: onecycle | cosine (5 % warm-up)
+    early_stop: int = 0            # > 0: keep the epoch with the best check-seed top-1, stop after this many worse
+    augment: str = "basic"         # basic: flip + brightness | strong: + colour, scale / shift and mask jitter
+    colour_jitter: float = 0.1     # strong: per-channel gain x U(1 - j, 1 + j)
+    scale_jitter: float = 0.15     # strong: zoom into the crop by up to this fraction, shifted at random
+    mask_morph: float = 0.2        # strong: probability of a 1-px mask erosion, and the same of a dilation
+    mask_source: str = "gt"        # gt | segmenter (the classical segmenter's masks, majority-labelled) | both
+    segment_purity: float = 0.5    # segmenter masks: share of pixels of the majority instance to keep a mask
     batch_instances: int = 64      # P instances per batch ...
     batch_views: int = 4           # ... x K views each
     lr: float = 3e-3

@@ -206,33 +206,24 @@ def to_markdown(card: dict) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--split", default="test", choices=("test", "dev"))
-    ap.add_argument("--seeds", type=int, nargs="+", default=list(DEFAULT_SEEDS))
-    ap.add_argument("--encoders", nargs="+", default=["tinyvlm", "sim_vlm"])
-    ap.add_argument("--stride", type=int, default=2)
-    ap.add_argument("--min-px", type=int, default=20)
-    ap.add_argument("--out", default="")
-    ap.add_argument("overrides", nargs="*", help="Hydra overrides for every house, e.g. explore.max_steps=800")
-    a = ap.parse_args(argv)
-
-    import torch
+def measure(seeds: list[int], split: str, encoders: list[str], stride: int = 2, min_px: int = 20,
+            overrides: list[str] | None = None, scene: str = "demo", progress: bool | None = None) -> dict:
+    """The card of ``encoders`` on houses ``seeds`` of ``scene`` (``overrides``: Hydra overrides for every
+    house, e.g. another tinyvlm weights file); runs or reuses each house's ``explore`` and ``goals``."""
     from omegaconf import OmegaConf
 
     from pipeline.perception import build_encoder, coerce_config
     from pipeline.perception.tinyvlm import catalogue
     from pipeline.runner import compose, run_target
-    from pipeline.world.splits import check_split
+    from pipeline.world.catalogue import query_name
 
-    check_split(a.seeds, a.split)
-    torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     t0 = time.perf_counter()
     cats = catalogue()
-    parts: dict[str, list] = {e: [] for e in a.encoders}
+    parts: dict[str, list] = {e: [] for e in encoders}
     keys = []
-    for seed in a.seeds:
-        cfg = compose(["scene=demo", f"scene.seed={seed}", *a.overrides])
+    for seed in seeds:
+        cfg = compose([f"scene={scene}", f"scene.seed={seed}", *(overrides or [])])
+        show = bool(cfg.runtime.progress) if progress is None else progress
         arts = run_target(cfg, "goals")
         arts.update(run_target(cfg, "explore"))
         ex, go = arts["explore"], arts["goals"]
@@ -240,25 +231,43 @@ def main(argv: list[str] | None = None) -> dict:
         fr, gi = ex.zarr("frames"), go.zarr("goal_images")
         instances, goals = ex.table("instances"), go.table("goals")
         img = goals[goals["modality"] == "image"]
-        for e in a.encoders:
+        for e in encoders:
             pc = coerce_config({**OmegaConf.to_container(cfg.perception, resolve=True), "encoder": e})
             enc = build_encoder(pc, instances=instances if e == "sim_vlm" else None)
             reads = getattr(enc, "reads_instance_buffer", True)
             T = enc.encode_text(cats)
-            from pipeline.world.catalogue import query_name
-
             Tq = enc.encode_text([query_name(c) for c in cats])
-            obs = observations(fr["rgb"], fr["depth"], fr["instance"], enc, a.stride, a.min_px,
-                               progress=bool(cfg.runtime.progress))
+            obs = observations(fr["rgb"], fr["depth"], fr["instance"], enc, stride, min_px, progress=show)
             gf = np.stack([enc.encode_image(np.asarray(gi["rgb"][int(i)]),
                                             instance=np.asarray(gi["instance"][int(i)]) if reads else None,
                                             depth=None)            # goal pictures are RGB only
                            for i in img["image_index"]]) if len(img) else np.zeros((0, enc.dim), np.float32)
             tg = np.array([int(list(t)[0]) for t in img["instance_ids"]], np.int64)
             parts[e].append(house_metrics(obs, instances, T, cats, gf, tg, np.random.default_rng(seed), Tq))
-    card = {"split": a.split, "seeds": a.seeds, "stride": a.stride, "min_px": a.min_px, "catalogue_size": len(cats),
-            "houses": keys, "encoders": {e: pool(p) for e, p in parts.items()},
+    return {"split": split, "seeds": list(seeds), "scene": scene, "stride": stride, "min_px": min_px,
+            "catalogue_size": len(cats), "houses": keys, "encoders": {e: pool(p) for e, p in parts.items()},
             "seconds": round(time.perf_counter() - t0, 1)}
+
+
+def main(argv: list[str] | None = None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--split", default="test", choices=("test", "dev"))
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(DEFAULT_SEEDS))
+    ap.add_argument("--encoders", nargs="+", default=["tinyvlm", "sim_vlm"])
+    ap.add_argument("--scene", default="demo", help="scene config of every house (its seed is replaced)")
+    ap.add_argument("--stride", type=int, default=2)
+    ap.add_argument("--min-px", type=int, default=20)
+    ap.add_argument("--out", default="")
+    ap.add_argument("overrides", nargs="*", help="Hydra overrides for every house, e.g. explore.max_steps=800")
+    a = ap.parse_args(argv)
+
+    import torch
+
+    from pipeline.world.splits import check_split
+
+    check_split(a.seeds, a.split)
+    torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+    card = measure(a.seeds, a.split, a.encoders, a.stride, a.min_px, a.overrides, a.scene)
     print(to_markdown(card))
     if a.out:
         with open(a.out, "w") as fh:

@@ -10,6 +10,9 @@ Input of one mask (the same for training and inference, :func:`prepare_masks`):
 * the open_clip backend's masked crop (:func:`pipeline.perception.clip.masked_crop`: bbox +
   margin, outside black, padded square) of the RGB frame and of the mask itself, at
   ``crop_size`` pixels -> [4, S, S] (RGB, mask) in 0..1;
+* optionally (``context`` > 0, a property of the weights file) a context crop (:func:`context_crop`):
+  the square around the bbox grown ``context`` times, unmasked, with the mask as its fourth
+  channel, so the tower also sees what surrounds the object -> [8, S, S];
 * 9 geometry numbers (:func:`geometry_features`): bbox centre (x, y) and log size (w, h) as
   image fractions, fill (area / bbox area), log median depth (m) of the mask and a valid-depth
   flag, log metric width and height (image fraction x depth, a proxy proportional to metres
@@ -31,6 +34,7 @@ import hashlib
 import threading
 from pathlib import Path
 
+import cv2
 import numpy as np
 import torch
 from torch import nn
@@ -47,17 +51,17 @@ _LOCK = threading.Lock()
 
 
 class ImageTower(nn.Module):
-    """[B, 4, S, S] crops + [B, 9] geometry -> [B, 384] L2-normalised embeddings.
+    """[B, C, S, S] crops (C = 4, or 8 with a context crop) + [B, 9] geometry -> [B, 384] L2-normalised embeddings.
 
     Four stages of (3x3 conv, BatchNorm, ReLU) with width w, 2w, 4w, 4w, max-pooling between
     them, global average pooling, concatenation with an MLP of the geometry numbers, and a
     two-layer projection head into the text space.
     """
 
-    def __init__(self, width: int = 48, dim: int = 384, geom: int = N_GEOM):
+    def __init__(self, width: int = 48, dim: int = 384, geom: int = N_GEOM, in_ch: int = 4):
         super().__init__()
         w = [width, 2 * width, 4 * width, 4 * width]
-        layers, cin = [], 4
+        layers, cin = [], int(in_ch)
         for i, c in enumerate(w):
             layers += [nn.Conv2d(cin, c, 3, padding=1, bias=False), nn.BatchNorm2d(c), nn.ReLU(inplace=True)]
             if i < len(w) - 1:
@@ -67,7 +71,7 @@ class ImageTower(nn.Module):
         self.cnn = nn.Sequential(*layers)
         self.geom = nn.Sequential(nn.Linear(geom, 64), nn.ReLU(inplace=True))
         self.head = nn.Sequential(nn.Linear(w[-1] + 64, 512), nn.ReLU(inplace=True), nn.Linear(512, dim))
-        self.width, self.dim = width, dim
+        self.width, self.dim, self.in_ch = width, dim, int(in_ch)
 
     def forward(self, crops: torch.Tensor, geom: torch.Tensor) -> torch.Tensor:
         h = torch.cat([self.cnn(crops), self.geom(geom)], dim=1)
@@ -107,29 +111,51 @@ def geometry_features(labels: np.ndarray, depth: np.ndarray | None, area: np.nda
     return g.astype(np.float32).reshape(M, N_GEOM)
 
 
+def context_crop(rgb: np.ndarray, mask: np.ndarray, bbox: np.ndarray, size: int, grow: float) -> np.ndarray:
+    """[size, size, 4] uint8: the square of side ``grow`` x the bbox's longer side around the bbox centre,
+    unmasked (outside the image black), with the mask x 255 as the fourth channel."""
+    H, W = mask.shape
+    x0, y0, x1, y1 = (float(v) for v in bbox)
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    half = max(x1 - x0, y1 - y0, 1.0) * float(grow) / 2
+    a0, b0 = int(np.floor(cx - half)), int(np.floor(cy - half))
+    s = max(int(np.ceil(2 * half)), 1)
+    sq = np.zeros((s, s, 4), np.uint8)
+    ix0, iy0, ix1, iy1 = max(a0, 0), max(b0, 0), min(a0 + s, W), min(b0 + s, H)
+    if ix1 > ix0 and iy1 > iy0:
+        sq[iy0 - b0:iy1 - b0, ix0 - a0:ix1 - a0, :3] = rgb[iy0:iy1, ix0:ix1]
+        sq[iy0 - b0:iy1 - b0, ix0 - a0:ix1 - a0, 3] = mask[iy0:iy1, ix0:ix1] * np.uint8(255)
+    interp = cv2.INTER_AREA if s > size else cv2.INTER_CUBIC
+    return cv2.resize(sq, (size, size), interpolation=interp)
+
+
 def prepare_masks(rgb: np.ndarray, labels: np.ndarray, depth: np.ndarray | None, size: int,
-                  margin: float) -> tuple[np.ndarray, np.ndarray]:
-    """(crops [M, S, S, 4] uint8 (RGB + mask x 255), geometry [M, 9] float32) of labels 0..M-1."""
+                  margin: float, context: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """(crops [M, S, S, C] uint8 (RGB + mask x 255; C = 8 with the context crop's four channels after them
+    when ``context`` > 0), geometry [M, 9] float32) of labels 0..M-1."""
     area, bbox = mask_stats(labels)
     M = len(area)
-    crops = np.zeros((M, size, size, 4), np.uint8)
+    crops = np.zeros((M, size, size, 8 if context > 0 else 4), np.uint8)
     for m in range(M):
         if area[m] > 0:
             mk = labels == m
             crops[m, :, :, :3] = masked_crop(rgb, mk, bbox[m], size, margin)
             crops[m, :, :, 3] = masked_crop(np.repeat(mk[:, :, None] * np.uint8(255), 3, 2), mk, bbox[m],
                                             size, margin)[:, :, 0]
+            if context > 0:
+                crops[m, :, :, 4:] = context_crop(rgb, mk, bbox[m], size, context)
     return crops, geometry_features(labels, depth, area.astype(np.float64), bbox)
 
 
-def prepare_image(rgb: np.ndarray, depth: np.ndarray | None, size: int) -> tuple[np.ndarray, np.ndarray]:
-    """The whole image as one mask (as open_clip's encode_image): (crop [1, S, S, 4], geometry [1, 9])."""
+def prepare_image(rgb: np.ndarray, depth: np.ndarray | None, size: int,
+                  context: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """The whole image as one mask (as open_clip's encode_image): (crop [1, S, S, C], geometry [1, 9])."""
     H, W = rgb.shape[:2]
-    return prepare_masks(rgb, np.zeros((H, W), np.int16), depth, size, 0.0)
+    return prepare_masks(rgb, np.zeros((H, W), np.int16), depth, size, 0.0, context)
 
 
 def to_tensors(crops: np.ndarray, geom: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
-    """uint8 [B, S, S, 4], float [B, 9] -> float tensors [B, 4, S, S] in 0..1 and [B, 9]."""
+    """uint8 [B, S, S, C], float [B, 9] -> float tensors [B, C, S, S] in 0..1 and [B, 9]."""
     x = torch.from_numpy(np.ascontiguousarray(crops)).permute(0, 3, 1, 2).float() / 255.0
     return x, torch.from_numpy(np.ascontiguousarray(geom, np.float32))
 
@@ -146,7 +172,7 @@ def save_tower(model: ImageTower, path: str | Path, meta: dict) -> str:
     """Write float16 weights + architecture/crop metadata; returns the file's sha256."""
     state = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"state_dict": state, "width": model.width, "dim": model.dim, **meta}, str(path))
+    torch.save({"state_dict": state, "width": model.width, "dim": model.dim, "in_ch": model.in_ch, **meta}, str(path))
     return file_sha256(path)
 
 
@@ -165,7 +191,7 @@ def load_tower(path: str | Path, expect_sha256: str = "") -> tuple[ImageTower, d
     with _LOCK:
         if key not in _MODELS:
             blob = torch.load(str(p), map_location="cpu", weights_only=True)
-            net = ImageTower(int(blob["width"]), int(blob["dim"]))
+            net = ImageTower(int(blob["width"]), int(blob["dim"]), in_ch=int(blob.get("in_ch", 4)))
             net.load_state_dict({k: (v.float() if v.is_floating_point() else v) for k, v in blob["state_dict"].items()})
             net.eval()
             meta = {k: v for k, v in blob.items() if k != "state_dict"}
@@ -208,6 +234,7 @@ class TinyVLMEncoder:
         self.cfg = cfg
         self.model, meta = load_tower(resolve_path(cfg.weights), cfg.weights_sha256)
         self.size, self.margin = int(meta["crop_size"]), float(meta["crop_margin"])
+        self.context = float(meta.get("context", 0.0))
         self.text = MiniLMTextEncoder()
         self.dim = self.text.dim
         self.name = f"tinyvlm:{Path(cfg.weights).stem}"
@@ -222,12 +249,12 @@ class TinyVLMEncoder:
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.shape[:2] != labels.shape:
             raise UserError(f"tinyvlm: rgb {rgb.shape} and labels {labels.shape} do not match")
         d = None if depth is None else np.asarray(depth, np.float32)
-        crops, geom = prepare_masks(rgb.astype(np.uint8), labels, d, self.size, self.margin)
+        crops, geom = prepare_masks(rgb.astype(np.uint8), labels, d, self.size, self.margin, self.context)
         return embed(self.model, crops, geom, self.cfg.batch_size)
 
     def encode_image(self, rgb: np.ndarray, instance=None, depth=None) -> np.ndarray:
         """[384] float32: the whole goal image from its RGB alone (``instance`` and ``depth`` exist for the
         common interface and are ignored: the geometry numbers are the RGB-only substitute, module doc)."""
         rgb = np.asarray(rgb, np.uint8)
-        crops, geom = prepare_image(rgb, None, self.size)
+        crops, geom = prepare_image(rgb, None, self.size, self.context)
         return embed(self.model, crops, geom)[0]

@@ -47,6 +47,9 @@ from pipeline.perception.config import TinyVLMTrainConfig
 from pipeline.perception.tinyvlm import ImageTower, catalogue, embed, prepare_image, prepare_masks, save_tower, to_tensors
 
 DEFAULT_OUT = "pipeline/perception/weights/tinyvlm.pt"
+CHOICES_SCHEDULE = ("onecycle", "cosine")
+CHOICES_AUGMENT = ("basic", "strong")
+CHOICES_MASKS = ("gt", "segmenter", "both")
 YAML = "conf/perception/train/tinyvlm.yaml"
 
 
@@ -59,10 +62,14 @@ def load_config(overrides: list[str] | None = None) -> TinyVLMTrainConfig:
     try:
         node = OmegaConf.merge(OmegaConf.structured(TinyVLMTrainConfig), OmegaConf.load(resolve_path(YAML)),
                                OmegaConf.from_dotlist(list(overrides or [])))
-        return OmegaConf.to_object(node)
+        tc = OmegaConf.to_object(node)
     except Exception as e:
         raise UserError(f"bad tinyvlm training config: {e}; keys: pipeline/perception/config.py "
                         "TinyVLMTrainConfig") from None
+    for key, ok in (("schedule", CHOICES_SCHEDULE), ("augment", CHOICES_AUGMENT), ("mask_source", CHOICES_MASKS)):
+        if str(getattr(tc, key)) not in ok:
+            raise UserError(f"tinyvlm training: {key}={getattr(tc, key)!r} is not one of {', '.join(ok)}")
+    return tc
 
 
 def room_type(room: str) -> str:
@@ -75,10 +82,13 @@ def _scene():
     return SceneConfig()            # the demo house's parameters (dataclass defaults = conf/scene/demo.yaml)
 
 
-def render_samples(seed: int, tc: TinyVLMTrainConfig, views: int, goal_views: int) -> dict:
-    """Samples of one house: crops [N, S, S, 4] u8, geom [N, 9], gid [N] i64, goal [N] bool, fields."""
+def render_views(seed: int, tc: TinyVLMTrainConfig, views: int, goal_views: int) -> dict:
+    """The rendered frames of one training house (ground truth included: this is the training data).
+
+    ``views``: [(rgb [H, W, 3] u8, depth [H, W] m, instance [H, W] i32)] from random navigable positions;
+    ``goals``: [(rgb, target instance id)] goal-style pictures; ``fields``: instance id -> caption fields.
+    """
     from pipeline.camera import look_at
-    from pipeline.perception.calibrate import gt_masks
     from pipeline.world.goals import AGENT_RADIUS_M, NOT_TARGETS, find_viewpoint
     from pipeline.world.house import generate_house
     from pipeline.world.render import Renderer, camera_intrinsics
@@ -92,43 +102,110 @@ def render_samples(seed: int, tc: TinyVLMTrainConfig, views: int, goal_views: in
     rng = np.random.default_rng([int(tc.seed), int(seed)])
     rr, cc = np.nonzero(nav)
     xs, zs = house.grid.to_world(rr, cc)
-    by_id = {i.instance_id: i for i in house.instances}
-    out = {"crops": [], "geom": [], "gid": [], "goal": [], "fields": []}
-
-    def add(crops, geom, ids, goal):
-        out["crops"].append(crops); out["geom"].append(geom)
-        out["gid"] += [int(seed) * 10_000 + int(k) for k in ids]
-        out["goal"] += [goal] * len(ids)
-        for k in ids:
-            i = by_id[int(k)]
-            out["fields"].append((i.category, i.colour, i.material, room_type(i.room)))
-
+    out = {"seed": int(seed), "views": [], "goals": [], "intrinsics": intr,
+           "fields": {int(i.instance_id): (i.category, i.colour, i.material, room_type(i.room)) for i in house.instances}}
     for _ in range(views):
         j = int(rng.integers(len(xs)))
         yaw, pitch = rng.uniform(0, 2 * np.pi), np.deg2rad(float(rng.choice(tc.pitch_deg)))
         eye = np.array([xs[j], house.floor_y + cam.height_m, zs[j]])
         d = np.array([np.cos(yaw) * np.cos(pitch), np.sin(pitch), np.sin(yaw) * np.cos(pitch)])
         fr = renderer.render(look_at(eye, eye + d), intr, (cam.depth_min, cam.depth_max))
-        lab, ids = gt_masks(fr.instance, tc.min_px)
-        if len(ids):
-            add(*prepare_masks(fr.rgb, lab, fr.depth, tc.crop_size, tc.crop_margin), ids, False)
+        out["views"].append((fr.rgb, fr.depth, fr.instance))
     targets = [i for i in house.instances if not i.is_structure and i.category not in NOT_TARGETS
                and float(np.max(i.box_max - i.box_min)) >= 0.15]
     for t in rng.permutation(len(targets))[:goal_views]:
         view = find_viewpoint(house, renderer, nav, targets[int(t)], scene, rng)
         if view is not None:
-            fr = view[1]
-            # RGB only, as image goals are encoded at query time (tinyvlm module doc)
-            add(*prepare_image(fr.rgb, None, tc.crop_size), [targets[int(t)].instance_id], True)
+            out["goals"].append((view[1].rgb, int(targets[int(t)].instance_id)))
+    return out
+
+
+def segment_masks(rgb: np.ndarray, depth: np.ndarray, instance: np.ndarray, segmenter, min_px: int,
+                  purity: float) -> tuple[np.ndarray, np.ndarray]:
+    """The classical segmenter's masks of a training view, each labelled by its majority instance:
+    (labels [H, W] int16 0..K-1, instance id [K]). A mask is kept when it has at least ``min_px`` pixels
+    and at least ``purity`` of them belong to that instance (ground truth labels the masks only)."""
+    seg, _ = segmenter.segment_with_scores(rgb, depth)
+    M = int(seg.max()) + 1 if seg.size else 0
+    labels = np.full(seg.shape, -1, np.int16)
+    ids = []
+    for m in range(M):
+        sel = seg == m
+        n = int(sel.sum())
+        if n < int(min_px):
+            continue
+        iv = instance[sel]
+        iv = iv[iv >= 0]
+        if not len(iv):
+            continue
+        u, c = np.unique(iv, return_counts=True)
+        if c.max() / n >= float(purity):
+            labels[sel] = len(ids)
+            ids.append(int(u[int(np.argmax(c))]))
+    return labels, np.asarray(ids, np.int64)
+
+
+def samples_from_views(rendered: dict, tc: TinyVLMTrainConfig, segmenter=None) -> dict:
+    """Samples of one house's frames: crops [N, S, S, C] u8, geom [N, 9], gid [N] i64, goal [N] bool, fields.
+
+    ``tc.mask_source``: ``gt`` (one mask per ground-truth instance of >= ``min_px`` pixels), ``segmenter``
+    (the classical segmenter's own masks, :func:`segment_masks`; ``segmenter`` required) or ``both``.
+    """
+    from pipeline.perception.calibrate import gt_masks
+
+    seed, fields = int(rendered["seed"]), rendered["fields"]
+    C = 8 if float(tc.context) > 0 else 4
+    out = {"crops": [], "geom": [], "gid": [], "goal": [], "fields": []}
+
+    def add(crops, geom, ids, goal):
+        out["crops"].append(crops); out["geom"].append(geom)
+        out["gid"] += [seed * 10_000 + int(k) for k in ids]
+        out["goal"] += [goal] * len(ids)
+        out["fields"] += [fields[int(k)] for k in ids]
+
+    sources = {"gt": ("gt",), "segmenter": ("segmenter",), "both": ("gt", "segmenter")}[str(tc.mask_source)]
+    for rgb, depth, inst in rendered["views"]:
+        for src in sources:
+            if src == "gt":
+                lab, ids = gt_masks(inst, tc.min_px)
+            else:
+                lab, ids = segment_masks(rgb, depth, inst, segmenter, tc.min_px, tc.segment_purity)
+            if len(ids):
+                add(*prepare_masks(rgb, lab, depth, tc.crop_size, tc.crop_margin, float(tc.context)), ids, False)
+    for rgb, target in rendered["goals"]:
+        # RGB only, as image goals are encoded at query time (tinyvlm module doc)
+        add(*prepare_image(rgb, None, tc.crop_size, float(tc.context)), [target], True)
     n = len(out["gid"])
-    return {"crops": np.concatenate(out["crops"]) if n else np.zeros((0, tc.crop_size, tc.crop_size, 4), np.uint8),
+    return {"crops": np.concatenate(out["crops"]) if n else np.zeros((0, tc.crop_size, tc.crop_size, C), np.uint8),
             "geom": np.concatenate(out["geom"]) if n else np.zeros((0, 9), np.float32),
             "gid": np.asarray(out["gid"], np.int64), "goal": np.asarray(out["goal"], bool), "fields": out["fields"]}
 
 
+def training_segmenter(tc: TinyVLMTrainConfig, intrinsics):
+    """The inference segmenter (``perception`` defaults: the classical one) when ``mask_source`` needs it."""
+    if str(tc.mask_source) == "gt":
+        return None
+    from pipeline.perception import build_segmenter
+
+    return build_segmenter(None, intrinsics=intrinsics)
+
+
+def render_samples(seed: int, tc: TinyVLMTrainConfig, views: int, goal_views: int, rendered: dict | None = None) -> dict:
+    """Samples of one house (:func:`render_views` then :func:`samples_from_views`). ``rendered``: an optional
+    dict owned by the caller that keeps each house's frames across calls with the same render settings."""
+    key = (int(seed), int(views), int(goal_views), tuple(tc.pitch_deg), int(tc.seed))
+    fr = rendered.get(key) if rendered is not None else None
+    if fr is None:
+        fr = render_views(seed, tc, views, goal_views)
+        if rendered is not None:
+            rendered[key] = fr
+    return samples_from_views(fr, tc, training_segmenter(tc, fr["intrinsics"]))
+
+
 def build_dataset(seeds: list[int], tc: TinyVLMTrainConfig, views: int, goal_views: int,
-                  progress: bool = True) -> dict:
-    parts = [render_samples(s, tc, views, goal_views) for s in tqdm(seeds, desc="tinyvlm: render", disable=not progress)]
+                  progress: bool = True, rendered: dict | None = None) -> dict:
+    parts = [render_samples(s, tc, views, goal_views, rendered)
+             for s in tqdm(seeds, desc="tinyvlm: render", disable=not progress)]
     return {"crops": np.concatenate([p["crops"] for p in parts]), "geom": np.concatenate([p["geom"] for p in parts]),
             "gid": np.concatenate([p["gid"] for p in parts]), "goal": np.concatenate([p["goal"] for p in parts]),
             "fields": [f for p in parts for f in p["fields"]]}
@@ -223,15 +300,45 @@ def supcon(z: torch.Tensor, gid: torch.Tensor, temperature: float) -> torch.Tens
     return -((logp * pos).sum(1)[has] / pos.sum(1)[has]).mean()
 
 
-def augment(x: torch.Tensor, g: torch.Tensor, gen: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
-    """Random horizontal flip (crop and bbox centre) and brightness x U(0.85, 1.15) on RGB."""
+def augment(x: torch.Tensor, g: torch.Tensor, gen: torch.Generator, tc: TinyVLMTrainConfig | None = None
+            ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Random horizontal flip (crop and bbox centre) and brightness x U(0.85, 1.15) on RGB; with
+    ``tc.augment == "strong"`` also per-channel colour gains x U(1 -/+ colour_jitter), a scale and shift
+    jitter of the crop (zoom U(1 - scale_jitter, 1), shift up to the freed margin) and a one-pixel mask
+    erosion or dilation with probability ``mask_morph`` each (an eroded mask also blacks the RGB it drops).
+    x: [B, C, S, S] in 0..1 (channels 0-2 RGB, 3 mask, 4-7 the context crop when present)."""
     B = len(x)
     flip = torch.rand(B, generator=gen) < 0.5
     x = torch.where(flip[:, None, None, None], x.flip(3), x)
     g = g.clone()
     g[flip, 0] = -g[flip, 0]
     b = 0.85 + 0.3 * torch.rand(B, 1, 1, 1, generator=gen)
-    x = torch.cat([(x[:, :3] * b).clamp(0, 1), x[:, 3:]], 1)
+    strong = tc is not None and str(tc.augment) == "strong"
+    if strong:
+        cj = float(tc.colour_jitter)
+        b = b * (1 - cj + 2 * cj * torch.rand(B, 3, 1, 1, generator=gen))
+    rgb = [x[:, :3]] + ([x[:, 4:7]] if x.shape[1] >= 8 else [])
+    rgb = [(c * b).clamp(0, 1) for c in rgb]
+    x = torch.cat([rgb[0], x[:, 3:4]] + ([rgb[1], x[:, 7:8]] if len(rgb) > 1 else []), 1)
+    if not strong:
+        return x, g
+    if float(tc.mask_morph) > 0:
+        u = torch.rand(B, generator=gen)
+        m = x[:, 3:4]
+        ero = -torch.nn.functional.max_pool2d(-m, 3, 1, 1)
+        dil = torch.nn.functional.max_pool2d(m, 3, 1, 1)
+        pe = float(tc.mask_morph)
+        e, d = (u < pe)[:, None, None, None], ((u >= pe) & (u < 2 * pe))[:, None, None, None]
+        keep = torch.where(e, (ero > 0.5).float(), torch.ones_like(m))
+        x = torch.cat([x[:, :3] * keep, torch.where(e, ero, torch.where(d, dil, m)), x[:, 4:]], 1)
+    sj = float(tc.scale_jitter)
+    if sj > 0:
+        z = 1 - sj * torch.rand(B, generator=gen)                          # [B] zoom (< 1 = crop in)
+        t = (1 - z)[:, None] * (2 * torch.rand(B, 2, generator=gen) - 1)   # [B, 2] shift within the margin
+        theta = torch.zeros(B, 2, 3)
+        theta[:, 0, 0], theta[:, 1, 1], theta[:, :, 2] = z, z, t
+        grid = torch.nn.functional.affine_grid(theta, list(x.shape), align_corners=False)
+        x = torch.nn.functional.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=False)
     return x, g
 
 
@@ -243,21 +350,31 @@ def train(data: dict, tc: TinyVLMTrainConfig, progress: bool = True) -> tuple[Im
     rng = np.random.default_rng(int(tc.seed))
     text = MiniLMTextEncoder()
     banks, targets, n_texts = caption_bank(data["fields"], tc, text)   # unseen categories renamed there
-    model = ImageTower(tc.width, text.dim)
+    model = ImageTower(tc.width, text.dim, in_ch=8 if float(tc.context) > 0 else 4)
     scale = torch.nn.Parameter(torch.tensor(np.log(1 / 0.07), dtype=torch.float32))
     opt = torch.optim.AdamW(list(model.parameters()) + [scale], lr=tc.lr, weight_decay=tc.weight_decay)
     epochs = [batches(data["gid"], tc.batch_instances, tc.batch_views, rng) for _ in range(tc.epochs)]
     steps = sum(len(e) for e in epochs)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=tc.lr, total_steps=max(steps, 1), pct_start=0.15)
+    if str(tc.schedule) == "cosine":
+        warm = max(int(0.05 * steps), 1)
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: min((k + 1) / warm, 0.5 * (1 + np.cos(np.pi * min(k / max(steps, 1), 1.0)))))
+    else:
+        sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=tc.lr, total_steps=max(steps, 1), pct_start=0.15)
+    check = check_set(tc) if int(tc.early_stop) > 0 else None        # early stop on the check seed
+    best = (-1.0, None, 0)                                           # (check top-1, state, epoch)
+    history: list[float] = []                                        # check top-1 after each epoch
+    cat_emb = text.encode_text(catalogue()) if check is not None else None
     gid_t = torch.from_numpy(data["gid"])
     T = len(tc.templates)
     model.train()
     bar = tqdm(total=steps, desc="tinyvlm: train", disable=not progress)
     hist = []
-    for ep in epochs:
+    n_epochs = 0
+    for ei, ep in enumerate(epochs):
+        model.train()
         for idx in ep:
             x, g = to_tensors(data["crops"][idx], data["geom"][idx])
-            x, g = augment(x, g, gen)
+            x, g = augment(x, g, gen, tc)
             z = model(x, g)
             tpl = torch.randint(T, (len(idx),), generator=gen)
             loss_t = z.new_zeros(())
@@ -277,9 +394,22 @@ def train(data: dict, tc: TinyVLMTrainConfig, progress: bool = True) -> tuple[Im
             hist.append((float(loss_t.detach()), float(loss_i.detach())))
             bar.update(1)
             bar.set_postfix(text=f"{hist[-1][0]:.2f}", inst=f"{hist[-1][1]:.2f}")
+        n_epochs = ei + 1
+        if check is not None:
+            model.eval()
+            top1 = _top1(model, check, cat_emb)
+            history.append(round(top1, 4))
+            if top1 > best[0]:
+                best = (top1, {k: v.detach().clone() for k, v in model.state_dict().items()}, n_epochs)
+            elif n_epochs - best[2] >= int(tc.early_stop):
+                break
     bar.close()
+    if check is not None and best[1] is not None:
+        model.load_state_dict(best[1])
     model.eval()
-    info = {"steps": steps, "caption_bank": n_texts, "logit_scale": float(scale.detach().exp()),
+    info = {"steps": steps, "epochs_run": n_epochs, "best_epoch": best[2] if check is not None else n_epochs,
+            "check_history": history,
+            "caption_bank": n_texts, "logit_scale": float(scale.detach().exp()),
             "final_loss_text": float(np.mean([h[0] for h in hist[-20:]])) if hist else None,
             "final_loss_instance": float(np.mean([h[1] for h in hist[-20:]])) if hist else None}
     return model, info
@@ -290,7 +420,16 @@ def check_set(tc: TinyVLMTrainConfig) -> dict:
     from pipeline.world.splits import check_split
 
     check_split([tc.check_seed], "train")
-    return render_samples(int(tc.check_seed), tc, int(tc.check_views), 0)
+    from dataclasses import replace
+
+    return render_samples(int(tc.check_seed), replace(tc, mask_source="gt"), int(tc.check_views), 0)
+
+
+def _top1(model: ImageTower, data: dict, cat_emb: np.ndarray) -> float:
+    """Zero-shot category top-1 of ``data``'s samples over :func:`catalogue` (``cat_emb`` [60, 384])."""
+    cats = catalogue()
+    pred = (embed(model, data["crops"], data["geom"]) @ cat_emb.T).argmax(1)
+    return float((pred == np.array([cats.index(f[0]) for f in data["fields"]])).mean())
 
 
 def check_figures(model: ImageTower, tc: TinyVLMTrainConfig, text=None) -> dict:
@@ -330,7 +469,7 @@ def main(argv: list[str] | None = None) -> dict:
     model, info = train(data, tc, progress=not a.no_progress)
     t2 = time.perf_counter()
     out = resolve_path(a.out)
-    meta = {"crop_size": int(tc.crop_size), "crop_margin": float(tc.crop_margin)}
+    meta = {"crop_size": int(tc.crop_size), "crop_margin": float(tc.crop_margin), "context": float(tc.context)}
     sha = save_tower(model, out, meta)
     from pipeline.perception.tinyvlm import load_tower
 

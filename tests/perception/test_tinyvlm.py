@@ -153,3 +153,121 @@ def test_make_train_sensor_reproduces_the_shipped_card_within_tolerance(tmp_path
     assert new["steps"] == card["steps"] and new["check_masks"] == card["check_masks"]
     assert abs(new["check_top1"] - card["check_top1"]) <= 0.06
     assert abs(new["final_loss_text"] - card["final_loss_text"]) <= 0.05
+
+
+def test_context_crop_of_one_pixel_grown_three_times_is_its_3x3_neighbourhood():
+    from pipeline.perception.tinyvlm import context_crop
+
+    rgb = np.arange(6 * 8 * 3, dtype=np.uint8).reshape(6, 8, 3)
+    mask = np.zeros((6, 8), bool)
+    mask[2, 3] = True
+    # bbox of one pixel is [3, 2, 4, 3] (x0, y0, x1, y1); grown 3x about its centre (3.5, 2.5): columns 2-4, rows 1-3
+    c = context_crop(rgb, mask, np.array([3, 2, 4, 3]), 3, 3.0)
+    np.testing.assert_array_equal(c[:, :, :3], rgb[1:4, 2:5])            # unmasked, the neighbours included
+    np.testing.assert_array_equal(c[:, :, 3], mask[1:4, 2:5] * 255)
+    # at the image corner the part outside the image is black
+    m2 = np.zeros((6, 8), bool)
+    m2[0, 0] = True
+    c2 = context_crop(rgb, m2, np.array([0, 0, 1, 1]), 3, 3.0)
+    assert (c2[0] == 0).all() and (c2[:, 0] == 0).all()
+    np.testing.assert_array_equal(c2[1:, 1:, :3], rgb[0:2, 0:2])
+
+
+def test_context_channels_follow_the_mask_crop_and_round_trip_through_the_weights(tmp_path):
+    from pipeline.perception.tinyvlm import ImageTower, TinyVLMEncoder, context_crop, save_tower
+
+    rgb, d, inst = synth.frame()
+    lab = np.where(inst >= 2, inst - 2, -1).astype(np.int16)
+    plain, g0 = prepare_masks(rgb, lab, d, 16, 0.1)
+    ctx, g1 = prepare_masks(rgb, lab, d, 16, 0.1, context=2.0)
+    assert plain.shape[-1] == 4 and ctx.shape[-1] == 8
+    np.testing.assert_array_equal(ctx[..., :4], plain)                    # the first four channels are unchanged
+    np.testing.assert_array_equal(g0, g1)
+    from pipeline.perception.masks import mask_stats
+
+    _, bbox = mask_stats(lab)
+    np.testing.assert_array_equal(ctx[1, :, :, 4:], context_crop(rgb, lab == 1, bbox[1], 16, 2.0))
+    # the context crop shows pixels the masked crop blacks out
+    assert (ctx[1, :, :, 4:7] > 0).sum() > (ctx[1, :, :, :3] > 0).sum()
+    torch.manual_seed(0)
+    net = ImageTower(8, 384, in_ch=8).eval()
+    path = tmp_path / "ctx.pt"
+    sha = save_tower(net, path, {"crop_size": 16, "crop_margin": 0.1, "context": 2.0})
+    enc = TinyVLMEncoder(TinyVLMConfig(weights=str(path), weights_sha256=sha))
+    assert enc.context == 2.0 and enc.model.in_ch == 8
+    f = enc.encode_masks(rgb, lab, depth=d)
+    assert f.shape == (4, 384) and np.allclose(np.linalg.norm(f, axis=1), 1, atol=1e-5)
+    assert enc.encode_image(rgb).shape == (384,)
+    # a weights file without the key is a plain 4-channel tower (the shipped one)
+    old = TinyVLMEncoder(TinyVLMConfig())
+    assert old.context == 0.0 and old.model.in_ch == 4
+
+
+def test_segmenter_masks_take_their_majority_instance_or_are_dropped():
+    from pipeline.perception.train_tinyvlm import segment_masks
+
+    inst = np.full((10, 10), -1, np.int32)
+    inst[:, :5], inst[:, 5:] = 7, 9
+    seg = np.full((10, 10), -1, np.int16)
+    seg[:, :4] = 0            # 40 px, all instance 7
+    seg[:, 4:8] = 1           # 40 px: 10 of 7, 30 of 9 -> 9 at purity 0.75
+    seg[:3, 8:] = 2           # 6 px: too small for min_px 8
+
+    class Seg:
+        def segment_with_scores(self, rgb, depth):
+            return seg, None
+
+    lab, ids = segment_masks(None, None, inst, Seg(), min_px=8, purity=0.7)
+    assert ids.tolist() == [7, 9]
+    assert (lab == 0).sum() == 40 and (lab == 1).sum() == 40 and (lab[:3, 8:] == -1).all()
+    _, ids = segment_masks(None, None, inst, Seg(), min_px=8, purity=0.8)  # 0.75 pure: dropped now
+    assert ids.tolist() == [7]
+
+
+def test_strong_augmentation_keeps_shapes_and_moves_the_mask_by_a_pixel():
+    from dataclasses import replace
+
+    from pipeline.perception.train_tinyvlm import augment
+
+    x = torch.zeros(64, 8, 12, 12)
+    x[:, :3, 3:9, 3:9], x[:, 3, 3:9, 3:9] = 0.5, 1.0
+    g = torch.zeros(64, 9)
+    tc = TinyVLMTrainConfig()
+    a0, _ = augment(x, g, torch.Generator().manual_seed(0), tc)
+    assert ((a0[:, 3] > 0.5).sum((1, 2)) == 36).all()                     # basic: the mask only flips
+    tc = replace(tc, augment="strong", scale_jitter=0.0, colour_jitter=0.0, mask_morph=0.5)
+    a, _ = augment(x, g, torch.Generator().manual_seed(0), tc)
+    assert a.shape == x.shape
+    area = (a[:, 3] > 0.5).sum((1, 2))
+    assert set(area.tolist()) <= {16, 36, 64} and {16, 64} <= set(area.tolist())   # eroded 4x4, dilated 8x8
+    eroded = area == 16
+    assert ((a[eroded, :3].amax(1) > 0) == (a[eroded, 3] > 0.5)).all()       # erosion also blacks the RGB it drops
+    tc = replace(tc, mask_morph=0.0, scale_jitter=0.3)
+    z, _ = augment(x, g, torch.Generator().manual_seed(1), tc)
+    assert ((z[:, 3] > 0.5).sum((1, 2)) >= 36).all() and ((z[:, 3] > 0.5).sum((1, 2)) > 36).any()   # zoom in only
+
+
+def test_training_options_are_checked():
+    from pipeline.errors import UserError
+
+    for bad in ("schedule=linear", "augment=heavy", "mask_source=sam"):
+        with pytest.raises(UserError, match=bad.split("=")[0]):
+            load_config([bad])
+
+
+def test_early_stop_keeps_the_best_check_epoch_and_stops_after_the_patience():
+    from pipeline.perception.train_tinyvlm import _top1, build_dataset, check_set, train
+    from pipeline.perception.text import MiniLMTextEncoder
+    from pipeline.perception.tinyvlm import catalogue
+
+    tc = load_config(["n_houses=1", "views_per_house=4", "goal_views_per_house=1", "epochs=5", "width=8",
+                      "early_stop=1", "schedule=cosine", "check_views=2", "batch_instances=16"])
+    data = build_dataset(SPLITS["train"].take(1), tc, 4, 1, progress=False)
+    model, info = train(data, tc, progress=False)
+    h = info["check_history"]
+    assert len(h) == info["epochs_run"] <= 5
+    best = int(np.argmax(h))                      # first best (a tie does not reset the patience)
+    assert info["best_epoch"] == best + 1
+    assert info["epochs_run"] == min(5, best + 2)  # patience 1: one epoch without a new best, then stop
+    got = _top1(model, check_set(tc), MiniLMTextEncoder().encode_text(catalogue()))
+    assert got == pytest.approx(h[best], abs=1e-4)  # the returned weights are the best epoch's

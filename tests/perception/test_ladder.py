@@ -1,0 +1,92 @@
+"""The sensor ladder: its rule on hand-made rung results, its configuration, and the training data of the
+new mask and caption sources (train houses only; held-out vocabulary kept)."""
+
+import numpy as np
+import pytest
+
+from pipeline.perception import ladder as L
+from pipeline.perception.train_tinyvlm import load_config
+
+
+def _rung(top1, syn, img, auc, train_s=100.0, perceive_s=20.0):
+    return {"card": {"top1": top1, "synonym_top1_query_words": syn, "image_goal_top1": img},
+            "auc": {"object": auc, "text": auc, "image": auc}, "seconds_train": train_s, "perceive_s": perceive_s}
+
+
+def test_objective_is_the_mean_of_the_four_figures():
+    assert L.objective(_rung(60, 40, 70, 0.7)) == pytest.approx((60 + 40 + 70 + 70) / 4)
+
+
+def test_a_rung_is_kept_only_with_enough_gain_within_budget():
+    budget = {"train_s": 1000, "perceive_s": 60}
+    base = _rung(60, 40, 70, 0.70)                  # objective 60
+    small = _rung(60.5, 40.5, 70.5, 0.705)          # +0.5: below min_gain
+    big = _rung(64, 44, 74, 0.74)                   # +4
+    slow = _rung(80, 60, 90, 0.90, train_s=5000)    # would win, but trains too long
+    sluggish = _rung(80, 60, 90, 0.90, perceive_s=90)
+    assert L.decide([base, small, big, slow, sluggish], 1.0, budget) == [True, False, True, False, False]
+    # the comparison is with the last KEPT rung: after a dropped rung the bar stays where it was
+    nearly = _rung(64.6, 44.6, 74.6, 0.746)         # +0.6 over big
+    assert L.decide([base, big, small, nearly], 1.0, budget) == [True, True, False, False]
+    assert L.decide([base, small], 0.0, budget) == [True, True]
+
+
+def test_the_shipped_ladder_is_on_dev_houses_and_every_rung_is_a_valid_training_config():
+    lad = L.load_ladder()
+    from pipeline.world.splits import SPLITS
+
+    assert all(int(h) in SPLITS["dev"] for h in lad["houses"])
+    over = []
+    for r in lad["rungs"]:
+        over = over + list(r.get("overrides", []))
+        load_config(over)                             # raises on a bad key or value
+    assert lad["rungs"][0]["name"] == "base" and not lad["rungs"][0]["overrides"]
+    names = [r["name"] for r in lad["rungs"]]
+    assert all(r["requires"] in names[:i] for i, r in enumerate(lad["rungs"]) if r.get("requires"))
+
+
+def test_the_ladder_refuses_unknown_options_and_rungs(capsys):
+    assert L.main(["houses=1000"]) == 2
+    assert "unknown option" in capsys.readouterr().err
+    assert L.main(["rungs=nope"]) == 2
+    assert "unknown rung" in capsys.readouterr().err
+
+
+def test_paraphrase_captions_keep_the_held_out_vocabulary():
+    """The ladder's extra caption templates against the text-goal family (the held-out vocabulary test's rules)."""
+    from tests.perception import test_heldout_vocabulary as H
+    from pipeline.world import goals as G
+    from pipeline.world.text_stats import mentions
+
+    lad = L.load_ladder()
+    tpl = next(r for r in lad["rungs"] if r["name"] == "paraphrases")
+    tc = load_config(tpl["overrides"])
+    assert len(tc.templates) > len(load_config([]).templates)
+    goal = {H._skeleton(t) for t in G.TEXT_TEMPLATES}
+    for t in tc.templates:
+        assert H._skeleton(t) not in goal
+        fixed = " ".join(w for w in H._skeleton(t).split() if w != "X")
+        if len(fixed.split()) >= 2:
+            assert not any(fixed in H._skeleton(g) for g in G.TEXT_TEMPLATES), t
+        m = mentions(t.format(category="chair", colour="red", material="wooden", room="kitchen"))
+        assert not m["relation"] and not m["size"], t
+    strings = [s for b in H.caption_strings(H._all_fields(), tc, H.HashText()) for s in b]
+    for u in H.UNSEEN:
+        assert not any(H._names(s, u) for s in strings), u
+
+
+def test_segmenter_mask_samples_come_from_train_houses_and_are_labelled_by_their_instance():
+    from pipeline.perception.train_tinyvlm import build_dataset
+    from pipeline.world.splits import SPLITS
+
+    tc = load_config(["mask_source=both", "n_houses=1"])
+    seeds = SPLITS["train"].take(1)
+    rendered = {}
+    both = build_dataset(seeds, tc, 6, 1, progress=False, rendered=rendered)
+    gt = build_dataset(seeds, load_config(["n_houses=1"]), 6, 1, progress=False, rendered=rendered)
+    assert len(rendered) == 1                                             # one render serves both sources
+    assert len(both["gid"]) > len(gt["gid"])                              # the segmenter's masks are added ...
+    assert set(np.unique(both["gid"] // 10_000)) == set(seeds)           # ... from the train house only
+    assert set(np.unique(both["gid"])) >= set(np.unique(gt["gid"]))       # the ground-truth samples stay
+    fields = dict(zip(gt["gid"], gt["fields"]))
+    assert all(fields.get(g, f) == f for g, f in zip(both["gid"], both["fields"]))   # same instance, same caption
