@@ -1,0 +1,107 @@
+"""The README's result blocks agree with benchmarks/results/, and the check catches a hand edit."""
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from pipeline.eval import readme
+
+ROOT = Path(__file__).resolve().parents[2]
+FILES = ("evaluation.json", "evaluation_nav.json", "localize_tiny.txt", readme.NOTES)
+
+
+@pytest.fixture()
+def copy(tmp_path):
+    """A README and the result files it is generated from, in a temp folder."""
+    res = tmp_path / "results"
+    res.mkdir()
+    for f in FILES:
+        shutil.copy(ROOT / "benchmarks" / "results" / f, res / f)
+    md = tmp_path / "README.md"
+    shutil.copy(ROOT / "README.md", md)
+    return md, res
+
+
+def _block(text: str, name: str) -> str:
+    return next(m.group("body") for m in readme.BLOCK_RE.finditer(text) if m.group("name") == name)
+
+
+def test_readme_agrees_with_the_results():
+    text = (ROOT / "README.md").read_text()
+    assert readme.stale_blocks(text) == []
+    assert readme.main(["--check"]) == 0
+    names = [m.group("name") for m in readme.BLOCK_RE.finditer(text)]
+    assert sorted(names) == sorted(readme.BLOCKS)            # every block is there, once
+
+
+def test_a_number_edited_by_hand_fails_the_check(copy, capsys):
+    md, res = copy
+    text = md.read_text()
+    loc = _block(text, "localisation")
+    lagmemo = next(ln for ln in loc.splitlines() if ln.startswith("| LagMemo |"))
+    value = lagmemo.split("|")[2].split()[0]                 # LagMemo's object success, e.g. "58.5"
+    edited = lagmemo.replace(value, f"{float(value) + 1:.1f}", 1)
+    md.write_text(text.replace(lagmemo, edited))
+    assert readme.main(["--check", "--readme", str(md), "--results", str(res)]) == 1
+    assert "results:localisation" in capsys.readouterr().err
+    assert readme.main(["--write", "--readme", str(md), "--results", str(res)]) == 0
+    assert md.read_text() == text                             # --write restores the JSON's number
+
+
+def test_a_changed_result_file_fails_the_check_until_written(copy):
+    md, res = copy
+    d = json.loads((res / "evaluation_nav.json").read_text())
+    row = next(p for p in d["pooled"] if p["method"] == "lagmemo" and p["modality"] == "average")
+    row["success"]["value"] = 0.333
+    (res / "evaluation_nav.json").write_text(json.dumps(d))
+    assert readme.stale_blocks(md.read_text(), res) == ["navigation"]
+    assert readme.main(["--write", "--readme", str(md), "--results", str(res)]) == 0
+    assert "| LagMemo | 33.3 [" in _block(md.read_text(), "navigation")
+    assert readme.stale_blocks(md.read_text(), res) == []
+
+
+def test_the_earlier_configuration_note_follows_the_commit(copy):
+    md, res = copy
+    notes = json.loads((res / readme.NOTES).read_text())
+    assert notes["evaluation.json"]["note"] in readme.localisation(res)
+    d = json.loads((res / "evaluation.json").read_text())
+    d["machine"] = d["machine"].replace(notes["evaluation.json"]["commit"], "fffffff")   # a rerun at another commit
+    (res / "evaluation.json").write_text(json.dumps(d))
+    out = readme.localisation(res)
+    assert notes["evaluation.json"]["note"] not in out and "commit fffffff" in out
+
+
+def test_ground_truth_rows_are_labelled(copy):
+    md, res = copy
+    loc = readme.localisation(res)
+    room = next(ln for ln in loc.splitlines() if ln.startswith("| room prior"))
+    assert "[reads ground truth" in room
+    nav = readme.navigation(res)
+    oracle = next(ln for ln in nav.splitlines() if ln.startswith("| oracle"))
+    assert "[reads ground truth" in oracle
+    assert "oracle" not in nav.split("- Paired gaps:")[1].split("\n")[0]     # a ceiling is not paired against
+
+
+def test_today_s_navigation_json_shows_the_primary_rule(copy):
+    md, res = copy
+    d = json.loads((res / "evaluation_nav.json").read_text())
+    for p in d["pooled"]:
+        p["success_lenient"] = dict(p["success"])            # what score_nav writes today: three rules
+    d["reads_ground_truth"] = ["oracle"]
+    (res / "evaluation_nav.json").write_text(json.dumps(d))
+    header = next(ln for ln in readme.navigation(res).splitlines() if ln.startswith("| method |"))
+    assert header.split(" | ")[1:5] == ["SR", "SR (0.25 m)", "SR (lenient)", "SPL"]
+
+
+def test_bad_input_is_one_line(copy, capsys):
+    md, res = copy
+    md.write_text("# no blocks\n")
+    assert readme.main(["--check", "--readme", str(md), "--results", str(res)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: README has no block for") and "\n" not in err
+    (res / "evaluation.json").unlink()
+    md.write_text((ROOT / "README.md").read_text())
+    assert readme.main(["--check", "--readme", str(md), "--results", str(res)]) == 2
+    assert "evaluation.json: missing" in capsys.readouterr().err
