@@ -10,7 +10,7 @@ import os
 os.environ.setdefault("GOMP_SPINCOUNT", "10000")
 
 # One instruction-set level for torch, oneDNN, MKL, NumPy and numba (x86-64-v3: AVX2 / FMA), so that one config
-# gives one result on every machine (issue #24; pipeline/numerics.py). They read these variables once, at
+# gives one result on every machine (pipeline/numerics.py). They read these variables once, at
 # import, so this runs before any of them is imported; a variable the user has set is kept, and
 # LAGMEMO_NUMERICS=native pins nothing. The numerics in effect enter every artifact key.
 from pipeline.numerics import pin_environment as _pin_environment  # noqa: E402

@@ -3,9 +3,9 @@ fingerprint of the numerics that enters every artifact key.
 
 Why: torch (ATen), oneDNN, MKL, NumPy and numba pick their kernels from the CPU they run on (AVX-512 on one
 machine, AVX2 on another), and the kernels round differently; optimisation loops (mapping, feature learning,
-k-means) turn last-bit differences into other Gaussians, other codebooks and other goals. Issue #24: the same
-commit and config gave LagMemo 63.3 % on an AVX2-only AMD EPYC and 55.0 % on the machine the README figures
-came from, while VLMaps (no optimisation loop) matched to the goal.
+k-means) turn last-bit differences into other Gaussians, other codebooks and other goals. Without pins, one
+commit and config gave LagMemo 63.3 % on the demo house on an AVX2-only AMD EPYC and 55.0 % on a machine with
+wider kernels, while VLMaps (no optimisation loop) matched to the goal.
 
 :func:`pin_environment` runs in ``pipeline/__init__.py`` before torch, NumPy or numba is imported (they read
 these variables once, at import or on their first kernel) and sets, only where the user has not set them:

@@ -23,7 +23,7 @@ from pipeline.eval.localize import (PerModality, encode_goals, lagmemo_method_na
 from pipeline.runner import StageContext, StageSpec
 
 # The query settings of both methods (localize.lagmemo, localize.vlmaps) are part of this stage's config and
-# key only (issue #24): a query sweep recomputes localize and score, never the memory or the grid.
+# key only: a query sweep recomputes localize and score, never the memory or the grid.
 SPEC = StageSpec(name="localize", version=3, inputs=("memory", "vlmaps", "goals", "explore"),
                  config=("localize", "perception"))
 
@@ -88,7 +88,7 @@ def build_queries(cfg, inputs) -> tuple:
 
 
 def run(ctx: StageContext) -> dict:
-    with one_blas_thread():   # the same bytes for any thread count (issue #24)
+    with one_blas_thread():   # the same bytes for any thread count
         return _run(ctx)
 
 

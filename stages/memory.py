@@ -11,9 +11,9 @@ from pipeline.memory.build import build_memory, validate_config, write_memory
 from pipeline.memory.data import load_inputs
 from pipeline.runner import StageContext, StageSpec
 
-# version 3 (issue #14): view weights from the compiled render and the compiled sparse splat (float64 sums):
+# version 3: view weights from the compiled render and the compiled sparse splat (float64 sums):
 # same semantics, other rounding than version 2.
-# version 4 (issue #24): no query setting in the artifact: codebook.parquet lost its `centroid` column (entry
+# version 4: no query setting in the artifact: codebook.parquet lost its `centroid` column (entry
 # locations are computed at query time from features.zarr under localize.lagmemo) and the attrs their `query`
 # (and the autoencoder's query_grid / top_fraction / cluster_cell_m / min_cluster_gaussians); features,
 # codebook features, entries and association are unchanged.

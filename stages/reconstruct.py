@@ -21,7 +21,7 @@ from pipeline.splat.config import ReconConfig
 from pipeline.splat.mapping import prepare_frames, reconstruct, validate_config
 from pipeline.splat.ply import write_ply
 
-# version 2 (issue #14): the compiled numba render (float64 projection, its own depth sort) gives the same
+# version 2: the compiled numba render (float64 projection, its own depth sort) gives the same
 # semantics with other rounding, so maps differ from version 1 in the last bits; cached v1 maps are not reused.
 SPEC = StageSpec(name="reconstruct", version=2, inputs=("explore",), config=("recon",))
 

@@ -11,7 +11,7 @@ from pipeline.baselines.vlmaps.io import grid_to_arrays, iter_frames
 from pipeline.camera import Intrinsics
 from pipeline.runner import StageContext, StageSpec
 
-# version 2 (issue #24): the grid artifact holds no query setting (query: localize.vlmaps): its attrs lost
+# version 2: the grid artifact holds no query setting (query: localize.vlmaps): its attrs lost
 # `query` and the `probe_query_ms` latency probe (localize records the real per-goal lookup_ms); grid unchanged.
 SPEC = StageSpec(name="vlmaps", version=2, inputs=("explore", "perceive"), config=("baseline",))
 

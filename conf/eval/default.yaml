@@ -13,7 +13,7 @@ plot:
 evaluate:                # `make evaluate` (pipeline/eval/evaluate.py); docs/evaluation.md "Evaluation over test houses"
   scene: eval_house      # size (5-9 rooms) and layout drawn from each seed, demo quality settings
   split: test            # pipeline/world/splits.py: test = 1000-1999, reporting only
-  n_houses: 26           # = houses_for_power(power): a 5-point gap, 80 % power, per-house sd 8.7 (issue #22)
+  n_houses: 26           # = houses_for_power(power): a 5-point gap, 80 % power, per-house sd 8.7
   seeds: []              # explicit seeds instead of the first n_houses of the split
   sweep: ["memory.seed=0,1"]   # two codebook seeds per house, averaged per goal (seed variance reported)
   launcher: local_parallel   # conf/hydra/launcher: local_parallel (joblib) | cluster (SLURM, unchanged)
@@ -25,15 +25,15 @@ evaluate:                # `make evaluate` (pipeline/eval/evaluate.py); docs/eva
   perm_n_mc: 100000
   perm_seed: 0
   power:                 # pipeline/eval/stats.py houses_for_power (paired t over house gaps)
-    sd: 0.087            # per-house sd of the LagMemo - VLMaps gap on the 13 test houses of issue #15 (as issue #22
-                         # asks): it sizes the evaluation only and chooses no setting of any method
+    sd: 0.087            # per-house sd of the LagMemo - VLMaps gap measured on the first 13 test houses:
+                         # it sizes the evaluation only and chooses no setting of any method
     delta: 0.05
     alpha: 0.05
     power: 0.8
   chance_points: 5
   layout_iters: 50
   # navigation half: `make evaluate-nav` (pipeline/eval/evaluate_nav.py; docs/evaluation.md "Navigation evaluation")
-  nav_n_houses: 13       # the first 13 test houses (issue #21)
+  nav_n_houses: 13       # the first 13 test houses
   nav_seeds: []          # explicit seeds instead (must lie in `split`)
   nav_methods: [lagmemo, vlmaps, frontier]     # the first is A of every paired gap A - baseline
   nav_ablations: [lagmemo_noverify, oracle_goal, oracle_candidates]   # the oracles read ground truth: ceilings

@@ -22,7 +22,7 @@ vlmaps:
     bathtub, counter, fireplace, lighting, beam, railing, shelving, blinds, gym equipment, seating, board panel,
     furniture, appliances, clothes, objects, misc]   # VLMaps' mp3dcat list without "void"
   same_label_cos: 0.95     # ours, untuned: a vocabulary word this close to the goal is the goal
-  peak_spacing_m: 1.0      # contrast: 1 m peak spacing (the variant issue #15 measured); conf/tune/vlmaps.yaml tries 1.5
+  peak_spacing_m: 1.0      # contrast: 1 m peak spacing (the variant first measured); conf/tune/vlmaps.yaml tries 1.5
   smooth_sigma_cells: 0.8
   threshold_margin: 0.05
   threshold_floor: 0.0
@@ -30,7 +30,7 @@ vlmaps:
   margin_growth: 1.6
   exclusion_m: 0.5
   closing_iters: 3
-  min_component_cells: 1   # the issue-22 dev-house study (conf/tune/vlmaps.yaml) chose 1 over 4 (37.2 vs 36.7 %)
+  min_component_cells: 1   # the dev-house study (conf/tune/vlmaps.yaml) chose 1 over 4 (37.2 vs 36.7 %)
   connectivity: 2
 # Per goal modality (object / text / image), keys of lagmemo / vlmaps above that a goal of that modality
 # is queried with instead (empty = the settings above), e.g. ++localize.by_modality.text.vlmaps.mode=threshold.

@@ -19,7 +19,7 @@ features:
   separation_rank_decay: 0.5
   max_pixels_per_mask: 256
 codebook:
-  # sizing=auto chosen by the issue-22 dev-house study conf/tune/lagmemo.yaml (from the paper's defaults, budget 10,
+  # sizing=auto chosen by the dev-house study conf/tune/lagmemo.yaml (from the paper's defaults, budget 10,
   # pooled top-5 over 180 dev goals: auto 42.8 %, fixed 96 x 10 41.7, paper 32 x 5 28.9; benchmarks/results/tune_lagmemo.md).
   # k1 x k2 are used by sizing=fixed only.
   k1: 96                   # paper: 32 (160 entries); 960 entries, see docs/memory.md "Codebook size"

@@ -1,6 +1,6 @@
 # Memory-guided multi-goal navigation (pipeline/nav/config.py: NavConfig). nav.method=all runs every
 # method in `compare`; nav.method=<name> one of `methods`. The verify thresholds and image mode come from
-# the dev-house calibration study (issue #21; `make calibrate-verify`, benchmarks/results/verify_calibration.md).
+# the dev-house calibration study (`make calibrate-verify`, benchmarks/results/verify_calibration.md).
 method: all
 compare: [lagmemo, vlmaps, frontier, lagmemo_noverify, oracle_goal, oracle_candidates]
 # verify: false = every candidate passes (drive to the first reachable one, face it, STOP).

@@ -1,7 +1,7 @@
 # SplaTAM-style mapping with known poses (pipeline/splat/mapping.py, docs/reconstruction.md).
 # CPU profile for 2 cores (the demo house in under 10 minutes). Paper / GPU values are in
 # recon=gpu; where this profile differs, the paper value is given in the comment.
-# frame_stride: the issue-#14 "CPU defaults study" (docs/reconstruction.md; dev houses seed 0 = demo and
+# frame_stride: the "CPU defaults study" (docs/reconstruction.md; dev houses seed 0 = demo and
 # seed 1, numba backend) preferred 2 on its first-32-frame runs, but the whole-recording check on the
 # demo house (dev) failed the study's own cost rule (stride 2: 252 s mapping for 19.77 dB / 0.291 m;
 # stride 4: 96 s for 19.68 dB / 0.309 m; 2.6x the cost for +0.09 dB), so 4 stays.
@@ -12,8 +12,8 @@ resolution_scale: 1.0    # relative to the explore frames (demo: 160x120 already
 depth_downsample: min
 seed: 0
 
-iters_current: 4         # p1 (paper: 30); kept by the issue-#14 study (8/16 at stride 2: +0.3 dB for 2x cost)
-iters_keyframes: 8       # p2 (paper: 60); kept by the issue-#14 study
+iters_current: 4         # p1 (paper: 30); kept by the CPU defaults study (8/16 at stride 2: +0.3 dB for 2x cost)
+iters_keyframes: 8       # p2 (paper: 60); kept by the CPU defaults study
 keyframes: true
 no_keyframes_iters: current   # keyframes=false: p2 iterations go to the current frame
 keyframe_power: 4.0
@@ -36,7 +36,7 @@ mask_invalid_depth: true   # colour loss + PSNR over valid-depth pixels only
 
 densify_alpha: 0.5
 densify_depth_factor: 50.0
-densify_pixel_stride: 2  # one candidate per 2x2 block, offset cycling (paper: every pixel = 1); kept (issue-#14 study)
+densify_pixel_stride: 2  # one candidate per 2x2 block, offset cycling (paper: every pixel = 1); kept (CPU defaults study)
 init_opacity: 0.5
 init_radius_scale: 1.0
 

@@ -1,4 +1,4 @@
-# Dev-house tuning study of LagMemo (issue #22 protocol: both studies start from their method's PAPER
+# Dev-house tuning study of LagMemo (protocol: both studies start from their method's PAPER
 # defaults, same houses, budget, metric and selection rule; vlmaps.yaml is its twin). Written down
 # before running. Run: `make tune METHOD=lagmemo` (python -m pipeline.eval.tune method=lagmemo).
 # Results: benchmarks/results/tune_lagmemo.{json,md}, with per-house and per-modality success (and

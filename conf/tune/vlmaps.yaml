@@ -1,4 +1,4 @@
-# Dev-house tuning study of VLMaps (issue #22 protocol: both studies start from their method's PAPER
+# Dev-house tuning study of VLMaps (protocol: both studies start from their method's PAPER
 # defaults, same houses, budget, metric and selection rule; lagmemo.yaml is its twin). Written down
 # before running. Run: `make tune METHOD=vlmaps` (python -m pipeline.eval.tune method=vlmaps).
 # Results: benchmarks/results/tune_vlmaps.{json,md}, with per-house and per-modality success stored

@@ -1,4 +1,4 @@
-"""Why LagMemo ranks a target too low: a dev-house diagnosis of its misses (issue #22, item 8).
+"""Why LagMemo ranks a target too low: a dev-house diagnosis of its misses.
 
 ``python -m pipeline.eval.diagnose [houses=2,3,4] [out=DIR] [overrides ...]`` (``make diagnose``) runs
 ``score`` on each dev house (the study houses of ``conf/tune/lagmemo.yaml`` unless ``houses=`` is given;

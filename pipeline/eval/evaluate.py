@@ -52,7 +52,7 @@ LONG_COLUMNS = ["house", "run", "method", "goal_id", "modality", "n_instances", 
                 "success"]
 # report groups beyond the modalities: goals with one ground-truth instance (the hard ones) and with several
 INSTANCE_GROUPS = ("1 instance", "2+ instances")
-# and the open-vocabulary split of the goal's category (issue #22: unseen = never named in the sensor's training)
+# and the open-vocabulary split of the goal's category (unseen = never named in the sensor's training)
 SPLIT_GROUPS = ("seen", "synonym", "unseen")
 # text goals written with the held-out attribute synonyms (goals.parquet paraphrase)
 PARAPHRASE_GROUP = "paraphrase"

@@ -1,4 +1,4 @@
-"""`make evaluate-nav`: the navigation half of the evaluation over test houses (issue #21, item 7).
+"""`make evaluate-nav`: the navigation half of the evaluation over test houses.
 
 ``python -m pipeline.eval.evaluate_nav [overrides ...]`` composes the config (``eval.evaluate``, the
 ``nav_*`` fields of :class:`pipeline.eval.config.EvaluationConfig`) and runs two Hydra multiruns of
@@ -141,7 +141,7 @@ def _group(df: pd.DataFrame, g: str) -> pd.DataFrame:
 
 
 def _interval(house_values: np.ndarray, labels: np.ndarray, ecfg) -> dict:
-    """Mean of per-house values with the house bootstrap (primary here, as issue #21 asks) and the t-interval."""
+    """Mean of per-house values with the house bootstrap (primary here: few houses, no normality assumed) and the t-interval."""
     b = bootstrap_pooled(house_values, labels, n_boot=int(ecfg.n_boot), ci=float(ecfg.ci), seed=int(ecfg.boot_seed))
     _, tlo, thi = t_interval(house_values, float(ecfg.ci))
     lo, hi = (b.lo, b.hi) if b.n_houses >= 2 else (float("nan"), float("nan"))   # one house: no interval

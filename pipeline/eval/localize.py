@@ -91,8 +91,8 @@ def encode_goals(goals: pd.DataFrame, goal_images, encoder, object_template: str
 
 def one_blas_thread():
     """Context manager: one BLAS thread for goal encoding and index look-ups. OpenBLAS splits a matrix
-    product differently by thread count, which moved a VLMaps score by one ulp between 1 and 2 threads
-    (issue #24); ``localize`` and the viewer both query under it so that their results are the same bytes."""
+    product differently by thread count, which moved a VLMaps score by one ulp between 1 and 2 threads;
+    ``localize`` and the viewer both query under it so that their results are the same bytes."""
     from threadpoolctl import threadpool_limits
 
     return threadpool_limits(limits=1, user_api="blas")

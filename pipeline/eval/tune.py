@@ -2,8 +2,8 @@
 
 A study is a YAML file ``conf/tune/<method>.yaml`` written down before it is run: the method, the
 scene config, the dev house seeds, the budget (number of configurations, the same for every
-method), the metric, the selection rule and the configurations (override lists). Since issue #22
-every study starts from its method's paper defaults: the first configuration is named ``paper``
+method), the metric, the selection rule and the configurations (override lists). Every
+study starts from its method's paper defaults: the first configuration is named ``paper``
 (``start: paper``), and exactly one configuration (no overrides) is today's default.
 :func:`check_study` enforces the rules (dev seeds only, ``len(configs) == budget``, the paper
 first, one default); a test checks that every study shares houses, budget, metric, start and
@@ -86,7 +86,7 @@ def check_study(study: dict, where: str = "study") -> None:
     check_study_rules(study, STUDY_KEYS, where)
     if study["configs"][0]["name"] != "paper" or study["start"] != "paper":
         raise UserError(f"{where}: the first configuration must be the method's paper defaults, named 'paper' "
-                        "(start: paper), so that every study starts from the same place (issue #22)")
+                        "(start: paper), so that every study starts from the same place")
 
 
 def method_rows(per_goal, method: str):

@@ -1,4 +1,4 @@
-"""Dev-house navigation study of the verifier (`make tune-nav`; issue #21, item 7).
+"""Dev-house navigation study of the verifier (`make tune-nav`): the settings navigation takes from dev houses.
 
 ``python -m pipeline.eval.tune_nav [study=verify] [out=DIR] [only=name,...] [overrides ...]`` reads the
 study ``conf/tune/nav/<study>.yaml`` (written down before it is run: dev houses, episodes, methods,

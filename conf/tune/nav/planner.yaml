@@ -1,6 +1,6 @@
-# Dev-house navigation study of the planner's clearance (issue #21, item 7: "planner settings come from
-# a dev-house study"). Written down before it was run. Run: `make tune-nav ARGS=study=planner`.
-# The issue fixes the ring (4-5 cells), the turn tolerance (15 deg) and the step limit (200); what it
+# Dev-house navigation study of the planner's clearance: planner settings come from dev houses, never
+# from test houses. Written down before it was run. Run: `make tune-nav ARGS=study=planner`.
+# The task fixes the ring (4-5 cells), the turn tolerance (15 deg) and the step limit (200); what it
 # leaves open and what the test evaluation's navigation failures point at (door frames: 1.5 collisions a
 # subtask) is the clearance the planner keeps: obstacles are dilated by the base radius + plan_margin_m.
 # Same houses, episodes, methods and selection rule as verify.yaml; ties go to the default.
