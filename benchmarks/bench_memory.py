@@ -12,7 +12,7 @@ quantizers, then measures in this process:
   reconstruct artifact's gaussians.zarr, in MB;
 * build: the stage's wall time and its phases (weights cache, features, codebook, association).
 
-Targets (issue 6): median latency < 5 ms on the demo house, whole memory < 20 MB.
+Targets: median latency < 5 ms on the demo house, whole memory < 20 MB.
 Quick mode: ``scene=tiny memory=fast recon=fast``.
 """
 

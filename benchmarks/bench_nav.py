@@ -1,4 +1,4 @@
-"""Navigation benchmark (issue #21): cost of one navigation step and of the planner alone.
+"""Navigation benchmark: cost of one navigation step and of the planner alone.
 
 1. Per step on the demo house (quick: tiny) with the default sensor (160x120; quick 80x60): render,
    map update, plan and verification, each timed around its call while the memory-guided policy
@@ -209,7 +209,7 @@ def main(quick: bool = False) -> str:
     pl, ps = res["planner"], res["per_step"]
     c = ps["components"]
     lines = [
-        "## Navigation (`make bench ARGS=only=nav`, issue #21)", "",
+        "## Navigation (`make bench ARGS=only=nav`)", "",
         f"1-minute load average {res['load_1min']} at the start, 2-core machine "
         "(nothing else running when the README figures were taken)." + (" Quick mode." if quick else ""), "",
         f"Planner alone, {pl['map_m']:.0f} m map at 5 cm ({pl['cells']} cells, 6 m rooms with 1 m doors), "

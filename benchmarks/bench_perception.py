@@ -1,4 +1,4 @@
-"""Perception benchmark (issue #4).
+"""Perception benchmark.
 
 Measured (library calls on the explore frames; the explore artifact itself comes from the
 cache or is computed first and is not timed):

@@ -1,6 +1,6 @@
 """Whole-pipeline timings: `make localize` cold (fresh artifact root) and warm (everything cached).
 
-Targets (issue #2 and #7): warm under 5 % of cold and under 30 s; cold demo run under 20 minutes
+Targets: warm under 5 % of cold and under 30 s; cold demo run under 20 minutes
 on 2 cores. The cold run's artifacts stay in ``benchmarks/_work/artifacts`` so the other benchmarks
 can reuse them (``LAGMEMO_ARTIFACTS``).
 """

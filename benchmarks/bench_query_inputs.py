@@ -1,10 +1,10 @@
-"""Effect of encoding goals only from what a user gives (issue #22 item 1), on cached artifacts.
+"""Effect of encoding goals only from what a user gives, on cached artifacts.
 
 ``python -m benchmarks.bench_query_inputs [scene=demo] [overrides ...]`` opens the scene's latest
 memory, vlmaps, goals and explore artifacts (run ``make localize`` first), and queries both methods
 twice with the same perception encoder: with the *legacy* goal encoding (object goals by their
 catalogue category, image goals with the goal view's rendered depth: what localize did before
-issue #22) and with the current one (:func:`pipeline.eval.localize.encode_goals`: object goals by
+it encoded goals from the user's input only) and with the current one (:func:`pipeline.eval.localize.encode_goals`: object goals by
 their query words, image goals from RGB alone). Scores both per modality and per open-vocabulary
 split (seen / synonym / unseen) and writes ``benchmarks/results/query_inputs_<scene>.{md,json}``.
 No stage is recomputed; nothing here is used by the pipeline.
@@ -87,7 +87,7 @@ def main(argv: list[str]) -> int:
                       ("current (query words, RGB only)", encode_goals(goals, gimg, encoder, str(cfg.localize.object_template)))):
         pred, _ = query_methods(indexes, enc, k)
         out[name] = table(per_goal_scores(pred, goals, radius, k), goals)
-    lines = [f"## Goal encoding before / after issue #22 item 1 (scene `{scene}`, goals `{goals_art.key}`, "
+    lines = [f"## Goal encoding: legacy / from the user's input only (scene `{scene}`, goals `{goals_art.key}`, "
              f"memory `{memory.key}`)", "",
              "Top-5 success (%) with the same memory, grid and encoder; only the goal encoding differs.", "",
              "| encoding | method | object | text | image | seen | synonym | unseen | average |",

@@ -1,4 +1,4 @@
-"""Reconstruction benchmark (issue #5, mapping): the demo house with the default CPU config.
+"""Reconstruction benchmark (mapping): the demo house with the default CPU config.
 
 Measured, each from a fresh library call on the cached ``explore`` artifact (computed first if
 missing):
@@ -19,7 +19,7 @@ script runs; numbers are not meaningful).
 
 Studies (not part of ``make bench``): ``python -m benchmarks.bench_recon study 0 1`` (32-frame
 prefixes of dev houses, ``STUDY_CONFIGS``) and ``python -m benchmarks.bench_recon study-full`` (the
-whole demo recording, ``FULL_CONFIGS``: quality per second of the mapping knobs, issue #14).
+whole demo recording, ``FULL_CONFIGS``: quality per second of the mapping knobs).
 """
 
 from __future__ import annotations
@@ -166,7 +166,7 @@ def main(quick: bool = False) -> str:
 
     c = out["config"]
     lines = [
-        "## recon: SplaTAM-style mapping (issue #5)",
+        "## recon: SplaTAM-style mapping",
         "",
         f"Scene `{scene}`{' (quick: first 16 frames, recon=fast)' if quick else ''}, {n_total} frames, torch "
         f"{threads} threads, backend `{c['backend']}`; mapped every {c['frame_stride']}th frame at "
@@ -199,7 +199,7 @@ def main(quick: bool = False) -> str:
 # Tuning study of the CPU defaults (docs/reconstruction.md, "CPU defaults study"): dev houses only
 # (pipeline/world/splits.py: demo = seed 0, and seed 1), the first STUDY_FRAMES frames of each recording,
 # one torch thread per run; (frame_stride, iters_current, iters_keyframes, densify_pixel_stride).
-# (Sized down to what a machine shared by five engineers could run before the deadline of issue #14.)
+# (Sized to run on a shared 2-core machine.)
 STUDY_FRAMES = 32
 STUDY_CONFIGS = [(4, 4, 8, 2), (4, 8, 16, 2), (2, 4, 8, 2), (2, 8, 16, 2), (4, 16, 32, 2), (4, 8, 16, 1),
                  (2, 2, 4, 2), (1, 2, 4, 2), (1, 4, 8, 2)]
@@ -224,7 +224,7 @@ def study(seed: int, configs=STUDY_CONFIGS, n_frames: int = STUDY_FRAMES) -> lis
     return rows
 
 
-# Whole-recording trade-off points (issue #14, "spend the speed"): the demo house (dev), every frame,
+# Whole-recording trade-off points ("spend the speed"): the demo house (dev), every frame,
 # 2 torch threads, the default against twice the iterations and against twice the mapped frames.
 FULL_CONFIGS = [(4, 4, 8, 2), (4, 8, 16, 2), (2, 4, 8, 2)]
 

@@ -13,7 +13,7 @@ system Chromium (software WebGL, SwiftShader):
   into the server's scene (median and p95 ms); plus one query from the browser (button click ->
   markers in the scene state).
 
-Target (issue 25): query -> markers within 200 ms on the demo house, text encoding included.
+Target: query -> markers within 200 ms on the demo house, text encoding included.
 Quick mode: the tiny house with every group's fast profile.
 """
 

@@ -1,4 +1,4 @@
-"""World benchmark (issue #3): exploring and rendering the demo house at the default CPU resolution.
+"""World benchmark: exploring and rendering the demo house at the default CPU resolution.
 
 Targets: explore + render the demo house (160x120, GOAT-Core camera at 0.25x) in under 2 minutes
 on 2 cores, and see at least 90 % of the navigable floor. Also timed: house generation, the
