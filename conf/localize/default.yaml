@@ -6,8 +6,8 @@ object_template: "{}"        # text encoded for an object goal; {} = its query w
 # the VLMaps grid are reused. LagMemo: pipeline/memory/config.py QueryConfig; VLMaps: pipeline/baselines/config.py.
 lagmemo:
   min_opacity: 0.1         # Gaussians with opacity >= this define an entry's location
-  nms_radius: 1.0          # 0 = the paper's plain top-k; kept by conf/tune/lagmemo.yaml (0: 50.6 vs 53.9 %)
-  location: mean           # kept by conf/tune/lagmemo.yaml (mode: 53.9, a tie; ties go to the default)
+  nms_radius: 1.0          # 0 = the paper's plain top-k; conf/tune/lagmemo.yaml: paper + 1 m 30.0 vs paper 28.9 %
+  location: mean           # mode: an entry's densest 0.5 m cell (an earlier dev study: a tie, so the default stayed)
   mode_cell_m: 0.5
   autoencoder:             # the memory.quantizer=autoencoder ablation's index
     query_grid: 16
@@ -15,8 +15,9 @@ lagmemo:
     cluster_cell_m: 0.5
     min_cluster_gaussians: 5
 vlmaps:
-  mode: labels             # threshold (ours) | labels (VLMaps original) | contrast. labels: selected by the dev-house
-                           # study conf/tune/vlmaps.yaml (47.2 vs threshold 45.0 %, 180 dev goals; docs/evaluation.md)
+  mode: labels             # threshold (ours) | labels (VLMaps original) | contrast. labels: the dev-house study
+                           # conf/tune/vlmaps.yaml (180 dev goals; benchmarks/results/tune_vlmaps.md) selected a labels
+                           # variant (37.2 %) over threshold (36.7) and contrast (33.3)
   vocabulary: [wall, floor, chair, door, table, picture, cabinet, cushion, window, sofa, bed, curtain,
     chest of drawers, plant, sink, stairs, ceiling, toilet, stool, towel, mirror, tv monitor, shower, column,
     bathtub, counter, fireplace, lighting, beam, railing, shelving, blinds, gym equipment, seating, board panel,

@@ -22,7 +22,7 @@ codebook:
   # sizing=auto chosen by the dev-house study conf/tune/lagmemo.yaml (from the paper's defaults, budget 10,
   # pooled top-5 over 180 dev goals: auto 42.8 %, fixed 96 x 10 41.7, paper 32 x 5 28.9; benchmarks/results/tune_lagmemo.md).
   # k1 x k2 are used by sizing=fixed only.
-  k1: 96                   # paper: 32 (160 entries); 960 entries, see docs/memory.md "Codebook size"
+  k1: 96                   # paper: 32 (160 entries); 960 entries, see docs/memory.md "Codebook size and association views"
   k2: 10                   # paper: 5
   sizing: auto             # auto (from the scene; docs/evaluation.md "Codebook sizing rule") | fixed (k1 x k2 above)
   area_per_coarse_m2: 2.0  # auto: ~96 coarse cells on the demo house (dev seed 0), not tuned on scores
@@ -41,7 +41,7 @@ association:
   frame_stride: 1          # association views: every perceived frame (not only the training views)
   max_views: 0             # 0 = no cap
   entry_silhouette: 0.3
-  threshold: 0.2           # kept by conf/tune/lagmemo.yaml (0.3: 48.9 vs 53.9 %)
+  threshold: 0.2           # conf/tune/lagmemo.yaml: paper + 0.3 25.6 vs paper (0.2) 28.9 %
   distance: l1_mean
   min_occupancy: 2
   one_mask_per_entry: true
