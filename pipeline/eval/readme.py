@@ -112,9 +112,9 @@ def localisation(results: Path = RESULTS) -> str:
     ci = round(100 * d.get("ci", 0.95))
     n_goals = pooled[(a, "average")]["n_goals"]
     lines = [f"Top-5 success (%) within {d['radius_m']} m, {_houses(d['houses'])} x {d['runs_per_house']} "
-             f"codebook seeds, {n_goals} goals: the mean over houses with a {ci} % interval ({d['interval']}) "
-             f"(`make evaluate`, commit {commit}, {date}; full report "
-             "[benchmarks/results/evaluation.md](benchmarks/results/evaluation.md)).", ""]
+             f"codebook seeds, {n_goals} goals: the mean over houses with a {ci} % interval ({d['interval']}). "
+             f"`make evaluate` at commit {commit}, {date}; full report "
+             "[benchmarks/results/evaluation.md](benchmarks/results/evaluation.md).", ""]
     note = _note(results, "evaluation.json", commit)
     if note:
         lines += [f"*{note}*", ""]
@@ -181,8 +181,8 @@ def navigation(results: Path = RESULTS) -> str:
                 "and GOAT-Bench's 0.25 m")
     lines = [f"Success and SPL (%) over {_houses(d['all_houses'])}, three episodes of 20 subtasks per house: the "
              f"mean over houses with a {ci} % house bootstrap. {rule[0].upper() + rule[1:]}. "
-             f"(`make evaluate-nav`, commit {commit}, {date}; full report "
-             "[benchmarks/results/evaluation_nav.md](benchmarks/results/evaluation_nav.md)).", ""]
+             f"`make evaluate-nav` at commit {commit}, {date}; full report "
+             "[benchmarks/results/evaluation_nav.md](benchmarks/results/evaluation_nav.md).", ""]
     note = _note(results, "evaluation_nav.json", commit)
     if note:
         lines += [f"*{note}*", ""]
