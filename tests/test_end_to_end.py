@@ -203,7 +203,7 @@ for n in ("reconstruct", "memory", "vlmaps", "localize"):
 def test_thread_count_gives_the_same_bytes(run, tmp_path):
     """1 and 2 threads (torch intra-op and the numba kernels, which follow it) give identical reconstruct,
     memory, vlmaps and localize artifacts: the key, which ignores runtime.torch_threads, can be shared by
-    machines with different core counts (issue #24)."""
+    machines with different core counts."""
     import shutil
     import subprocess
     import sys

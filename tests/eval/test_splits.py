@@ -83,7 +83,7 @@ def test_tuning_studies_start_from_the_paper_and_cover_the_untested_options():
     paper = set(lag["configs"][0]["overrides"])
     assert {"memory.codebook.k1=32", "memory.codebook.k2=5", "localize.lagmemo.nms_radius=0.0"} <= paper
     changed = {o.split("=")[0] for c in lag["configs"][1:] for o in set(c["overrides"]) - paper}
-    # association views, k2 and the distance are re-tested from the paper start (issue #22)
+    # association views, k2 and the distance are re-tested from the paper start
     assert {"memory.association.frame_stride", "memory.codebook.k2", "memory.association.distance"} <= changed
     assert "localize.vlmaps.mode=labels" in vlm["configs"][0]["overrides"]
     for s in (lag, vlm):

@@ -178,7 +178,7 @@ def test_scores_failures_and_report(arts):
 
 
 def test_query_only_change_recomputes_localize_and_score_only(tmp_path, monkeypatch):
-    """issue #24: a sweep over query settings reuses the memory and the VLMaps grid."""
+    """A sweep over query settings reuses the memory and the VLMaps grid."""
     import pipeline.perception
 
     monkeypatch.setattr(pipeline.perception, "build_encoder", lambda cfg=None, instances=None: FakeEncoder())

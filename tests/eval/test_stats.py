@@ -81,7 +81,7 @@ def test_bootstrap_interval_properties(houses, seed):
     assert iv.n_houses == len(houses) and iv.n_goals == len(v)
 
 
-# --- house-level statistics (issue #22) ------------------------------------------------------------
+# --- house-level statistics ----------------------------------------------------------------------
 from pipeline.eval.stats import (houses_for_power, house_interval, house_means, sign_flip_test, t_interval,  # noqa: E402
                                  variance_components)
 

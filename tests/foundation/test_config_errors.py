@@ -1,4 +1,4 @@
-"""Config errors through the real CLI (issue #23): one line naming the key and the allowed values or the
+"""Config errors through the real CLI: one line naming the key and the allowed values or the
 nearest valid key, exit 2, nothing computed and no artifact folder created."""
 
 from __future__ import annotations

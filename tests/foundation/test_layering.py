@@ -1,4 +1,4 @@
-"""The library does not depend on the benchmark scripts (issue #24): nothing under pipeline/ or stages/
+"""The library does not depend on the benchmark scripts: nothing under pipeline/ or stages/
 imports ``benchmarks``."""
 
 import ast

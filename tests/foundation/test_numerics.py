@@ -1,4 +1,4 @@
-"""CPU-independent numerics (issue #24): the pins, the fingerprint in every key, no fast-math kernels."""
+"""CPU-independent numerics: the pins, the fingerprint in every key, no fast-math kernels."""
 
 from __future__ import annotations
 

@@ -34,7 +34,7 @@ FAST = ["scene=tiny", "explore=fast", "perception=fast", "recon=fast", "memory=f
 
 
 def test_cluster_path_two_jobs_share_upstream_once(tmp_path):
-    """issue #24: the submitit code path (hydra/launcher=cluster_local: submitit's local executor, real
+    """The submitit code path (hydra/launcher=cluster_local: submitit's local executor, real
     processes, pickled task and config) runs a 2-job query sweep on one artifact root; the jobs run at the
     same time, every shared upstream stage is computed exactly once (the per-key locks: the other job
     waits and reuses it), the query stages once per job, and the sweep summary is written."""

@@ -1,4 +1,4 @@
-"""The store never writes or deletes outside its root and never serves a file it did not write (issue #23).
+"""The store never writes or deletes outside its root and never serves a file it did not write.
 
 Traversal and ``clean`` first, then unlisted files, non-object manifests, read-only ``status`` and
 checksums of large files read through the Artifact API.

@@ -79,7 +79,7 @@ def test_autoencoder_variant_same_api(tmp_path, two_blobs, make_config):
 
 
 def test_entry_locations_follow_the_query_config_not_the_artifact(tmp_path):
-    """issue #24: locations are computed at query time from features.zarr under localize.lagmemo, so a
+    """Locations are computed at query time from features.zarr under localize.lagmemo, so a
     query setting changes the answer without rebuilding the memory. One entry: three opaque Gaussians
     at x = 0 and a faint one (opacity 0.05) at x = 10."""
     import pyarrow as pa

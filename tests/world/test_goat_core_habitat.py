@@ -277,7 +277,7 @@ def test_bad_recordings_are_one_line_errors_naming_the_file(tmp_path):
 
 
 def test_explore_cli_reads_the_reference_layout(tmp_path, monkeypatch):
-    """The "done when" of issue 11 on a small recording: ``python -m pipeline stage=explore scene=5cd
+    """The end-to-end check of the GOAT-Core reader on a small recording: ``python -m pipeline stage=explore scene=5cd
     paths.goat_core=<Goat-core>`` on dataset/5cd (w first, images/, idx from 1, one extra line); the
     trajectory's camera-to-world back-projects every pixel within 2 cm of the Habitat truth."""
     from pipeline.runner import compose, run_target

@@ -1,4 +1,4 @@
-"""Hostile GOAT-Core inputs (issue #23): a .npz under a .npy name, integer depth and its unit rule,
+"""Hostile GOAT-Core inputs: a .npz under a .npy name, integer depth and its unit rule,
 export folders confined to the output folder."""
 
 from pathlib import Path
