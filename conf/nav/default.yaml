@@ -1,6 +1,6 @@
 # Memory-guided multi-goal navigation (pipeline/nav/config.py: NavConfig). nav.method=all runs every
 # method in `compare`; nav.method=<name> one of `methods`. The verify thresholds and image mode come from
-# the dev-house calibration study (issue #21; `make calibrate-verify`, benchmarks/results/verify_calibration.md).
+# the dev-house calibration study (`make calibrate-verify`, benchmarks/results/verify_calibration.md).
 method: all
 compare: [lagmemo, vlmaps, frontier, lagmemo_noverify, oracle_goal, oracle_candidates]
 # verify: false = every candidate passes (drive to the first reachable one, face it, STOP).
@@ -32,7 +32,7 @@ map:
   ray_stride: 2
   collision_width_m: 0.2
   unknown_traversable: true
-  plan_margin_m: 0.0      # clearance beyond the base radius: 0.0 chosen by `make tune-nav ARGS=study=planner` over 0.05 (the old default) and 0.10 (dev mean SR 13.3 vs 11.7 vs 9.4)
+  plan_margin_m: 0.0      # clearance beyond the base radius: 0.0 chosen by `make tune-nav ARGS=study=planner` over 0.05 and 0.10 (dev mean SR 13.3 vs 11.7 vs 9.4)
   relaxed_radius_frac: 0.5
 planner:
   ring_min_cells: 4.0
