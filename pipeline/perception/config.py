@@ -182,7 +182,7 @@ class TinyVLMTrainConfig:
         "{category}", "a photo of a {colour} {category}", "a {material} {category}",
         "the {colour} {material} {category}", "a {category} in the {room}",
     ])
-    # Held-out vocabulary (issue #22): instances of the catalogue's "unseen" split still appear in the
+    # Held-out vocabulary: instances of the catalogue's "unseen" split still appear in the
     # training views but their captions name them by this generic word, never by their category.
     unseen_word: str = "object"
     seed: int = 0

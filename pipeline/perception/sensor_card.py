@@ -36,10 +36,12 @@ import numpy as np
 SIZE_BINS = (0.0, 0.005, 0.02, 0.08, 1.01)        # mask area, fraction of the image
 DEPTH_BINS = (0.0, 1.5, 2.5, 3.5, 99.0)            # mean valid depth of the mask, metres
 VIEW_COUNTS = (1, 3, 10)
-DEFAULT_SEEDS = (1000, 1001, 1002)                 # the first TEST houses (pipeline.world.splits)
+DEFAULT_SEEDS = (1000, 1001, 1002)
+MASK_WORDS = {"gt": "GT instance masks", "segmenter": "segmenter masks (labelled by their majority instance)"}                 # the first TEST houses (pipeline.world.splits)
 
 
-def observations(rgb, depth, inst, encoder, stride: int, min_px: int, progress: bool = True) -> dict:
+def observations(rgb, depth, inst, encoder, stride: int, min_px: int, progress: bool = True,
+                 segmenter=None, purity: float = 0.5) -> dict:
     """Encode GT instance masks of every ``stride``-th frame -> features [N, D], ids [N], area [N], depth [N]."""
     from tqdm import tqdm
 
@@ -51,7 +53,12 @@ def observations(rgb, depth, inst, encoder, stride: int, min_px: int, progress: 
     t_enc, n = 0.0, 0
     for i in tqdm(range(0, inst.shape[0], stride), desc=f"card: {encoder.name}", disable=not progress):
         b = np.asarray(inst[i])
-        lab, k = gt_masks(b, min_px)
+        if segmenter is None:
+            lab, k = gt_masks(b, min_px)
+        else:                               # the segmenter's masks, each scored as its majority instance
+            from pipeline.perception.train_tinyvlm import segment_masks
+
+            lab, k = segment_masks(np.asarray(rgb[i]), np.asarray(depth[i], np.float32), b, segmenter, min_px, purity)
         if not len(k):
             continue
         d = np.asarray(depth[i], np.float32)
@@ -137,7 +144,7 @@ def pool(parts: list[dict]) -> dict:
     return {
         "n_object_masks": int(len(top1)),
         "zero_shot_top1": mean(top1), "zero_shot_top5": mean(cat("top5")),
-        # per open-vocabulary split (issue #22): catalogue names, and the catalogue by its query words
+        # per open-vocabulary split: catalogue names, and the catalogue by its query words
         "zero_shot_by_split": {sp: {"n": int((splits == sp).sum()), "top1": mean(top1[splits == sp]),
                                     "top1_query_words": mean(top1q[splits == sp])}
                                for sp in ("seen", "synonym", "unseen")},
@@ -164,7 +171,8 @@ def to_markdown(card: dict) -> str:
     encs = list(card["encoders"])
     r = {e: card["encoders"][e] for e in encs}
     lines = [f"Houses {card['seeds']} ({card['split']} split), explore frames at stride {card['stride']}, "
-             f"GT instance masks >= {card['min_px']} px; catalogue of {card['catalogue_size']} categories "
+             f"{MASK_WORDS[card.get('masks', 'gt')]} >= {card['min_px']} px; "
+             f"catalogue of {card['catalogue_size']} categories "
              f"(chance {pct(1 / card['catalogue_size'])}).", "",
              "| metric | " + " | ".join(encs) + " |", "|---|" + "---|" * len(encs)]
 
@@ -207,9 +215,12 @@ def to_markdown(card: dict) -> str:
 
 
 def measure(seeds: list[int], split: str, encoders: list[str], stride: int = 2, min_px: int = 20,
-            overrides: list[str] | None = None, scene: str = "demo", progress: bool | None = None) -> dict:
+            overrides: list[str] | None = None, scene: str = "demo", progress: bool | None = None,
+            masks: str = "gt") -> dict:
     """The card of ``encoders`` on houses ``seeds`` of ``scene`` (``overrides``: Hydra overrides for every
-    house, e.g. another tinyvlm weights file); runs or reuses each house's ``explore`` and ``goals``."""
+    house, e.g. another tinyvlm weights file); runs or reuses each house's ``explore`` and ``goals``.
+    ``masks``: ``gt`` (one mask per ground-truth instance) or ``segmenter`` (the configured segmenter's
+    masks, each labelled by its majority instance when at least half of its pixels are that instance)."""
     from omegaconf import OmegaConf
 
     from pipeline.perception import build_encoder, coerce_config
@@ -237,14 +248,21 @@ def measure(seeds: list[int], split: str, encoders: list[str], stride: int = 2, 
             reads = getattr(enc, "reads_instance_buffer", True)
             T = enc.encode_text(cats)
             Tq = enc.encode_text([query_name(c) for c in cats])
-            obs = observations(fr["rgb"], fr["depth"], fr["instance"], enc, stride, min_px, progress=show)
+            seg = None
+            if masks == "segmenter":
+                from pipeline.camera import Intrinsics
+                from pipeline.perception import build_segmenter
+
+                intr = Intrinsics.from_dict(ex.attrs["intrinsics"]) if "intrinsics" in ex.attrs else None
+                seg = build_segmenter(cfg.perception, intrinsics=intr)      # as the perceive stage builds it
+            obs = observations(fr["rgb"], fr["depth"], fr["instance"], enc, stride, min_px, progress=show, segmenter=seg)
             gf = np.stack([enc.encode_image(np.asarray(gi["rgb"][int(i)]),
                                             instance=np.asarray(gi["instance"][int(i)]) if reads else None,
                                             depth=None)            # goal pictures are RGB only
                            for i in img["image_index"]]) if len(img) else np.zeros((0, enc.dim), np.float32)
             tg = np.array([int(list(t)[0]) for t in img["instance_ids"]], np.int64)
             parts[e].append(house_metrics(obs, instances, T, cats, gf, tg, np.random.default_rng(seed), Tq))
-    return {"split": split, "seeds": list(seeds), "scene": scene, "stride": stride, "min_px": min_px,
+    return {"split": split, "seeds": list(seeds), "scene": scene, "masks": masks, "stride": stride, "min_px": min_px,
             "catalogue_size": len(cats), "houses": keys, "encoders": {e: pool(p) for e, p in parts.items()},
             "seconds": round(time.perf_counter() - t0, 1)}
 
@@ -255,6 +273,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--seeds", type=int, nargs="+", default=list(DEFAULT_SEEDS))
     ap.add_argument("--encoders", nargs="+", default=["tinyvlm", "sim_vlm"])
     ap.add_argument("--scene", default="demo", help="scene config of every house (its seed is replaced)")
+    ap.add_argument("--masks", default="gt", choices=("gt", "segmenter"),
+                    help="ground-truth instance masks, or the segmenter's masks labelled by their majority instance")
     ap.add_argument("--stride", type=int, default=2)
     ap.add_argument("--min-px", type=int, default=20)
     ap.add_argument("--out", default="")
@@ -267,7 +287,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     check_split(a.seeds, a.split)
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
-    card = measure(a.seeds, a.split, a.encoders, a.stride, a.min_px, a.overrides, a.scene)
+    card = measure(a.seeds, a.split, a.encoders, a.stride, a.min_px, a.overrides, a.scene, masks=a.masks)
     print(to_markdown(card))
     if a.out:
         with open(a.out, "w") as fh:

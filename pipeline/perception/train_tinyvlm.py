@@ -13,7 +13,7 @@ pitch drawn from ``pitch_deg``) give one sample per ground-truth instance mask o
 goal-style views of random targets (``pipeline.world.goals.find_viewpoint``) give one
 whole-image sample each from its RGB alone (no depth, as image goals at query time), labelled with the target. Every sample carries its instance
 identity (house seed, instance id) and its caption fields (category, colour, material, room).
-Held-out vocabulary (issue #22): a caption never names a category of the catalogue's ``unseen``
+Held-out vocabulary: a caption never names a category of the catalogue's ``unseen``
 split; such instances stay in the data (instance loss, and as images) but their captions say
 ``unseen_word`` ("object") instead (:func:`caption_fields`). The dev/test text goals are written in
 another family (``pipeline.world.goals.TEXT_TEMPLATES``, attribute synonyms, relation phrasings).

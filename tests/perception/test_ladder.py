@@ -90,3 +90,34 @@ def test_segmenter_mask_samples_come_from_train_houses_and_are_labelled_by_their
     assert set(np.unique(both["gid"])) >= set(np.unique(gt["gid"]))       # the ground-truth samples stay
     fields = dict(zip(gt["gid"], gt["fields"]))
     assert all(fields.get(g, f) == f for g, f in zip(both["gid"], both["fields"]))   # same instance, same caption
+
+
+def test_the_card_on_segmenter_masks_scores_each_mask_as_its_majority_instance():
+    from pipeline.perception.sensor_card import observations
+    from tests.perception import synth
+
+    rgb, d, inst = synth.frame()
+
+    class Exact:                     # a segmenter that returns the instances themselves (ids 0..5 -> labels)
+        def segment_with_scores(self, rgb, depth):
+            return inst.astype(np.int16), None
+
+    class Half:                      # ... and one that merges the two chairs (3 and 5) with the wall behind them
+        def segment_with_scores(self, rgb, depth):
+            s = inst.astype(np.int16).copy()
+            s[np.isin(inst, [0, 3, 5])] = 0
+            return s, None
+
+    class Enc:
+        name, reads_instance_buffer = "stub", False
+
+        def encode_masks(self, rgb, labels, instance=None, depth=None):
+            assert instance is None
+            return np.eye(8, dtype=np.float32)[: int(labels.max()) + 1]
+
+    R, D, I = rgb[None], d[None], inst[None]
+    gt = observations(R, D, I, Enc(), 1, 20, progress=False)
+    ex = observations(R, D, I, Enc(), 1, 20, progress=False, segmenter=Exact())
+    assert sorted(gt["ids"].tolist()) == sorted(ex["ids"].tolist()) == [0, 1, 2, 3, 4, 5]
+    half = observations(R, D, I, Enc(), 1, 20, progress=False, segmenter=Half())
+    assert 3 not in half["ids"] and 5 not in half["ids"] and 0 in half["ids"]   # the merged mask is the wall's

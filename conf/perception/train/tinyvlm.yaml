@@ -14,7 +14,7 @@ batch_instances: 64
 batch_views: 4
 lr: 0.003
 instance_weight: 0.5
-unseen_word: object   # issue #22: unseen-split categories are captioned by this word, never by name
+unseen_word: object   # unseen-split categories are captioned by this word, never by name
 seed: 0
 threads: 2
 check_seed: 199999
