@@ -98,12 +98,12 @@ out = render(m, torch.ones(1, 3), torch.tensor([0.05]), torch.tensor([0.5]), Cam
              backend="numba", return_weights=True)
 out.alpha.sum().backward()
 # the memory stage's kernels too (sparse splat forward/backward, label pairs, row compaction)
-from pipeline.splat import numba_backend as nb
+from pipeline.memory import sparse
 w = out.weights
-rows = nb.compact_rows(w.pixel, w.gaussian, w.weight, 0.0, 32 * 24)
+rows = sparse.compact_rows(w.pixel, w.gaussian, w.weight, 0.0, 32 * 24)
 f = torch.ones(1, 2, requires_grad=True)
-nb.splat_rows(f, *rows[:3], rows[3]).sum().backward()
-nb.label_pairs(rows[3], rows[1], rows[2], torch.zeros(1, dtype=torch.int64), 0.1)
+sparse.splat_rows(f, *rows[:3], rows[3]).sum().backward()
+sparse.label_pairs(rows[3], rows[1], rows[2], torch.zeros(1, dtype=torch.int64), 0.1)
 print(time.perf_counter() - t0)
 """
 

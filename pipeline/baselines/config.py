@@ -9,6 +9,9 @@ sigma 0.8 cells); values marked "ours" fill gaps the public code leaves open
 from dataclasses import dataclass, field
 from typing import List
 
+#: the heat-map query's modes (``localize.vlmaps.mode``; :mod:`pipeline.baselines.vlmaps.query`)
+QUERY_MODES = ("threshold", "labels", "contrast")
+
 # VLMaps' default indoor label set (the 40 Matterport3D categories, its `mp3dcat` list, "void" dropped).
 MP3D_VOCABULARY = [
     "wall", "floor", "chair", "door", "table", "picture", "cabinet", "cushion", "window", "sofa", "bed", "curtain",
@@ -66,8 +69,6 @@ class BaselineConfig:
 def validate_vlmaps_query(cfg) -> None:
     """One-line UserError for VLMaps query values (``localize.vlmaps``; run before any stage)."""
     from pipeline.errors import UserError
-
-    from pipeline.baselines.vlmaps.query import QUERY_MODES
 
     if str(cfg.mode) not in QUERY_MODES:
         raise UserError(f"localize.vlmaps.mode={cfg.mode!r}: choose from {', '.join(QUERY_MODES)}")

@@ -71,7 +71,7 @@ def view_weights(gs: GaussianScene, view: View, backend: str = "auto", min_weigh
     alpha = out.alpha.detach().float()
     P = pw.height * pw.width
     if pw.pixel.device.type == "cpu":
-        from pipeline.splat.numba_backend import compact_rows
+        from pipeline.memory.sparse import compact_rows
 
         rows = compact_rows(pw.pixel, pw.gaussian, pw.weight, min_weight, P)
         if rows is None:                                      # (the torch backend emits rows tile by tile)
@@ -123,13 +123,13 @@ class WeightCache:
     def __call__(self, view: View, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """features [N, C] -> (rendered features [H, W, C], alpha [H, W]); differentiable in features.
 
-        On CPU the compiled kernels of :func:`pipeline.splat.numba_backend.splat_rows` (per-pixel
+        On CPU the compiled kernels of :func:`pipeline.memory.sparse.splat_rows` (per-pixel
         sums forward, a row-ordered scatter backward); elsewhere :meth:`splat_reference`.
         """
         w = self.get(view)
         h, wd = w.alpha.shape
         if features.device.type == "cpu" and features.dtype in (torch.float32, torch.float64):
-            from pipeline.splat.numba_backend import splat_rows
+            from pipeline.memory.sparse import splat_rows
 
             img = splat_rows(features, w.pixel, w.gaussian, w.weight, w.indptr)              # [H * W, C]
         else:
@@ -161,11 +161,11 @@ class WeightCache:
         Same numbers as ``label_channels(view, labels, num_labels).reshape(-1, K) > threshold``
         (its nonzero pairs, ascending by pixel then label), but the weights are summed per (pixel,
         label), so the cost follows the number of weight records, not pixels x labels. On CPU the
-        compiled :func:`pipeline.splat.numba_backend.label_pairs`; elsewhere :meth:`label_pairs_reference`.
+        compiled :func:`pipeline.memory.sparse.label_pairs`; elsewhere :meth:`label_pairs_reference`.
         """
         w = self.get(view)
         if labels.device.type == "cpu":
-            from pipeline.splat.numba_backend import label_pairs
+            from pipeline.memory.sparse import label_pairs
 
             return label_pairs(w.indptr, w.gaussian, w.weight, labels, threshold)
         return self.label_pairs_reference(w, labels, num_labels, threshold)

@@ -1,6 +1,6 @@
 """Dev-house study of the on-site verifier on both memories' real candidate lists (``make study-verify``).
 
-``python -m pipeline.nav.onsite_study [houses=2,3,4] [scene=eval_house] [out=DIR] [overrides ...]``
+``python -m pipeline.nav.onsite_study [houses=2,3,4] [scene=eval_house] [out=DIR | publish=true] [overrides ...]``
 
 For each dev house the pipeline runs (or is reused) up to ``localize``; for every scorable goal and both
 memory methods (LagMemo, VLMaps) the navigation agent's candidate list
@@ -29,17 +29,16 @@ Ground truth labels a candidate *right* when it lies within ``nav.indexing_m`` o
    ``floor_margin`` of the threshold, else none. Ties keep the smaller threshold, weight and margin.
 
 Writes ``onsite_study.{json,md}`` and the per-visit table ``onsite_study.parquet`` under ``out``
-(default: the artifact root's ``studies/`` folder; ``out=benchmarks/results`` publishes).
+(default: the artifact root's ``studies/`` folder; ``publish=true`` writes into ``benchmarks/results/``,
+:mod:`pipeline.studies`).
 """
 
 from __future__ import annotations
 
 import itertools
-import json
 import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -47,7 +46,7 @@ from tqdm import tqdm
 
 from pipeline.errors import UserError
 
-CLI_OPTS = ("houses", "out", "scene", "start_m", "max_goals", "legacy", "seed")
+CLI_OPTS = ("houses", "out", "publish", "scene", "start_m", "max_goals", "legacy", "seed")
 #: offline settings in the order the rule tries them: (config key, values)
 #: (``distractor_weight`` is the object / text weight, ``image_distractor_weight`` the image goals' one)
 STEPS = (("gate_m", (0.5, 0.8, 1.2)), ("pick", ("best", "nearest")), ("fusion", ("mean", "score_mean")),
@@ -155,7 +154,7 @@ def all_scores(visits: list, queries: dict, names: np.ndarray, s: dict) -> np.nd
 
 def auc_by_modality(visits: list, scores: np.ndarray) -> dict:
     """{modality: AUC of right vs wrong reached candidates} (-inf scores included as the lowest)."""
-    from pipeline.nav.calibrate import roc_auc
+    from pipeline.nav.calibrate.stats import roc_auc
 
     right = np.array([v.right for v in visits])
     reached = np.array([v.reached for v in visits])
@@ -386,10 +385,9 @@ def main(argv: list[str]) -> int:
     from omegaconf import OmegaConf
 
     from pipeline import runner
-    from pipeline.config import resolve_path
     from pipeline.eval.results import machine
-    from pipeline.nav.calibrate import _plain, _write, dev_study_args
     from pipeline.nav.config import validate_nav
+    from pipeline.studies import dev_study_args, study_out, write_json, write_text
 
     try:
         opts, extra, scene, houses = dev_study_args(argv, CLI_OPTS, "study-verify")
@@ -399,6 +397,7 @@ def main(argv: list[str]) -> int:
         except ValueError as e:
             raise UserError(f"study-verify: bad option ({e}); start_m=2.5 max_goals=0 seed=0") from None
         legacy = opts.get("legacy", "true").lower() in ("1", "true", "yes")
+        dest = study_out(opts, runner.compose([f"scene={scene}", *extra]).paths.artifacts)
         t0 = time.perf_counter()
         visits, queries, names, cfg = [], {}, None, None
         for h in houses:
@@ -409,7 +408,7 @@ def main(argv: list[str]) -> int:
             v, q, names = study_house(cfg, arts, start_m, legacy, max_goals, seed)
             visits += v
             queries.update(q)
-        out = resolve_path(opts["out"]) if "out" in opts else Path(str(cfg.paths.artifacts)) / "studies"
+        out = dest.path
         out.mkdir(parents=True, exist_ok=True)
         vc = OmegaConf.to_container(cfg.nav.verify, resolve=True)
         start = {k: vc[k] for k, _ in STEPS if k in vc}
@@ -426,11 +425,11 @@ def main(argv: list[str]) -> int:
     table.to_parquet(tmp, index=False)
     tmp.replace(out / "onsite_study.parquet")
     res_json = {k: v for k, v in res.items() if k != "lists"}
-    _write(out / "onsite_study.json", json.dumps(_plain(res_json), indent=1, allow_nan=False))
+    write_json(out / "onsite_study.json", res_json)
     md = summary_markdown(res)
-    _write(out / "onsite_study.md", md)
+    write_text(out / "onsite_study.md", md)
     print(md)
-    print(f"written: {out / 'onsite_study.md'}")
+    print(f"written: {out / 'onsite_study.md'} (.json, .parquet){' [published]' if dest.publish else ''}")
     return 0
 
 

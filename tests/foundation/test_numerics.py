@@ -154,8 +154,11 @@ def _numba_kernels_with_fastmath() -> list[str]:
 def test_no_fast_math_in_numba_kernels():
     """fastmath lets LLVM reassociate sums and contract to FMA by target: results would follow the CPU."""
     assert _numba_kernels_with_fastmath() == []
-    from pipeline.splat import numba_backend as nb
     from numba.core.registry import CPUDispatcher
 
-    kernels = [v for v in vars(nb).values() if isinstance(v, CPUDispatcher)]
-    assert kernels and all(not k.targetoptions.get("fastmath") for k in kernels)
+    from pipeline.memory import sparse
+    from pipeline.splat import numba_backend as nb
+
+    for mod in (nb, sparse):
+        kernels = [v for v in vars(mod).values() if isinstance(v, CPUDispatcher)]
+        assert kernels and all(not k.targetoptions.get("fastmath") for k in kernels), mod.__name__

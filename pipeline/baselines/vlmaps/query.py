@@ -41,7 +41,7 @@ import sys
 import numpy as np
 from scipy import ndimage
 
-from pipeline.baselines.config import VLMapsQueryConfig
+from pipeline.baselines.config import QUERY_MODES, VLMapsQueryConfig
 from pipeline.baselines.vlmaps.build import cell_to_world
 from pipeline.errors import UserError
 
@@ -109,9 +109,6 @@ def components_from_heat(smoothed: np.ndarray, cfg: VLMapsQueryConfig, top_k: in
         margin *= float(cfg.margin_growth)
     accepted.sort(key=lambda c: (-c["peak"], -c["area"]))
     return accepted[:top_k]
-
-
-QUERY_MODES = ("threshold", "labels", "contrast")
 
 
 def pick_peaks(score: np.ndarray, spacing_cells: float, top_k: int) -> list[tuple[int, int]]:
