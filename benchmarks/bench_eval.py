@@ -24,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.studies import bench_results
+
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 
 
 def fast_overrides(scene: str = "tiny") -> list[str]:
@@ -128,11 +129,12 @@ def markdown(r: dict) -> str:
     ])
 
 
-def main(quick: bool = False) -> str:
+def main(quick: bool = False, results_dir: Path | None = None) -> str:
     overrides = fast_overrides("tiny") if quick else []
     r = measure(overrides)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "eval.json").write_text(json.dumps(r, indent=2))
+    out_dir = bench_results(results_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "eval.json").write_text(json.dumps(r, indent=2))
     return markdown(r)
 
 

@@ -13,8 +13,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from pipeline.studies import bench_results
+
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 HELDOUT = ["scene=demo", "scene.seed=1", "scene.name=demo_seed1"]
 
 
@@ -31,7 +32,7 @@ def markdown(rows: list[dict], overrides: list[str]) -> str:
     return "\n".join(out) + "\n"
 
 
-def main(quick: bool = False) -> str:
+def main(quick: bool = False, results_dir: Path | None = None) -> str:
     from pipeline import runner
     from pipeline.eval.ablate import VARIANTS, ablation_rows
 
@@ -43,6 +44,7 @@ def main(quick: bool = False) -> str:
     runner.configure_threads(runner.compose(overrides))
     rows = ablation_rows(overrides + ["runtime.progress=false"],
                          variants={"full": VARIANTS["full"], "paper-codebook": VARIANTS["paper-codebook"]})
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "heldout.json").write_text(json.dumps({"overrides": overrides, "quick": quick, "rows": rows}, indent=2))
+    out_dir = bench_results(results_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "heldout.json").write_text(json.dumps({"overrides": overrides, "quick": quick, "rows": rows}, indent=2))
     return markdown(rows, overrides)

@@ -25,8 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.studies import bench_results
+
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 LATENCY_TARGET_MS = 5.0
 STORAGE_TARGET_MB = 20.0
 
@@ -73,12 +74,13 @@ def measure(overrides: list[str], n_queries: int = 200, seed: int = 0) -> dict:
     return out
 
 
-def main(quick: bool = False) -> str:
+def main(quick: bool = False, results_dir: Path | None = None) -> str:
     overrides = ["scene=tiny", "memory=fast", "recon=fast"] if quick else ["scene=demo"]
     res = measure(overrides, n_queries=50 if quick else 200)
     res["quick"] = quick
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "memory.json").write_text(json.dumps(res, indent=2, sort_keys=True))
+    out_dir = bench_results(results_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "memory.json").write_text(json.dumps(res, indent=2, sort_keys=True))
     scene = overrides[0].split("=")[1]
     lines = [f"## Language memory ({scene}{', quick' if quick else ''})", "",
              "| quantizer | query median ms (p95) | memory MB (+ply) | gaussians.zarr MB | build s | entries kept |",

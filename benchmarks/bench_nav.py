@@ -20,8 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.studies import bench_results
+
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 
 
 def _timed(obj, name, bucket):
@@ -199,13 +200,14 @@ def planner_alone(quick: bool) -> dict:
                                                        np.array(g.to_world(room // 2, room // 2))))), 1)}
 
 
-def main(quick: bool = False) -> str:
+def main(quick: bool = False, results_dir: Path | None = None) -> str:
     import os
 
     load = os.getloadavg()[0]
     res = {"quick": quick, "load_1min": round(load, 1), "planner": planner_alone(quick), "per_step": per_step(quick)}
-    RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "nav.json").write_text(json.dumps(res, indent=1))
+    out_dir = bench_results(results_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "nav.json").write_text(json.dumps(res, indent=1))
     pl, ps = res["planner"], res["per_step"]
     c = ps["components"]
     lines = [

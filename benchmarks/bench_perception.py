@@ -22,8 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.studies import bench_results
+
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 
 
 def _explore(scene: str):
@@ -106,7 +107,7 @@ def _clip(explore, n_masks: int, device: str) -> dict:
             "torch_threads": torch.get_num_threads()}
 
 
-def main(quick: bool = False) -> str:
+def main(quick: bool = False, results_dir: Path | None = None) -> str:
     import torch
 
     scene = "tiny" if quick else "demo"
@@ -117,8 +118,9 @@ def main(quick: bool = False) -> str:
     if torch.cuda.is_available():
         clips.append(_clip(explore, 256 if quick else 2048, "cuda"))
     out = {"scene": scene, "quick": quick, "loops": loops, "text": text, "open_clip": clips}
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "perception.json").write_text(json.dumps(out, indent=2))
+    out_dir = bench_results(results_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "perception.json").write_text(json.dumps(out, indent=2))
 
     lines = [f"## Perception ({scene} house{', quick' if quick else ''})", "",
              "| segmenter + encoder | frames | masks | build s | segment s | encode s | total s | frames/s |",

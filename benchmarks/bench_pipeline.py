@@ -14,6 +14,8 @@ import sys
 import time
 from pathlib import Path
 
+from pipeline.studies import bench_results
+
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 WORK = HERE / "_work" / "artifacts"
@@ -40,7 +42,7 @@ def stage_times(root: Path, scene: str) -> dict[str, dict]:
     return out
 
 
-def main(quick: bool = False) -> str:
+def main(quick: bool = False, results_dir: Path | None = None) -> str:
     scene = "tiny" if quick else "demo"
     extra = ["recon=fast", "memory=fast"] if quick else []
     root = WORK if not quick else HERE / "_work" / "quick"
@@ -54,8 +56,9 @@ def main(quick: bool = False) -> str:
     stages = stage_times(root, scene)
     res = {"scene": scene, "cold_s": cold, "warm_s": warm, "ratio": warm / cold, "stages_reused_warm": reused,
            "stages": stages}
-    (HERE / "results").mkdir(exist_ok=True)
-    (HERE / "results" / "pipeline.json").write_text(json.dumps(res, indent=2))
+    out_dir = bench_results(results_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "pipeline.json").write_text(json.dumps(res, indent=2))
     rows = "\n".join(f"| {s} | {v['wall_s']:.1f} | {v['cpu_s']:.1f} | {v['peak_rss_mb']:.0f} | {v['size_mb']:.2f} |"
                      for s, v in stages.items())
     return (f"## Whole pipeline (`make localize SCENE={scene}`)\n\n"

@@ -1,12 +1,13 @@
 """Effect of encoding goals only from what a user gives (issue #22 item 1), on cached artifacts.
 
-``python -m benchmarks.bench_query_inputs [scene=demo] [overrides ...]`` opens the scene's latest
+``python -m benchmarks.bench_query_inputs [scene=demo] [out=DIR] [overrides ...]`` opens the scene's latest
 memory, vlmaps, goals and explore artifacts (run ``make localize`` first), and queries both methods
 twice with the same perception encoder: with the *legacy* goal encoding (object goals by their
 catalogue category, image goals with the goal view's rendered depth: what localize did before
 issue #22) and with the current one (:func:`pipeline.eval.localize.encode_goals`: object goals by
 their query words, image goals from RGB alone). Scores both per modality and per open-vocabulary
-split (seen / synonym / unseen) and writes ``benchmarks/results/query_inputs_<scene>.{md,json}``.
+split (seen / synonym / unseen) and writes ``query_inputs_<scene>.{md,json}`` into the unpublished
+benchmark results (:func:`pipeline.studies.bench_results`; ``out=benchmarks/results`` publishes).
 No stage is recomputed; nothing here is used by the pipeline.
 """
 
@@ -69,6 +70,9 @@ def main(argv: list[str]) -> int:
     from pipeline.perception import build_encoder
     from pipeline.runner import compose, run_target
 
+    from pipeline.studies import bench_results, split_opts
+
+    opts, argv = split_opts(argv, ("out",))
     scene = next((a.split("=", 1)[1] for a in argv if a.startswith("scene=")), "demo")
     cfg = compose([f"scene={scene}", *[a for a in argv if not a.startswith("scene=")]])
     t0 = time.perf_counter()
@@ -99,7 +103,8 @@ def main(argv: list[str]) -> int:
             lines.append(f"| {name} | {m} | " + " | ".join(cell(g) for g in ("object", "text", "image", "seen",
                                                                              "synonym", "unseen", "average")) + " |")
     md = "\n".join(lines) + "\n"
-    res = resolve_path("benchmarks/results")
+    res = bench_results(resolve_path(opts["out"]) if "out" in opts else None)
+    res.mkdir(parents=True, exist_ok=True)
     (res / f"query_inputs_{scene}.md").write_text(md)
     (res / f"query_inputs_{scene}.json").write_text(json.dumps(
         {"scene": scene, "goals": goals_art.key, "memory": memory.key, "seconds": round(time.perf_counter() - t0, 1),

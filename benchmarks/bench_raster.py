@@ -27,8 +27,7 @@ import torch
 
 from pipeline.camera import Intrinsics
 from pipeline.splat import Camera, render, splat_labels
-
-RESULTS = Path(__file__).resolve().parent / "results" / "raster.json"
+from pipeline.studies import bench_results
 
 
 def _scene(intr: Intrinsics, n: int, seed: int = 0):
@@ -119,7 +118,7 @@ def _first_call_seconds() -> tuple[float, float]:
         return run(), run()
 
 
-def main(quick: bool = False) -> str:
+def main(quick: bool = False, results_dir: Path | None = None) -> str:
     W, H = (80, 60) if quick else (160, 120)
     n_main = 5000 if quick else 20000
     n_big = 20000 if quick else 100000
@@ -204,8 +203,9 @@ def main(quick: bool = False) -> str:
     cold, warm = _first_call_seconds()
     res["numba_first_call"] = {"cold_cache_s": cold, "warm_cache_s": warm}
 
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(res, indent=2))
+    out_dir = bench_results(results_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "raster.json").write_text(json.dumps(res, indent=2))
     m, bg, oh, fc = res["main"], res["big"], res["onehot"], res["numba_first_call"]
     sweep = ", ".join(f"{k}px {1e3 * v:.0f} ms" for k, v in res["tile_sweep"].items())
     nsweep = ", ".join(f"{k}px {1e3 * v['20k']:.0f} / {1e3 * v['100k']:.0f} ms" for k, v in res["numba_tile_sweep"].items())

@@ -34,8 +34,9 @@ from pathlib import Path
 import numpy as np
 import psutil
 
+from pipeline.studies import bench_results
+
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 
 PAPER_PSNR = {"on": 27.20, "off": 21.15}
 TARGET_SECONDS = 600.0
@@ -131,7 +132,7 @@ def _run(explore, cfg, n_frames: int | None = None, replay: dict | None = None) 
     )
 
 
-def main(quick: bool = False) -> str:
+def main(quick: bool = False, results_dir: Path | None = None) -> str:
     import torch
 
     threads = int(os.environ.get("BENCH_THREADS", "2"))
@@ -161,8 +162,9 @@ def main(quick: bool = False) -> str:
                      retrieval_wins=default["mean_psnr"] > off["mean_psnr"]),
         paper_psnr=PAPER_PSNR,
     )
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "recon.json").write_text(json.dumps(out, indent=1))
+    out_dir = bench_results(results_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "recon.json").write_text(json.dumps(out, indent=1))
 
     c = out["config"]
     lines = [
@@ -248,10 +250,12 @@ def study_full(configs=FULL_CONFIGS) -> list[dict]:
 if __name__ == "__main__":
     import sys
 
+    out_dir = bench_results()
+    out_dir.mkdir(parents=True, exist_ok=True)
     if sys.argv[1:2] == ["study"]:
         out = [r for s in sys.argv[2:] for r in study(int(s))]
-        (RESULTS / "recon_study.json").write_text(json.dumps(out, indent=1))
+        (out_dir / "recon_study.json").write_text(json.dumps(out, indent=1))
     elif sys.argv[1:2] == ["study-full"]:
-        (RESULTS / "recon_study_full.json").write_text(json.dumps(study_full(), indent=1))
+        (out_dir / "recon_study_full.json").write_text(json.dumps(study_full(), indent=1))
     else:
         print(main(quick="quick" in sys.argv[1:]))

@@ -27,8 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.studies import bench_results
+
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 QUERY_TARGET_MS = 200.0
 NOTE = (" The browser round trip (Playwright click -> websocket -> markers in the server's scene) is dominated by the headless page's main thread, which software WebGL keeps busy redrawing the splats.")
 FREE_TEXTS = ("a sofa", "something to sit on", "the kitchen sink", "a plant in a pot", "a bed with a blanket")
@@ -81,12 +82,13 @@ def measure(overrides: list[str]) -> dict:
     }
 
 
-def main(quick: bool = False) -> str:
+def main(quick: bool = False, results_dir: Path | None = None) -> str:
     overrides = fast_overrides("tiny") if quick else ["scene=demo"]
-    RESULTS.mkdir(parents=True, exist_ok=True)
+    out_dir = bench_results(results_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
     res = measure(overrides)
     res["quick"] = quick
-    (RESULTS / "viewer.json").write_text(json.dumps(res, indent=2, sort_keys=True))
+    (out_dir / "viewer.json").write_text(json.dumps(res, indent=2, sort_keys=True))
     scene = overrides[0].split("=")[1]
     a = res["query_ms_all"]
     lines = [f"## Browser viewer ({scene}{', quick' if quick else ''})", "",

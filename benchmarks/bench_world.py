@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from pipeline.studies import bench_results
+
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "benchmarks" / "results"
 
 
 def _scene(quick: bool, seed: int = 0):
@@ -32,7 +33,7 @@ def _scene(quick: bool, seed: int = 0):
     return SceneConfig(seed=seed)
 
 
-def main(quick: bool = False) -> str:
+def main(quick: bool = False, results_dir: Path | None = None) -> str:
     from pipeline.world.config import ExploreConfig
     from pipeline.world.explore import explore_house
     from pipeline.world.goals import generate_goals
@@ -83,8 +84,9 @@ def main(quick: bool = False) -> str:
         "other_seeds": other, "cpu_count": os.cpu_count(), "machine": platform.platform(),
         "targets": {"explore_seconds_max": 120.0, "coverage_min": 0.90},
     }
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / "world.json").write_text(json.dumps(out, indent=2))
+    out_dir = bench_results(results_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "world.json").write_text(json.dumps(out, indent=2))
     ok_t = "yes" if t_explore < 120 else "NO"
     ok_c = "yes" if res.coverage >= 0.9 else "NO"
     lines = [

@@ -10,7 +10,10 @@ A study (``make evaluate``, ``evaluate-nav``, ``tune``, ``tune-nav``, ``diagnose
 * ``out=benchmarks/results`` is the same as ``publish=true``;
 * ``out=DIR`` writes into ``DIR`` (relative paths from the repository root) and publishes nothing.
 
-:func:`study_out` resolves these options into an :class:`OutDir`.
+:func:`study_out` resolves these options into an :class:`OutDir`. ``make bench`` writes a whole folder laid
+out as ``benchmarks/`` (``results/<name>.json`` and ``RESULTS.md``): ``<artifact root>/studies/bench`` by
+default, ``out=DIR`` elsewhere, ``publish=true`` (or ``out=benchmarks``) into ``benchmarks/`` itself
+(:func:`bench_out`).
 """
 
 from __future__ import annotations
@@ -24,8 +27,9 @@ from typing import Mapping
 from pipeline.errors import UserError
 
 REPO = Path(__file__).resolve().parent.parent
-#: the tracked reference results
-RESULTS_DIR = REPO / "benchmarks" / "results"
+#: the benchmark folder and its tracked reference results
+BENCH_DIR = REPO / "benchmarks"
+RESULTS_DIR = BENCH_DIR / "results"
 #: the folder under the artifact root that unpublished study outputs go to
 STUDIES = "studies"
 #: the output options every study command line takes
@@ -84,6 +88,29 @@ def study_out(opts: Mapping[str, str], artifacts: str | os.PathLike, sub: str = 
         return OutDir(RESULTS_DIR, True)
     base = resolve_path(artifacts) / STUDIES
     return OutDir(base / sub if sub else base, False)
+
+
+def bench_out(opts: Mapping[str, str], artifacts: str | os.PathLike | None = None) -> OutDir:
+    """The folder ``make bench`` writes (``results/<name>.json``, ``RESULTS.md``; module doc):
+    ``<artifacts>/studies/bench`` unless ``out=DIR`` or ``publish=true`` (``benchmarks/``) say otherwise."""
+    from pipeline.config import resolve_path
+
+    publish = flag(opts.get("publish", "false"), "publish")
+    if "out" in opts:
+        path = resolve_path(opts["out"])
+        if publish and path != BENCH_DIR.resolve():
+            raise UserError(f"publish=true writes into benchmarks/; it cannot be combined with out={opts['out']}")
+        return OutDir(path, path == BENCH_DIR.resolve())
+    if publish:
+        return OutDir(BENCH_DIR, True)
+    root = resolve_path(artifacts) if artifacts is not None else default_artifacts()
+    return OutDir(root / STUDIES / "bench", False)
+
+
+def bench_results(out: str | os.PathLike | None = None) -> Path:
+    """The ``results/`` folder one benchmark module writes its JSON into: ``out`` when given (``make bench``
+    passes its own), else that of the default :func:`bench_out` (a module run on its own publishes nothing)."""
+    return Path(out) if out is not None else bench_out({}).path / "results"
 
 
 def split_opts(argv: list[str], names: tuple[str, ...]) -> tuple[dict, list[str]]:

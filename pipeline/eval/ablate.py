@@ -1,4 +1,4 @@
-"""Table V(a): ablation of LagMemo on one scene (``python -m pipeline.eval.ablate [hydra overrides]``).
+"""Table V(a): ablation of LagMemo on one scene (``python -m pipeline.eval.ablate [out=DIR | publish=true] [hydra overrides]``).
 
 Variants (each appended to the user's overrides; upstream stages shared through the cache):
 
@@ -12,7 +12,9 @@ Variants (each appended to the user's overrides; upstream stages shared through 
 
 For each: mean PSNR of the reconstruction and top-5 success per modality of the LagMemo
 method the ``score`` stage reports (``lagmemo``, ``lagmemo-no-keyframes``, ``lagmemo-autoencoder``).
-Writes ``benchmarks/results/ablation_<scene>.json`` and ``.md``, prints the markdown.
+Writes ``ablation_<scene>.json`` and ``.md`` under the artifact root's ``studies/`` folder (``out=DIR``
+elsewhere; ``publish=true`` into ``benchmarks/results``, where ``benchmarks/RESULTS.md`` picks the markdown
+up at its next rewrite; :mod:`pipeline.studies`), prints the markdown and where it went.
 """
 
 from __future__ import annotations
@@ -20,7 +22,6 @@ from __future__ import annotations
 import json
 import math
 import sys
-from pathlib import Path
 
 from pipeline.errors import UserError
 
@@ -31,7 +32,7 @@ VARIANTS = {
     "paper-codebook": ["memory.codebook.sizing=fixed", "memory.codebook.k1=32", "memory.codebook.k2=5", "memory.association.frame_stride=2",
                        "memory.association.max_views=120", "memory.label=paper-codebook"],
 }
-RESULTS_DIR = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
+CLI_OPTS = ("out", "publish")
 
 
 def fmt_cell(x, pct=True) -> str:
@@ -83,24 +84,28 @@ def ablation_markdown(rows: list[dict], scene: str, overrides: list[str]) -> str
 
 
 def main(argv: list[str] | None = None) -> str:
-    overrides = list(sys.argv[1:] if argv is None else argv)
     from pipeline import runner
+    from pipeline.studies import split_opts, study_out
 
+    opts, overrides = split_opts(list(sys.argv[1:] if argv is None else argv), CLI_OPTS)
     cfg0 = runner.compose(overrides)
+    dest = study_out(opts, cfg0.paths.artifacts)
     runner.configure_threads(cfg0)
     rows = ablation_rows(overrides)
     md = ablation_markdown(rows, str(cfg0.scene.name), overrides)
-    RESULTS_DIR.mkdir(parents=True, exist_ok=True)
+    dest.path.mkdir(parents=True, exist_ok=True)
     scene = str(cfg0.scene.name)
-    (RESULTS_DIR / f"ablation_{scene}.json").write_text(json.dumps({"scene": scene, "overrides": overrides,
-                                                                  "rows": rows}, indent=2))
-    (RESULTS_DIR / f"ablation_{scene}.md").write_text(md)
+    (dest.path / f"ablation_{scene}.json").write_text(json.dumps({"scene": scene, "overrides": overrides,
+                                                                "rows": rows}, indent=2))
+    (dest.path / f"ablation_{scene}.md").write_text(md)
+    print(md)
+    print(f"written: {dest.path / f'ablation_{scene}.md'} (.json){' [published]' if dest.publish else ''}")
     return md
 
 
 if __name__ == "__main__":
     try:
-        print(main())
+        main()
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         sys.exit(2)

@@ -27,8 +27,9 @@ Definitions (all per missed goal; ``T`` = the goal's target instances):
   is mostly other objects' masks), ``geometry`` (purity < 0.5: the entry mixes the target with its
   neighbours or structure), ``other``.
 
-Writes ``benchmarks/results/diagnose_lagmemo.{json,md}``, a per-miss table ``diagnose_lagmemo.parquet`` and
-pictures of typical misses under ``benchmarks/results/diagnose/`` (``out=DIR`` elsewhere).
+Writes ``diagnose_lagmemo.{json,md}``, a per-miss table ``diagnose_lagmemo.parquet`` and pictures of
+typical misses in ``diagnose/`` under the artifact root's ``studies/`` folder (``out=DIR`` elsewhere,
+``publish=true`` into ``benchmarks/results``; :mod:`pipeline.studies`).
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ from pipeline.errors import UserError
 from pipeline.memory.data import resample_nearest
 
 REPO = Path(__file__).resolve().parents[2]
-DEFAULT_OUT = REPO / "benchmarks" / "results"
+CLI_OPTS = ("houses", "out", "publish")
 CAUSES = ("segmentation", "dropped", "sensor", "association", "geometry", "other")
 MASK_PURITY = 0.5      # a mask "is" an instance when this share of its pixels are that instance
 LOW_PURITY = 0.5       # below this, an entry (or its masks) is mostly something else
@@ -350,13 +351,12 @@ def summary_markdown(df: pd.DataFrame, houses: list[int], pngs: list[str], machi
 
 def main(argv: list[str]) -> int:
     from pipeline import runner
-    from pipeline.config import resolve_path
     from pipeline.eval.results import machine
     from pipeline.eval.tune import load_study
+    from pipeline.studies import split_opts, study_out
     from pipeline.world.splits import check_split
 
-    opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv if a.split("=", 1)[0] in ("houses", "out")}
-    extra = [a for a in argv if a.split("=", 1)[0] not in opts]
+    opts, extra = split_opts(argv, CLI_OPTS)
     try:
         study = load_study("lagmemo")
         houses = [int(h) for h in opts["houses"].split(",")] if "houses" in opts else list(study["houses"])
@@ -364,7 +364,8 @@ def main(argv: list[str]) -> int:
             check_split(houses, "dev")
         except ValueError as e:
             raise UserError(f"diagnose: {e}; the diagnosis reads dev houses only") from e
-        out = resolve_path(opts.get("out", DEFAULT_OUT))
+        dest = study_out(opts, runner.compose([f"scene={study['scene']}", *extra]).paths.artifacts)
+        out = dest.path
         t0 = time.perf_counter()
         rows, pngs = [], []
         pic_dir = out / "diagnose"
@@ -400,6 +401,8 @@ def main(argv: list[str]) -> int:
                                   for c in CAUSES},
         "pictures": pngs, "seconds": round(time.perf_counter() - t0, 1)}, indent=1))
     print(md)
+    print(f"written: {out / 'diagnose_lagmemo.md'} (.json, .parquet; pictures in {pic_dir})"
+          f"{' [published]' if dest.publish else ''}")
     return 0
 
 

@@ -7,7 +7,7 @@ house seeds (``scene=eval_house``, the first ``n_houses`` seeds of the test spli
 jobs by default; upstream stages are shared through the artifact cache), then aggregates the jobs.
 ``python -m pipeline.eval.evaluate sweep_dir=DIR [overrides]`` only aggregates an existing multirun;
 ``quick=true`` prepends the cheap smoke-run settings of ``conf/tune/quick.yaml``; ``out=DIR`` writes
-there instead of ``benchmarks/results`` (and leaves RESULTS.md alone); ``note=TEXT`` goes into the report.
+there, ``publish=true`` into ``benchmarks/results`` (:mod:`pipeline.studies`); ``note=TEXT`` goes into the report.
 
 Aggregation (:func:`collect`, :func:`summarise`): one row per (house, run, method, goal) from each
 job's ``score`` artifact (``per_goal.parquet``, with the number of predictions the method returned)
@@ -22,8 +22,9 @@ paired gap A - B (``methods``) gets the same interval and the exact sign-flip pe
 the house gaps (primary); the cluster bootstrap stays beside them; McNemar's exact test (first run
 of every house) is a goal-level secondary. Seed and house variance, and the houses the power rule
 asks for at the measured sd, are reported. Writes
-``evaluation.{md,json,parquet}`` and ``evaluation_houses.png`` into ``out`` (default
-``benchmarks/results``) and the markdown as the ``evaluation`` section of ``benchmarks/RESULTS.md``.
+``evaluation.{md,json,parquet}`` and ``evaluation_houses.png`` into the artifact root's ``studies/`` folder
+(``out=DIR`` elsewhere); with ``publish=true`` into ``benchmarks/results`` and the markdown as the
+``evaluation`` section of ``benchmarks/RESULTS.md``.
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ from pipeline.eval.stats import (bootstrap_pooled, discordant, house_interval, h
 from pipeline.world.splits import check_split, default_seeds
 
 REPO = Path(__file__).resolve().parents[2]
-DEFAULT_OUT = REPO / "benchmarks" / "results"
+CLI_OPTS = ("sweep_dir", "out", "publish", "note", "quick")
 LONG_COLUMNS = ["house", "run", "method", "goal_id", "modality", "n_instances", "split", "paraphrase", "n_predictions",
                 "success"]
 # report groups beyond the modalities: goals with one ground-truth instance (the hard ones) and with several
@@ -419,10 +420,9 @@ def write_outputs(long: pd.DataFrame, houses: pd.DataFrame, summary: dict, out: 
 def main(argv: list[str]) -> int:
     from pipeline import runner
     from pipeline.config import resolve_path
+    from pipeline.studies import split_opts, study_out
 
-    opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv
-            if a.split("=", 1)[0] in ("sweep_dir", "out", "note", "quick")}
-    overrides = [a for a in argv if a.split("=", 1)[0] not in opts]
+    opts, overrides = split_opts(argv, CLI_OPTS)
     if opts.get("quick", "false").lower() == "true":     # smoke run: conf/tune/quick.yaml (tiny houses, fast)
         from omegaconf import OmegaConf
 
@@ -433,6 +433,7 @@ def main(argv: list[str]) -> int:
         cfg = runner.compose(overrides)
         ecfg = cfg.eval.evaluate
         root = resolve_path(cfg.paths.artifacts)
+        dest = study_out(opts, root)
         t0 = time.perf_counter()
         if "sweep_dir" in opts:
             sweep_dir = resolve_path(opts["sweep_dir"])
@@ -452,15 +453,17 @@ def main(argv: list[str]) -> int:
         summary.update(machine=machine(), seconds=round(time.perf_counter() - t0, 1), aggregated_only="sweep_dir" in opts)
         meta = {"sweep_dir": str(sweep_dir), "overrides": overrides, "seconds": round(time.perf_counter() - t0, 1),
                 "note": opts.get("note", ""), "radius_m": float(cfg.eval.success_radius_m)}
-        md = write_outputs(long, houses, summary, resolve_path(opts.get("out", DEFAULT_OUT)), meta)
+        md = write_outputs(long, houses, summary, dest.path, meta)
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    if "out" not in opts:
+    if dest.publish:
         from pipeline.eval.results import write_results
 
         write_results({"evaluation": md}, keep_header=True)
     print(md)
+    print(f"written: {dest.path / 'evaluation.md'} (.json, .parquet, evaluation_houses.png)"
+          f"{' [published]' if dest.publish else ''}")
     return 0
 
 

@@ -11,8 +11,8 @@ upstream stages are shared with it through the artifact cache):
   oracle_candidates, which read ground truth) on the first ``nav_ablation_houses`` (13: all) of them.
 
 ``sweep_dir=DIR`` only aggregates existing multiruns (``DIR/main``, ``DIR/ablation``); ``quick=true``
-prepends the smoke-run settings of ``conf/tune/quick.yaml`` and ``nav=fast``; ``out=DIR`` writes there
-instead of ``benchmarks/results`` (and leaves RESULTS.md alone); ``note=TEXT`` goes into the report.
+prepends the smoke-run settings of ``conf/tune/quick.yaml`` and ``nav=fast``; ``out=DIR`` writes there,
+``publish=true`` into ``benchmarks/results`` (:mod:`pipeline.studies`); ``note=TEXT`` goes into the report.
 
 Aggregation (:func:`collect_nav`, :func:`summarise_nav`): one row per (house, method, subtask) from each
 job's ``score_nav`` artifact (``per_subtask.parquet``). The house is the unit: SR under the three
@@ -27,7 +27,8 @@ so its p is optimistic). Failure types (memory indexing / verification / navigat
 ``score_nav``) are counted per method, with the share of subtasks the agent ended by STOP. Methods
 that read ground truth (``reads_ground_truth`` in the navigate attrs) are marked in every table. Writes ``evaluation_nav.{md,json,parquet}``,
 ``evaluation_nav_failures.png`` (stacked bars) and ``evaluation_nav_houses.png`` (one line per house
-from LagMemo to each baseline) into ``out`` and the markdown as the ``evaluation_nav`` section of
+from LagMemo to each baseline) into the artifact root's ``studies/`` folder (``out=DIR`` elsewhere); with
+``publish=true`` into ``benchmarks/results`` and the markdown as the ``evaluation_nav`` section of
 ``benchmarks/RESULTS.md``.
 """
 
@@ -49,7 +50,7 @@ from pipeline.eval.stats import (bootstrap_pooled, discordant, house_means, mcne
                                  t_interval)
 from pipeline.world.splits import check_split, default_seeds
 
-DEFAULT_OUT = REPO / "benchmarks" / "results"
+CLI_OPTS = ("sweep_dir", "out", "publish", "note", "quick")
 MODALITIES = ("object", "text", "image")
 GROUPS = (*MODALITIES, "average")
 METRICS = ("success", "success_strict", "success_lenient", "spl")     # the three rules of pipeline/nav/score.py, SPL
@@ -377,10 +378,9 @@ def write_outputs(long: pd.DataFrame, jobs: pd.DataFrame, summary: dict, out: Pa
 def main(argv: list[str]) -> int:
     from pipeline import runner
     from pipeline.config import resolve_path
+    from pipeline.studies import split_opts, study_out
 
-    opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv
-            if a.split("=", 1)[0] in ("sweep_dir", "out", "note", "quick")}
-    overrides = [a for a in argv if a.split("=", 1)[0] not in opts]
+    opts, overrides = split_opts(argv, CLI_OPTS)
     if opts.get("quick", "false").lower() == "true":     # smoke run: tiny houses, every fast profile, nav=fast
         from omegaconf import OmegaConf
 
@@ -391,6 +391,7 @@ def main(argv: list[str]) -> int:
         cfg = runner.compose(overrides)
         ecfg = cfg.eval.evaluate
         root = resolve_path(cfg.paths.artifacts)
+        dest = study_out(opts, root)
         parts = plan(ecfg, [str(m) for m in cfg.nav.methods])
         t0 = time.perf_counter()
         if "sweep_dir" in opts:
@@ -421,15 +422,17 @@ def main(argv: list[str]) -> int:
                   "parts": {p["part"]: p["seconds"] for p in parts if "seconds" in p}, "aggregated_only": "sweep_dir" in opts}
         meta = {"sweep_dirs": {k: str(v) for k, v in dirs.items()}, "overrides": overrides, "timing": timing,
                 "note": opts.get("note", ""), "parts": parts}
-        md = write_outputs(long, jobs, summary, resolve_path(opts.get("out", DEFAULT_OUT)), meta)
+        md = write_outputs(long, jobs, summary, dest.path, meta)
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    if "out" not in opts:
+    if dest.publish:
         from pipeline.eval.results import write_results
 
         write_results({"evaluation_nav": md}, keep_header=True)
     print(md)
+    print(f"written: {dest.path / 'evaluation_nav.md'} (.json, .parquet, the two PNGs)"
+          f"{' [published]' if dest.publish else ''}")
     return 0
 
 

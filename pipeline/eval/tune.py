@@ -22,8 +22,9 @@ query setting, the per-modality choice's pooled success is exact without a rerun
 the ``localize.by_modality`` overrides that adopt it. ``quick=true`` adds the
 cheap settings of ``conf/tune/quick.yaml`` (a smoke run, not a study result: it selects nothing); ``houses=``
 runs a subset of the study's houses (likewise a smoke run that selects nothing). Writes
-``benchmarks/results/tune_<method>.{json,md}`` (``out=DIR`` elsewhere) and the markdown as the
-``tune_<method>`` section of ``benchmarks/RESULTS.md``.
+``tune_<method>.{json,md}`` under the artifact root's ``studies/`` folder (``out=DIR`` elsewhere); with
+``publish=true`` into ``benchmarks/results`` and the markdown as the ``tune_<method>`` section of
+``benchmarks/RESULTS.md`` (:mod:`pipeline.studies`).
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ from pipeline.world.splits import check_split
 REPO = Path(__file__).resolve().parents[2]
 STUDIES = REPO / "conf" / "tune"
 QUICK = STUDIES / "quick.yaml"
-DEFAULT_OUT = REPO / "benchmarks" / "results"
+CLI_OPTS = ("method", "quick", "only", "out", "publish", "houses")
 STUDY_KEYS = ("method", "scene", "houses", "budget", "metric", "start", "selection", "per_modality_selection", "configs")
 MODALITIES = ("object", "text", "image")
 
@@ -266,11 +267,10 @@ def breakdown_lines(study: dict, r: dict) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
-    from pipeline.config import resolve_path
+    from pipeline import runner
+    from pipeline.studies import split_opts, study_out
 
-    opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv
-            if a.split("=", 1)[0] in ("method", "quick", "only", "out", "houses")}
-    extra = [a for a in argv if a.split("=", 1)[0] not in opts]
+    opts, extra = split_opts(argv, CLI_OPTS)
     try:
         if "method" not in opts:
             raise UserError("tune: give method=vlmaps or method=lagmemo (a study in conf/tune/)")
@@ -284,7 +284,8 @@ def main(argv: list[str]) -> int:
             if not hs or not set(hs) <= set(study["houses"]):
                 raise UserError(f"tune: houses={opts['houses']} must be a subset of the study's houses {study['houses']}")
             study = {**study, "houses": hs, "houses_subset": list(study["houses"])}
-        out = resolve_path(opts.get("out", DEFAULT_OUT))
+        dest = study_out(opts, runner.compose([f"scene={study['scene']}", *extra]).paths.artifacts)
+        out = dest.path
         t0 = time.perf_counter()
         results = run_study(study, extra, only,
                             on_config=lambda res: write(study, res, quick, extra, out, time.perf_counter() - t0))
@@ -294,11 +295,12 @@ def main(argv: list[str]) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     md = write(study, results, quick, extra, out, time.perf_counter() - t0)
-    if "out" not in opts:
+    if dest.publish:
         from pipeline.eval.results import write_results
 
         write_results({f"tune_{study['method']}": md}, keep_header=True)
     print(md)
+    print(f"written: {out / ('tune_' + study['method'] + '.md')} (.json){' [published]' if dest.publish else ''}")
     return 0
 
 

@@ -1,6 +1,6 @@
 """Dev-house navigation study of the verifier (`make tune-nav`; issue #21, item 7).
 
-``python -m pipeline.eval.tune_nav [study=verify] [out=DIR] [only=name,...] [overrides ...]`` reads the
+``python -m pipeline.eval.tune_nav [study=verify] [out=DIR | publish=true] [only=name,...] [overrides ...]`` reads the
 study ``conf/tune/nav/<study>.yaml`` (written down before it is run: dev houses, episodes, methods,
 budget, selection rule, configurations as override lists; :func:`check_nav_study`) and runs
 ``make evaluate-nav`` (:mod:`pipeline.eval.evaluate_nav`) once per configuration on the study's dev
@@ -8,9 +8,10 @@ houses (``eval.evaluate.split=dev``, no ablation part, ``nav.max_episodes`` = th
 finished jobs come from the artifact cache). Selection (:func:`select`): the configuration with the
 highest mean over the study's methods of their SR (house-mean success, 1.0 m), ties to the earlier one.
 Every method gets the same configurations on the same houses and episodes (one verifier serves them all).
-Writes ``tune_nav_<study>.{json,md}`` to ``benchmarks/results/`` (``out=DIR`` elsewhere; every
-configuration's own evaluate-nav report lies under ``<out>/tune_nav_<study>/<name>/``) and the markdown
-as the ``tune_nav_<study>`` section of ``benchmarks/RESULTS.md`` (not with ``out=``).
+Writes ``tune_nav_<study>.{json,md}`` under the artifact root's ``studies/`` folder (``out=DIR`` elsewhere;
+every configuration's own evaluate-nav report lies under ``<out>/tune_nav_<study>/<name>/``); with
+``publish=true`` into ``benchmarks/results/`` and the markdown as the ``tune_nav_<study>`` section of
+``benchmarks/RESULTS.md`` (not with ``only=``; :mod:`pipeline.studies`).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from pipeline.errors import UserError
 
 REPO = Path(__file__).resolve().parents[2]
 STUDIES = REPO / "conf" / "tune" / "nav"
-DEFAULT_OUT = REPO / "benchmarks" / "results"
+CLI_OPTS = ("study", "out", "publish", "only")
 KEYS = ("scene", "houses", "episodes", "methods", "budget", "selection", "configs")
 
 
@@ -108,12 +109,12 @@ def markdown(res: dict) -> str:
 
 
 def main(argv: list[str]) -> int:
-    from pipeline.config import resolve_path
+    from pipeline import runner
     from pipeline.eval import evaluate_nav
     from pipeline.eval.results import machine, write_results
+    from pipeline.studies import split_opts, study_out
 
-    opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv if a.split("=", 1)[0] in ("study", "out", "only")}
-    extra = [a for a in argv if a.split("=", 1)[0] not in opts]
+    opts, extra = split_opts(argv, CLI_OPTS)
     name = opts.get("study", "verify")
     try:
         study = load_nav_study(name)
@@ -124,7 +125,8 @@ def main(argv: list[str]) -> int:
             if unknown:
                 raise UserError(f"only={opts['only']}: unknown configurations {unknown}")
             configs = [c for c in configs if c["name"] in want]
-        out = resolve_path(opts.get("out", DEFAULT_OUT))
+        dest = study_out(opts, runner.compose(extra).paths.artifacts)
+        out = dest.path
         reports = out / f"tune_nav_{name}"
         t0 = time.perf_counter()
         results = []
@@ -151,9 +153,10 @@ def main(argv: list[str]) -> int:
     out.mkdir(parents=True, exist_ok=True)
     (out / f"tune_nav_{name}.json").write_text(json.dumps(res, indent=1))
     (out / f"tune_nav_{name}.md").write_text(md)
-    if "out" not in opts and "only" not in opts:
+    if dest.publish and "only" not in opts:
         write_results({f"tune_nav_{name}": md}, keep_header=True)
     print(md)
+    print(f"written: {out / f'tune_nav_{name}.md'} (.json; reports under {reports}){' [published]' if dest.publish else ''}")
     return 0
 
 
