@@ -19,14 +19,28 @@ HERE = Path(__file__).resolve().parent
 # the shared helpers live in the library (pipeline/eval/results.py); re-exported here for the bench modules
 from pipeline.eval.results import ORDER, machine, write_results  # noqa: E402,F401
 from pipeline.errors import UserError  # noqa: E402
-from pipeline.studies import bench_out  # noqa: E402
+from pipeline.studies import answer_help, bench_out  # noqa: E402
 
 
 #: bench modules with their own command line (``python -m benchmarks.bench_<name>``), not run by ``make bench``
 STANDALONE = ("query_inputs",)
 
 
+USAGE = """usage: python -m benchmarks.run [only=raster,recon] [quick=true] [out=DIR | publish=true]   (make bench ARGS='...')
+
+Runs every benchmarks/bench_*.py and assembles their RESULTS.md (results/<name>.json beside it).
+
+options:
+  only=a,b         these benchmarks only
+  quick=true       the quick variants (smoke runs)
+  out=DIR          write DIR/results/*.json and DIR/RESULTS.md (default: <artifact root>/studies/bench/)
+  publish=true     write into benchmarks/ itself (the tracked results; = out=benchmarks)
+"""
+
+
 def main(argv: list[str]) -> int:
+    if answer_help(argv, USAGE):
+        return 0
     opts = dict(a.split("=", 1) for a in argv if "=" in a)
     quick = opts.get("quick", "false").lower() == "true"
     names = opts["only"].split(",") if "only" in opts else [

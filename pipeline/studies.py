@@ -113,6 +113,22 @@ def bench_results(out: str | os.PathLike | None = None) -> Path:
     return Path(out) if out is not None else bench_out({}).path / "results"
 
 
+#: the flags that make a command line print its usage and exit 0
+HELP_FLAGS = ("-h", "--help")
+
+#: the output options' lines of every study's usage
+OUT_USAGE = """  out=DIR          write there (default: <artifact root>/studies/)
+  publish=true     write into benchmarks/results/ and update benchmarks/RESULTS.md (= out=benchmarks/results)"""
+
+
+def answer_help(argv: list[str], usage: str) -> bool:
+    """Print ``usage`` and return True when ``argv`` asks for help (``-h`` / ``--help``)."""
+    if any(a in HELP_FLAGS for a in argv):
+        print(usage.strip("\n"))
+        return True
+    return False
+
+
 def split_opts(argv: list[str], names: tuple[str, ...]) -> tuple[dict, list[str]]:
     """(``{key: value}`` of the ``key=value`` arguments whose key is in ``names``, the other arguments)."""
     opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv if "=" in a and a.split("=", 1)[0] in names}

@@ -24,6 +24,7 @@ import math
 import sys
 
 from pipeline.errors import UserError
+from pipeline.studies import OUT_USAGE, answer_help, split_opts, study_out
 
 VARIANTS = {
     "full": [],
@@ -33,6 +34,14 @@ VARIANTS = {
                        "memory.association.max_views=120", "memory.label=paper-codebook"],
 }
 CLI_OPTS = ("out", "publish")
+USAGE = f"""usage: python -m pipeline.eval.ablate [options] [hydra overrides ...]   (make ablate SCENE=... ARGS='...')
+
+Table V(a): LagMemo's variants (full, no-keyframes, autoencoder, paper-codebook) through score on one scene;
+writes ablation_<scene>.{{json,md}}.
+
+options:
+{OUT_USAGE}
+"""
 
 
 def fmt_cell(x, pct=True) -> str:
@@ -84,10 +93,13 @@ def ablation_markdown(rows: list[dict], scene: str, overrides: list[str]) -> str
 
 
 def main(argv: list[str] | None = None) -> str:
-    from pipeline import runner
-    from pipeline.studies import split_opts, study_out
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if answer_help(argv, USAGE):
+        return ""
 
-    opts, overrides = split_opts(list(sys.argv[1:] if argv is None else argv), CLI_OPTS)
+    from pipeline import runner
+
+    opts, overrides = split_opts(argv, CLI_OPTS)
     cfg0 = runner.compose(overrides)
     dest = study_out(opts, cfg0.paths.artifacts)
     runner.configure_threads(cfg0)

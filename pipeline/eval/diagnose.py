@@ -46,9 +46,20 @@ from tqdm import tqdm
 
 from pipeline.errors import UserError
 from pipeline.memory.data import resample_nearest
+from pipeline.studies import OUT_USAGE, answer_help, split_opts, study_out
 
 REPO = Path(__file__).resolve().parents[2]
 CLI_OPTS = ("houses", "out", "publish")
+USAGE = f"""usage: python -m pipeline.eval.diagnose [houses=2,3,4] [options] [hydra overrides ...]   (make diagnose ARGS='...')
+
+Why LagMemo misses on the dev houses of conf/tune/lagmemo.yaml (reads ground truth: a scorer-side
+analysis): per miss its cause, ranks and purities; writes diagnose_lagmemo.{{json,md,parquet}} and
+pictures of typical misses in diagnose/.
+
+options:
+  houses=2,3       dev house seeds (default: the study's)
+{OUT_USAGE}
+"""
 CAUSES = ("segmentation", "dropped", "sensor", "association", "geometry", "other")
 MASK_PURITY = 0.5      # a mask "is" an instance when this share of its pixels are that instance
 LOW_PURITY = 0.5       # below this, an entry (or its masks) is mostly something else
@@ -350,10 +361,12 @@ def summary_markdown(df: pd.DataFrame, houses: list[int], pngs: list[str], machi
 
 
 def main(argv: list[str]) -> int:
+    if answer_help(argv, USAGE):
+        return 0
+
     from pipeline import runner
     from pipeline.eval.results import machine
     from pipeline.eval.tune import load_study
-    from pipeline.studies import split_opts, study_out
     from pipeline.world.splits import check_split
 
     opts, extra = split_opts(argv, CLI_OPTS)

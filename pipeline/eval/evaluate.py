@@ -45,10 +45,23 @@ from pipeline.eval.failures import sum_counts
 from pipeline.eval.metrics import MODALITIES
 from pipeline.eval.stats import (bootstrap_pooled, discordant, house_interval, house_means, houses_for_power,
                                  mcnemar_exact, sign_flip_test, variance_components)
+from pipeline.studies import OUT_USAGE, answer_help, split_opts, study_out
 from pipeline.world.splits import check_split, default_seeds
 
 REPO = Path(__file__).resolve().parents[2]
 CLI_OPTS = ("sweep_dir", "out", "publish", "note", "quick")
+USAGE = f"""usage: python -m pipeline.eval.evaluate [options] [hydra overrides ...]   (make evaluate ARGS='...')
+
+Every method on the test houses through score (one Hydra multirun, cached upstream), chance baselines,
+paired statistics over houses; writes evaluation.{{md,json,parquet}} and evaluation_houses.png.
+
+options:
+  quick=true       smoke run: the cheap settings of conf/tune/quick.yaml
+  sweep_dir=DIR    only aggregate an existing multirun
+  note=TEXT        a note for the report
+{OUT_USAGE}
+settings: eval.evaluate.* (conf/eval/default.yaml), e.g. eval.evaluate.n_houses=5; docs/evaluation.md
+"""
 LONG_COLUMNS = ["house", "run", "method", "goal_id", "modality", "n_instances", "split", "paraphrase", "n_predictions",
                 "success"]
 # report groups beyond the modalities: goals with one ground-truth instance (the hard ones) and with several
@@ -418,9 +431,11 @@ def write_outputs(long: pd.DataFrame, houses: pd.DataFrame, summary: dict, out: 
 
 
 def main(argv: list[str]) -> int:
+    if answer_help(argv, USAGE):
+        return 0
+
     from pipeline import runner
     from pipeline.config import resolve_path
-    from pipeline.studies import split_opts, study_out
 
     opts, overrides = split_opts(argv, CLI_OPTS)
     if opts.get("quick", "false").lower() == "true":     # smoke run: conf/tune/quick.yaml (tiny houses, fast)

@@ -48,9 +48,22 @@ from pipeline.errors import UserError
 from pipeline.eval.evaluate import REPO, _house_seed, _pct, multirun_command
 from pipeline.eval.stats import (bootstrap_pooled, discordant, house_means, mcnemar_exact, sign_flip_test,
                                  t_interval)
+from pipeline.studies import OUT_USAGE, answer_help, split_opts, study_out
 from pipeline.world.splits import check_split, default_seeds
 
 CLI_OPTS = ("sweep_dir", "out", "publish", "note", "quick")
+USAGE = f"""usage: python -m pipeline.eval.evaluate_nav [options] [hydra overrides ...]   (make evaluate-nav ARGS='...')
+
+Navigation (score_nav) of every method on the test houses, ablations on a subset, paired statistics over
+houses; writes evaluation_nav.{{md,json,parquet}} and two PNGs.
+
+options:
+  quick=true       smoke run: conf/tune/quick.yaml and nav=fast
+  sweep_dir=DIR    only aggregate existing multiruns (DIR/main, DIR/ablation)
+  note=TEXT        a note for the report
+{OUT_USAGE}
+settings: eval.evaluate.nav_* (conf/eval/default.yaml), nav.* (conf/nav/default.yaml); docs/evaluation.md
+"""
 MODALITIES = ("object", "text", "image")
 GROUPS = (*MODALITIES, "average")
 METRICS = ("success", "success_strict", "success_lenient", "spl")     # the three rules of pipeline/nav/score.py, SPL
@@ -376,9 +389,11 @@ def write_outputs(long: pd.DataFrame, jobs: pd.DataFrame, summary: dict, out: Pa
 
 
 def main(argv: list[str]) -> int:
+    if answer_help(argv, USAGE):
+        return 0
+
     from pipeline import runner
     from pipeline.config import resolve_path
-    from pipeline.studies import split_opts, study_out
 
     opts, overrides = split_opts(argv, CLI_OPTS)
     if opts.get("quick", "false").lower() == "true":     # smoke run: tiny houses, every fast profile, nav=fast

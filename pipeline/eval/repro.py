@@ -97,7 +97,23 @@ def run(overrides: list[str]) -> dict:
             "stages": {n: stage_record(a) for n, a in arts.items()}}
 
 
+USAGE = """usage: python -m pipeline.eval.repro [scene=tiny] [options] [hydra overrides ...]   (make check-repro SCENE=...)
+
+Runs score for the scene (cached stages reused) and compares every stage's key and content hash with the
+reference benchmarks/results/repro_<scene>.json. Exit 0: all contents match, 1: some differ, 2: bad input.
+
+options:
+  write=true       (re)write the reference instead of comparing (updates the tracked file)
+  ref=PATH         compare with another reference
+  out=PATH         also write this run's fingerprints as JSON
+"""
+
+
 def main(argv: list[str]) -> int:
+    from pipeline.studies import answer_help
+
+    if answer_help(argv, USAGE):
+        return 0
     opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv if a.split("=", 1)[0] in ("write", "ref", "out")}
     over = [a for a in argv if a.split("=", 1)[0] not in opts]
     try:

@@ -40,12 +40,24 @@ from tqdm import tqdm
 
 from pipeline.errors import UserError
 from pipeline.eval.failures import sum_counts
+from pipeline.studies import OUT_USAGE, answer_help, split_opts, study_out
 from pipeline.world.splits import check_split
 
 REPO = Path(__file__).resolve().parents[2]
 STUDIES = REPO / "conf" / "tune"
 QUICK = STUDIES / "quick.yaml"
 CLI_OPTS = ("method", "quick", "only", "out", "publish", "houses")
+USAGE = f"""usage: python -m pipeline.eval.tune method=vlmaps|lagmemo [options] [hydra overrides ...]   (make tune METHOD=...)
+
+Dev-house tuning study conf/tune/<method>.yaml: every configuration through score on the study houses,
+selection by pooled success; writes tune_<method>.{{json,md}}.
+
+options:
+  quick=true       smoke run (conf/tune/quick.yaml; selects nothing)
+  only=a,b         run these configurations only
+  houses=2,3       a subset of the study's houses (selects nothing)
+{OUT_USAGE}
+"""
 STUDY_KEYS = ("method", "scene", "houses", "budget", "metric", "start", "selection", "per_modality_selection", "configs")
 MODALITIES = ("object", "text", "image")
 
@@ -267,8 +279,10 @@ def breakdown_lines(study: dict, r: dict) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
+    if answer_help(argv, USAGE):
+        return 0
+
     from pipeline import runner
-    from pipeline.studies import split_opts, study_out
 
     opts, extra = split_opts(argv, CLI_OPTS)
     try:

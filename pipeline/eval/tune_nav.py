@@ -25,10 +25,21 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from pipeline.errors import UserError
+from pipeline.studies import OUT_USAGE, answer_help, split_opts, study_out
 
 REPO = Path(__file__).resolve().parents[2]
 STUDIES = REPO / "conf" / "tune" / "nav"
 CLI_OPTS = ("study", "out", "publish", "only")
+USAGE = f"""usage: python -m pipeline.eval.tune_nav [study=verify] [options] [hydra overrides ...]   (make tune-nav ARGS='...')
+
+Dev-house navigation study conf/tune/nav/<study>.yaml (verify, planner, onsite): evaluate-nav once per
+configuration on the study's dev houses, selection by mean SR; writes tune_nav_<study>.{{json,md}} and
+every configuration's report under tune_nav_<study>/<name>/.
+
+options:
+  only=a,b         run these configurations only (never published to RESULTS.md)
+{OUT_USAGE}
+"""
 KEYS = ("scene", "houses", "episodes", "methods", "budget", "selection", "configs")
 
 
@@ -109,10 +120,12 @@ def markdown(res: dict) -> str:
 
 
 def main(argv: list[str]) -> int:
+    if answer_help(argv, USAGE):
+        return 0
+
     from pipeline import runner
     from pipeline.eval import evaluate_nav
     from pipeline.eval.results import machine, write_results
-    from pipeline.studies import split_opts, study_out
 
     opts, extra = split_opts(argv, CLI_OPTS)
     name = opts.get("study", "verify")

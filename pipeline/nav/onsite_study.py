@@ -45,8 +45,24 @@ import pandas as pd
 from tqdm import tqdm
 
 from pipeline.errors import UserError
+from pipeline.studies import OUT_USAGE, answer_help
 
 CLI_OPTS = ("houses", "out", "publish", "scene", "start_m", "max_goals", "legacy", "seed")
+USAGE = f"""usage: python -m pipeline.nav.onsite_study [options] [hydra overrides ...]   (make study-verify ARGS='...')
+
+Dev-house study of the on-site (object-hypothesis) verifier: both memories' candidate lists visited as the
+agent visits them, every frame recorded; offline selection of the verifier settings and thresholds;
+writes onsite_study.{{json,md,parquet}}.
+
+options:
+  houses=2,3,4     dev house seeds (default: the study houses of conf/tune/lagmemo.yaml)
+  scene=NAME       the scene config (default: eval_house)
+  start_m=2.5      start distance from each candidate (m)
+  max_goals=0      goals per house (0 = all)
+  legacy=true      also score the frame rule's 12-turn scan
+  seed=0           start-cell seed
+{OUT_USAGE}
+"""
 #: offline settings in the order the rule tries them: (config key, values)
 #: (``distractor_weight`` is the object / text weight, ``image_distractor_weight`` the image goals' one)
 STEPS = (("gate_m", (0.5, 0.8, 1.2)), ("pick", ("best", "nearest")), ("fusion", ("mean", "score_mean")),
@@ -382,6 +398,9 @@ def summary_markdown(res: dict) -> str:
 
 
 def main(argv: list[str]) -> int:
+    if answer_help(argv, USAGE):
+        return 0
+
     from omegaconf import OmegaConf
 
     from pipeline import runner

@@ -13,9 +13,21 @@ from pipeline.errors import UserError
 from pipeline.nav.calibrate.frames import calibrate_house
 from pipeline.nav.calibrate.report import house_counts, summary_markdown
 from pipeline.nav.calibrate.stats import quantiles, study
-from pipeline.studies import OUT_OPTS, dev_study_args, study_out, write_json, write_text
+from pipeline.studies import OUT_OPTS, OUT_USAGE, answer_help, dev_study_args, study_out, write_json, write_text
 
 CLI_OPTS = ("houses", "scene", *OUT_OPTS)
+USAGE = f"""usage: python -m pipeline.nav.calibrate [options] [hydra overrides ...]   (make calibrate-verify ARGS='...')
+
+Dev-house calibration of the navigation verifier: rendered views of every goal's targets (positives) and of
+other objects and rooms (negatives), scored by the verifier; per modality ROC AUC and the balanced-accuracy
+threshold, per frame and per scan; writes verify_calibration.{{json,md,parquet}}.
+
+options:
+  houses=2,3,4     dev house seeds (default: the study houses of conf/tune/lagmemo.yaml)
+  scene=NAME       the scene config (default: the study's, eval_house)
+{OUT_USAGE}
+settings: nav.calibrate.* and nav.verify.* (conf/nav/default.yaml); docs/navigation.md
+"""
 
 
 def validate_calibrate(c) -> None:
@@ -37,6 +49,9 @@ def validate_calibrate(c) -> None:
 
 
 def main(argv: list[str]) -> int:
+    if answer_help(argv, USAGE):
+        return 0
+
     from omegaconf import OmegaConf
 
     from pipeline import runner
