@@ -36,8 +36,7 @@ FREE_TEXTS = ("a sofa", "something to sit on", "the kitchen sink", "a plant in a
 
 
 def fast_overrides(scene: str = "tiny") -> list[str]:
-    groups = sorted(p.parent.name for p in (ROOT / "conf").glob("*/fast.yaml") if p.parent.name not in ("scene", "hydra"))
-    return [f"scene={scene}", *[f"{g}=fast" for g in groups]]
+    return [f"scene={scene}", "profile=fast"]      # every group's fast option (conf/profile/fast.yaml)
 
 
 def measure(overrides: list[str]) -> dict:

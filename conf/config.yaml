@@ -1,4 +1,5 @@
-# Top-level config. Groups: scene, explore, perception, recon, memory, baseline, localize, eval.
+# Top-level config. Groups: scene, explore, perception, recon, memory, baseline, localize, eval, nav;
+# profile=fast selects every group's fast option (conf/profile/).
 # The schema (pipeline/config.py) makes unknown keys an error.
 defaults:
   - base_config
@@ -11,6 +12,7 @@ defaults:
   - eval: default
   - nav: default
   - scene: demo
+  - profile: null          # a preset over several groups: profile=fast
   - override hydra/job_logging: pipeline   # a full disk never breaks logging (pipeline/logfile.py)
   - _self_
 
@@ -18,6 +20,9 @@ stage: score
 command: run
 
 hydra:
+  help:
+    # python -m pipeline --help: commands, stages, config groups, scenes (pipeline/catalog.py)
+    template: ${lagmemo_help:}
   run:
     dir: ${lagmemo_hydra_dir:${paths.artifacts},runs}
   sweep:

@@ -1,11 +1,13 @@
-"""``python -m pipeline [status|clean] [hydra overrides]``: the Hydra app behind the Makefile.
+"""``python -m pipeline [run|status|clean|view|list] [hydra overrides]``: the Hydra app behind the Makefile.
 
 * ``python -m pipeline stage=reconstruct scene=demo`` runs a stage and its upstream.
 * ``python -m pipeline status scene=demo`` lists each stage's key, cached or not, size, time.
 * ``python -m pipeline clean [clean.unreferenced=true]`` removes incomplete tmp directories
   (and, optionally, artifacts the latest run does not reference).
 * ``python -m pipeline view scene=demo [view.port=8080]`` serves the browser viewer (pipeline/viewer/).
+* ``python -m pipeline list`` prints the scenes, stages, methods, profiles and config groups (:mod:`pipeline.catalog`).
 * ``python -m pipeline -m memory.codebook.sizing=fixed memory.codebook.k1=32,64,96`` sweeps (Hydra multirun).
+* ``python -m pipeline --help``: the commands, stages, config groups and scenes (Hydra's help template).
 """
 
 from __future__ import annotations
@@ -17,6 +19,14 @@ COMMANDS = {"run", "status", "clean", "view"}
 
 def main() -> None:
     argv = sys.argv[1:]
+    if argv and argv[0] == "list":
+        if len(argv) > 1:
+            print(f"error: list takes no arguments (got {' '.join(argv[1:])})", file=sys.stderr)
+            sys.exit(2)
+        from pipeline.catalog import listing
+
+        print(listing(), end="")
+        return
     if argv and argv[0] in COMMANDS:
         sys.argv = [sys.argv[0], *argv[1:], f"command={argv[0]}"]
     cfg = preflight_overrides(sys.argv[1:])

@@ -69,6 +69,26 @@ def _print_nav(arts: dict) -> None:
           f"{format_nav_table(art.table('scores'), art.attrs.get('reads_ground_truth'))}")
 
 
+def output_lines(art) -> list[str]:
+    """Where the target stage's report and plots are (its artifact folder: ``*.md``, ``*.png`` at any depth)."""
+    if art is None:
+        return []
+    reports = sorted(art.path.glob("*.md"))
+    plots = sorted(art.path.rglob("*.png"))
+    lines = [f"report: {r}" for r in reports]
+    if plots:
+        names = ", ".join(p.relative_to(art.path).as_posix() for p in plots[:4]) + (", ..." if len(plots) > 4 else "")
+        lines.append(f"plots:  {art.path} ({len(plots)}: {names})")
+    if not lines:
+        lines.append(f"artifacts: {art.path}")
+    return lines
+
+
+def _print_outputs(art) -> None:
+    for line in output_lines(art):
+        print(line)
+
+
 def _run(cfg: DictConfig) -> None:
     from pipeline import runner
 
@@ -110,6 +130,7 @@ def _run(cfg: DictConfig) -> None:
     _print_nav(arts)
     elapsed = time.perf_counter() - t0
     print(f"\n{cfg.stage} for scene {cfg.scene.name}: {elapsed:.1f}s")
+    _print_outputs(arts.get(str(cfg.stage)))
     _write_job_result(cfg, arts, scores, elapsed)
 
 

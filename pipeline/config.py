@@ -100,6 +100,15 @@ def register() -> None:
     ConfigStore.instance().store(name="base_config", node=Config)
     if not OmegaConf.has_resolver("lagmemo_hydra_dir"):
         OmegaConf.register_new_resolver("lagmemo_hydra_dir", hydra_dir, use_cache=True)
+    if not OmegaConf.has_resolver("lagmemo_help"):
+        OmegaConf.register_new_resolver("lagmemo_help", _help_text)
+
+
+def _help_text() -> str:
+    """``python -m pipeline --help`` (conf/config.yaml ``hydra.help.template``; :mod:`pipeline.catalog`)."""
+    from pipeline.catalog import help_text
+
+    return help_text()
 
 
 #: one id per process: start time (UTC, microseconds) and pid, so two runs never share a Hydra run dir

@@ -177,10 +177,10 @@ def check_overrides(args: list[str]) -> None:
 
 def check_codebook_sizing(args: list[str]) -> None:
     """Refuse ``memory.codebook.k1`` / ``k2`` that the default memory (``sizing=auto``) would silently ignore:
-    they need ``memory.codebook.sizing=fixed`` (or a ``memory=`` profile, which sets its own sizing)."""
+    they need ``memory.codebook.sizing=fixed`` (or a ``memory=`` option or a ``profile=``, which set their own sizing)."""
     keys = {a.lstrip("+~").split("=", 1)[0] for a in args if "=" in a}
     sizes = sorted(k for k in keys if k in ("memory.codebook.k1", "memory.codebook.k2"))
-    if sizes and "memory.codebook.sizing" not in keys and "memory" not in keys:
+    if sizes and "memory.codebook.sizing" not in keys and "memory" not in keys and "profile" not in keys:
         from pipeline.memory.config import CodebookConfig
 
         if CodebookConfig().sizing == "auto":

@@ -17,8 +17,7 @@ LIMIT_S = float(os.environ.get("LAGMEMO_E2E_LIMIT_S", "180"))
 
 
 def fast_overrides() -> list[str]:
-    groups = sorted(p.parent.name for p in (ROOT / "conf").glob("*/fast.yaml") if p.parent.name not in ("scene", "hydra"))
-    return ["scene=tiny"] + [f"{g}=fast" for g in groups]
+    return ["scene=tiny", "profile=fast"]          # every group's fast option (conf/profile/fast.yaml)
 
 
 @pytest.fixture(scope="module")

@@ -67,7 +67,8 @@ def run() -> float:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] in ("-h", "--help"):
-        print(__doc__.strip())
+        print("usage: python -m pipeline.splat.warmup   (make warmup; the last step of make install)\n\n"
+              + __doc__.split("\n\n", 1)[1].strip())
         return 0
     if argv:
         print(f"error: unknown arguments {' '.join(argv)}; python -m pipeline.splat.warmup takes none", file=sys.stderr)

@@ -22,8 +22,7 @@ pytestmark = pytest.mark.slow
 
 
 def tiny_overrides(root) -> list[str]:
-    groups = sorted(p.parent.name for p in (ROOT / "conf").glob("*/fast.yaml") if p.parent.name not in ("scene", "hydra"))
-    return ["scene=tiny", *[f"{g}=fast" for g in groups], f"paths.artifacts={root}", "runtime.progress=false"]
+    return ["scene=tiny", "profile=fast", f"paths.artifacts={root}", "runtime.progress=false"]
 
 
 @pytest.fixture(scope="module")
