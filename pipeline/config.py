@@ -40,7 +40,7 @@ class RuntimeConfig:
     """Non-semantic run settings: changing them never recomputes anything."""
 
     device: str = "auto"      # auto | cpu | cuda
-    workers: int = 2
+    workers: int = 2          # worker processes of the navigate stage (unless nav.workers is set)
     torch_threads: int = 0    # 0 = torch's default
     #: torch.use_deterministic_algorithms for every stage: without it the CPU backward of advanced
     #: indexing (index_put_ with accumulate, e.g. the gradient of features[idx] in the memory's
@@ -49,14 +49,14 @@ class RuntimeConfig:
     deterministic: bool = True
     progress: bool = True     # tqdm bars
     debug: bool = False       # full tracebacks for every error
-    log_level: str = "INFO"
+    log_level: str = "INFO"   # DEBUG | INFO | WARNING | ERROR
     #: how a cached artifact is checked before use: every file's size always, plus the xxh3 hash of
     #: files up to verify_small_bytes ("small") or of every file ("full"); zarr chunks also carry
     #: a crc32c checksum checked on every read. Measured on the demo house (dev seed 0; explore +
     #: perceive cached, 1838 files, 12.5 MB; loaded 2-core machine): 0.34 s small, 0.36 s full,
     #: per-file open/stat dominates, so "full" would do too; "small" bounds the cost on big stores.
     verify: str = "small"
-    verify_small_bytes: int = 1048576
+    verify_small_bytes: int = 1048576   # (see verify)
     #: external input files (GOAT-Core recordings, query folders, weights) up to this size enter
     #: the key with a content hash, larger ones with size and mtime only; changing it changes keys
     fingerprint_hash_bytes: int = 262144
@@ -66,9 +66,9 @@ class RuntimeConfig:
 class PathsConfig:
     """Non-semantic locations. Relative paths are taken from the repository root."""
 
-    artifacts: str = "${oc.env:LAGMEMO_ARTIFACTS,artifacts}"
-    goat_core: str = "${oc.env:GOAT_CORE_DIR,data/goat-core}"
-    shared: str = "${oc.env:LAGMEMO_SHARED,../shared}"
+    artifacts: str = "${oc.env:LAGMEMO_ARTIFACTS,artifacts}"   # the artifact root (cache); studies write under <root>/studies
+    goat_core: str = "${oc.env:GOAT_CORE_DIR,data/goat-core}"  # downloaded GOAT-Core recordings
+    shared: str = "${oc.env:LAGMEMO_SHARED,../shared}"         # shared data (GOAT-Core query files)
 
 
 @dataclass

@@ -34,7 +34,7 @@ class LocalizeConfig:
     ``vlmaps``: the grid's heat-map query), so it enters the ``localize`` key only: a sweep over
     it recomputes localize and score and reuses the memory and the VLMaps grid."""
 
-    top_k: int = 5
+    top_k: int = 5                    # predictions per goal and method
     # "lagmemo" = the memory input (named from its attrs: lagmemo, lagmemo-no-keyframes, ...); "vlmaps" = the grid.
     methods: list = field(default_factory=lambda: ["lagmemo", "vlmaps"])
     object_template: str = "{}"       # text given to encode_text for an object goal ({} = the goal's query words, never its category)
@@ -92,11 +92,11 @@ class EvaluationConfig:
     launcher: str = "local_parallel"   # hydra/launcher of the multirun (cluster = SLURM via submitit)
     methods: List[str] = field(default_factory=lambda: ["lagmemo", "vlmaps"])  # paired difference A - B
     n_boot: int = 10000                # bootstrap resamples of the houses
-    ci: float = 0.95
-    boot_seed: int = 0
+    ci: float = 0.95                   # confidence level of every interval
+    boot_seed: int = 0                 # bootstrap seed
     perm_exact_max: int = 20           # sign-flip test: exact enumeration up to this many houses ...
     perm_n_mc: int = 100000            # ... Monte Carlo sign vectors beyond
-    perm_seed: int = 0
+    perm_seed: int = 0                 # Monte Carlo sign-flip seed
     power: PowerConfig = field(default_factory=PowerConfig)
     chance_points: int = 5             # points of both chance baselines (= top_k)
     layout_iters: int = 50             # Lloyd iterations of the fixed layout (k-means of the navigable cells)
@@ -115,7 +115,7 @@ class EvalConfig:
     """Scoring: success if any of the top-k predictions is within the radius on the ground plane (x, z)."""
 
     success_radius_m: float = 1.5     # GOAT-Core reference evaluation
-    top_k: int = 5
+    top_k: int = 5                    # a goal succeeds when one of its top-k predictions is within the radius
     failure: FailureConfig = field(default_factory=FailureConfig)
     plot: PlotConfig = field(default_factory=PlotConfig)
     evaluate: EvaluationConfig = field(default_factory=EvaluationConfig)

@@ -164,9 +164,10 @@ class NavConfig:
     """Memory-guided multi-goal navigation (see pipeline/nav/__init__.py)."""
 
     method: str = "all"               # one key of `methods`, or all = every name in `compare`
+    # the methods nav.method=all runs, in report order
     compare: List[str] = field(default_factory=lambda: ["lagmemo", "vlmaps", "frontier", "lagmemo_noverify",
                                                          "oracle_goal", "oracle_candidates"])
-    methods: Dict[str, MethodConfig] = field(default_factory=_default_methods)
+    methods: Dict[str, MethodConfig] = field(default_factory=_default_methods)   # name -> {candidates, verify}
     max_steps: int = 200              # per subtask; spent without STOP = a forced stop (a failure under every rule but lenient)
     start_seed: int = 0               # episode start poses: drawn from (start_seed, scene.seed, episode), the same for every method
     top_k: int = 5                    # candidates per query, in rank order

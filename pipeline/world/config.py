@@ -20,17 +20,17 @@ class CameraConfig:
     ``conf/scene/demo_stretch.yaml``).
     """
 
-    width: int = 640
-    height: int = 480
-    fx: float = 388.19
-    fy: float = 388.19
-    cx: float = 319.5
-    cy: float = 239.5
+    width: int = 640               # image width (pixels) before resolution_scale
+    height: int = 480              # image height (pixels) before resolution_scale
+    fx: float = 388.19             # focal lengths and principal point (pixels, at width x height)
+    fy: float = 388.19             # (see fx)
+    cx: float = 319.5              # (see fx)
+    cy: float = 239.5              # (see fx)
     hfov_deg: float = 0.0           # > 0: derive fx = fy from this HFOV instead
     height_m: float = 0.88          # camera height above the floor, metres
     resolution_scale: float = 0.25  # CPU default: render at 160x120
     depth_min: float = 0.5          # depth outside [depth_min, depth_max] is stored as 0 (invalid)
-    depth_max: float = 5.0
+    depth_max: float = 5.0         # (see depth_min)
     depth_noise_std: float = 0.0    # relative Gaussian depth noise (sigma = std x depth); 0 = exact
 
 
@@ -58,11 +58,11 @@ class TextGoalConfig:
 class GoalsConfig:
     """Procedural goal generation (GOAT-Core rules)."""
 
-    n_episodes: int = 3
-    subtasks_per_episode: int = 20
+    n_episodes: int = 3            # episodes of the goal set
+    subtasks_per_episode: int = 20  # goals per episode, answered in order
     modality_weights: List[float] = field(default_factory=lambda: [1.0, 1.0, 1.0])  # object, text, image
     image_dist_min_m: float = 1.0   # goal-image viewpoint distance from the instance centre (ground plane)
-    image_dist_max_m: float = 2.5
+    image_dist_max_m: float = 2.5  # (see image_dist_min_m)
     image_min_pixels_frac: float = 0.02  # the target must cover at least this fraction of the goal image
     image_tries: int = 60           # viewpoint samples per image goal
     near_m: float = 1.5             # "near the X" relation radius (ground plane, between box surfaces)
@@ -75,11 +75,11 @@ class GoalsConfig:
 class SceneConfig:
     """A scene: ``kind=procedural`` (generated house) or ``kind=goat_core`` (a recording on disk)."""
 
-    name: str = "demo"
-    kind: str = "procedural"
-    seed: int = 0
+    name: str = "demo"              # the scene's folder under the artifact root
+    kind: str = "procedural"        # procedural (a generated house) | goat_core (a recording on disk)
+    seed: int = 0                   # house seed (splits: pipeline/world/splits.py: train, dev, test)
     # --- procedural house -------------------------------------------------------------------
-    n_rooms: int = 7
+    n_rooms: int = 7                # rooms of the procedural house
     area_m2: float = 200.0          # target floor area of the footprint
     # Size from the seed (evaluation houses, conf/scene/eval_house.yaml): when n_rooms_max > n_rooms,
     # rooms = n_rooms + seed mod (n_rooms_max - n_rooms + 1) (consecutive seeds cycle through every
@@ -87,13 +87,13 @@ class SceneConfig:
     # n_rooms_max = 0 keeps n_rooms / area_m2 (pipeline.world.house.house_size).
     n_rooms_max: int = 0
     area_per_room_m2: float = 28.6  # demo house: 200 m^2 / 7 rooms
-    area_jitter: float = 0.15
+    area_jitter: float = 0.15       # relative spread of the area when sized from the seed
     aspect_max: float = 1.6         # footprint long side / short side (sampled in [1, aspect_max])
     min_room_m: float = 2.4         # smallest room side
-    wall_height_m: float = 2.6
-    wall_thickness_m: float = 0.1
-    door_width_m: float = 1.0
-    door_height_m: float = 2.1
+    wall_height_m: float = 2.6      # wall and door sizes (metres)
+    wall_thickness_m: float = 0.1   # (see wall_height_m)
+    door_width_m: float = 1.0       # (see wall_height_m)
+    door_height_m: float = 2.1      # (see wall_height_m)
     extra_door_prob: float = 0.35   # chance of a door on an adjacency beyond the spanning tree
     furniture_density: float = 1.0  # multiplies the per-room furniture counts
     small_objects_max: int = 3      # small objects per supporting surface (0..max)
@@ -104,7 +104,7 @@ class SceneConfig:
     # --- GOAT-Core --------------------------------------------------------------------------
     full_id: str = ""               # e.g. 00853-5cdEh9F2hJL
     sequence: str = "0"             # recording sequence folder under the scene
-    queries_dir: str = "${paths.shared}/goat-core/queries"
+    queries_dir: str = "${paths.shared}/goat-core/queries"   # GOAT-Core query files
     # GOAT-Core depth .npy files: metres per stored unit. null: float depth is read as metres and
     # integer depth (e.g. uint16 millimetres, as many RGB-D recorders write it) is refused; set it
     # (0.001 for millimetres) to multiply every depth value by it, integer or float
@@ -125,10 +125,10 @@ class ExploreConfig:
     """Frontier exploration with the paper's action space."""
 
     max_steps: int = 1500           # step budget (every step records one frame)
-    forward_m: float = 0.25
-    turn_deg: float = 30.0
-    look_deg: float = 30.0
-    base_radius_m: float = 0.17
+    forward_m: float = 0.25         # the paper's actions: forward step (m), turn and look angles (deg)
+    turn_deg: float = 30.0          # (see forward_m)
+    look_deg: float = 30.0          # (see forward_m)
+    base_radius_m: float = 0.17     # agent base radius (m)
     cell_m: float = 0.05            # occupancy / navigation grid cell (procedural houses: must be 0.05)
     obstacle_min_m: float = 0.1     # obstacle height band above the floor for the occupancy grid
     obstacle_max_m: float = 1.5
