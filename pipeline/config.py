@@ -45,7 +45,7 @@ class RuntimeConfig:
     #: torch.use_deterministic_algorithms for every stage: without it the CPU backward of advanced
     #: indexing (index_put_ with accumulate, e.g. the gradient of features[idx] in the memory's
     #: feature learning) sums in a thread-timing-dependent order, so one key gave two results
-    #: (issue #12, tiny house, dev seed 0); measured cost on that op: within timing noise
+    #: (seen on the tiny house, dev seed 0); measured cost on that op: within timing noise
     deterministic: bool = True
     progress: bool = True     # tqdm bars
     debug: bool = False       # full tracebacks for every error

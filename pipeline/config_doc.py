@@ -3,7 +3,8 @@
 Every key of :class:`pipeline.config.Config` gets its type (the dataclass annotation), its default (the value
 of the default composition, ``conf/config.yaml`` with its group defaults, before interpolations resolve) and
 one line: the field's comment in its dataclass (the comment at the end of its line and the comment lines
-that continue it, and the comment lines directly above it), else the key's comment in the group's default YAML
+that continue it, and a ``#:`` block directly above it; a plain comment block above only when the line has
+no comment of its own), else the key's comment in the group's default YAML
 (``conf/<group>/default.yaml``, ``conf/scene/demo.yaml``). A nested config without a comment gets the first
 sentence of its dataclass's docstring. ``--check`` exits 1 when the file on
 disk differs (``tests/foundation/test_config_doc.py`` runs the same comparison).
@@ -82,7 +83,9 @@ def _field_comments(cls: type) -> dict[str, str]:
                 len(lines[j]) - len(lines[j].lstrip()) == indent and not lines[j].lstrip().startswith("# --"):
             above.insert(0, comments[j])
             j -= 1
-        parts += above
+        explicit = bool(above) and lines[j + 1].lstrip().startswith("#:")
+        if explicit or i not in comments:          # a plain block above may head several fields: only without
+            parts += above                         # a comment of the field's own
         if i in comments:                          # the comment at the end of the line ...
             parts.append(comments[i])
             k = i + 1                              # ... and comment-only lines indented under it
@@ -140,7 +143,9 @@ def _one_line(text: str) -> str:
     text = " ".join(_rst_to_md(text).split())
     if len(text) <= MAX_LINE:
         return text
-    cut = max(text.rfind(s, 0, MAX_LINE) for s in (". ", "; ", ": ", ", "))
+    cuts = [m.start() for m in re.finditer(r"[.;:,] ", text[:MAX_LINE]) if text[max(0, m.start() - 3):m.start()]
+            not in ("e.g", "i.e")]                 # never inside "e.g." / "i.e."
+    cut = max(cuts, default=-1)
     return (text[:cut] if cut > 40 else text[:MAX_LINE]).rstrip(" .;:,") + " ..."
 
 

@@ -54,7 +54,7 @@ class FailureConfig:
 
     box_margin_m: float = 0.1         # grow the ground-truth box by this on every side
     min_gaussians: int = 3            # an entry holds the instance only with at least this many Gaussian means inside ...
-    hold_share: float = 0.5           # ... and at least this share of all its Gaussians inside (issue #22)
+    hold_share: float = 0.5           # ... and at least this share of all its Gaussians inside
     near_rank: int = 20               # misses whose best holding entry ranks top_k+1..near_rank: ranked_6_20
     point_radius_m: float = 0.5       # without boxes (GOAT-Core): a sphere of this radius around each position
 
@@ -70,7 +70,7 @@ class PowerConfig:
     """Sizing of the evaluation (``pipeline.eval.stats.houses_for_power``): houses for ``power`` to detect an
     average gap of ``delta`` at level ``alpha`` (two-sided paired t over house gaps), per-house sd ``sd``."""
 
-    sd: float = 0.087                  # per-house sd of the LagMemo - VLMaps gap, measured on 13 test houses (issue #22)
+    sd: float = 0.087                  # per-house sd of the LagMemo - VLMaps gap, measured on 13 test houses
     delta: float = 0.05                # a 5-point average gap
     alpha: float = 0.05
     power: float = 0.8
@@ -101,7 +101,7 @@ class EvaluationConfig:
     chance_points: int = 5             # points of both chance baselines (= top_k)
     layout_iters: int = 50             # Lloyd iterations of the fixed layout (k-means of the navigable cells)
     # navigation half (`make evaluate-nav`, pipeline/eval/evaluate_nav.py): score_nav over the test houses
-    nav_n_houses: int = 13             # the first 13 test houses (issue #21) ...
+    nav_n_houses: int = 13             # the first 13 test houses ...
     nav_seeds: List[int] = field(default_factory=list)  # ... or these explicit seeds (must lie in `split`)
     nav_methods: List[str] = field(default_factory=lambda: ["lagmemo", "vlmaps", "frontier"])  # first = A of every pair
     # the ablation and the two ceilings (read ground truth), a second multirun on the first nav_ablation_houses

@@ -117,3 +117,15 @@ def test_a_run_says_where_its_report_and_plots_are(tmp_path):
     (tmp_path / "other").mkdir()
     assert output_lines(SimpleNamespace(path=tmp_path / "other")) == [f"artifacts: {tmp_path / 'other'}"]
     assert output_lines(None) == []
+
+
+def test_profile_fast_counts_as_choosing_the_memory_sizing():
+    """memory.codebook.k1 needs sizing=fixed, which memory=fast (and so profile=fast) sets."""
+    from pipeline.errors import UserError
+    from pipeline.overrides import check_overrides
+
+    check_overrides(["profile=fast", "memory.codebook.k1=32"])
+    with pytest.raises(UserError):
+        check_overrides(["memory.codebook.k1=32"])
+    with pytest.raises(UserError, match="profile=fsat"):
+        check_overrides(["profile=fsat"])
