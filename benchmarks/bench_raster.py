@@ -27,8 +27,7 @@ import torch
 
 from pipeline.camera import Intrinsics
 from pipeline.splat import Camera, render, splat_labels
-
-RESULTS = Path(__file__).resolve().parent / "results" / "raster.json"
+from pipeline.studies import bench_results
 
 
 def _scene(intr: Intrinsics, n: int, seed: int = 0):
@@ -98,12 +97,12 @@ out = render(m, torch.ones(1, 3), torch.tensor([0.05]), torch.tensor([0.5]), Cam
              backend="numba", return_weights=True)
 out.alpha.sum().backward()
 # the memory stage's kernels too (sparse splat forward/backward, label pairs, row compaction)
-from pipeline.splat import numba_backend as nb
+from pipeline.memory import sparse
 w = out.weights
-rows = nb.compact_rows(w.pixel, w.gaussian, w.weight, 0.0, 32 * 24)
+rows = sparse.compact_rows(w.pixel, w.gaussian, w.weight, 0.0, 32 * 24)
 f = torch.ones(1, 2, requires_grad=True)
-nb.splat_rows(f, *rows[:3], rows[3]).sum().backward()
-nb.label_pairs(rows[3], rows[1], rows[2], torch.zeros(1, dtype=torch.int64), 0.1)
+sparse.splat_rows(f, *rows[:3], rows[3]).sum().backward()
+sparse.label_pairs(rows[3], rows[1], rows[2], torch.zeros(1, dtype=torch.int64), 0.1)
 print(time.perf_counter() - t0)
 """
 
@@ -119,7 +118,7 @@ def _first_call_seconds() -> tuple[float, float]:
         return run(), run()
 
 
-def main(quick: bool = False) -> str:
+def main(quick: bool = False, results_dir: Path | None = None) -> str:
     W, H = (80, 60) if quick else (160, 120)
     n_main = 5000 if quick else 20000
     n_big = 20000 if quick else 100000
@@ -204,8 +203,9 @@ def main(quick: bool = False) -> str:
     cold, warm = _first_call_seconds()
     res["numba_first_call"] = {"cold_cache_s": cold, "warm_cache_s": warm}
 
-    RESULTS.parent.mkdir(parents=True, exist_ok=True)
-    RESULTS.write_text(json.dumps(res, indent=2))
+    out_dir = bench_results(results_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "raster.json").write_text(json.dumps(res, indent=2))
     m, bg, oh, fc = res["main"], res["big"], res["onehot"], res["numba_first_call"]
     sweep = ", ".join(f"{k}px {1e3 * v:.0f} ms" for k, v in res["tile_sweep"].items())
     nsweep = ", ".join(f"{k}px {1e3 * v['20k']:.0f} / {1e3 * v['100k']:.0f} ms" for k, v in res["numba_tile_sweep"].items())

@@ -40,23 +40,23 @@ class RuntimeConfig:
     """Non-semantic run settings: changing them never recomputes anything."""
 
     device: str = "auto"      # auto | cpu | cuda
-    workers: int = 2
+    workers: int = 2          # worker processes of the navigate stage (unless nav.workers is set)
     torch_threads: int = 0    # 0 = torch's default
     #: torch.use_deterministic_algorithms for every stage: without it the CPU backward of advanced
     #: indexing (index_put_ with accumulate, e.g. the gradient of features[idx] in the memory's
     #: feature learning) sums in a thread-timing-dependent order, so one key gave two results
-    #: (tiny house, dev seed 0); measured cost on that op: within timing noise
+    #: (seen on the tiny house, dev seed 0); measured cost on that op: within timing noise
     deterministic: bool = True
     progress: bool = True     # tqdm bars
     debug: bool = False       # full tracebacks for every error
-    log_level: str = "INFO"
+    log_level: str = "INFO"   # DEBUG | INFO | WARNING | ERROR
     #: how a cached artifact is checked before use: every file's size always, plus the xxh3 hash of
     #: files up to verify_small_bytes ("small") or of every file ("full"); zarr chunks also carry
     #: a crc32c checksum checked on every read. Measured on the demo house (dev seed 0; explore +
     #: perceive cached, 1838 files, 12.5 MB; loaded 2-core machine): 0.34 s small, 0.36 s full,
     #: per-file open/stat dominates, so "full" would do too; "small" bounds the cost on big stores.
     verify: str = "small"
-    verify_small_bytes: int = 1048576
+    verify_small_bytes: int = 1048576   # (see verify)
     #: external input files (GOAT-Core recordings, query folders, weights) up to this size enter
     #: the key with a content hash, larger ones with size and mtime only; changing it changes keys
     fingerprint_hash_bytes: int = 262144
@@ -66,9 +66,9 @@ class RuntimeConfig:
 class PathsConfig:
     """Non-semantic locations. Relative paths are taken from the repository root."""
 
-    artifacts: str = "${oc.env:LAGMEMO_ARTIFACTS,artifacts}"
-    goat_core: str = "${oc.env:GOAT_CORE_DIR,data/goat-core}"
-    shared: str = "${oc.env:LAGMEMO_SHARED,../shared}"
+    artifacts: str = "${oc.env:LAGMEMO_ARTIFACTS,artifacts}"   # the artifact root (cache); studies write under <root>/studies
+    goat_core: str = "${oc.env:GOAT_CORE_DIR,data/goat-core}"  # downloaded GOAT-Core recordings
+    shared: str = "${oc.env:LAGMEMO_SHARED,../shared}"         # shared data (GOAT-Core query files)
 
 
 @dataclass
@@ -100,6 +100,15 @@ def register() -> None:
     ConfigStore.instance().store(name="base_config", node=Config)
     if not OmegaConf.has_resolver("lagmemo_hydra_dir"):
         OmegaConf.register_new_resolver("lagmemo_hydra_dir", hydra_dir, use_cache=True)
+    if not OmegaConf.has_resolver("lagmemo_help"):
+        OmegaConf.register_new_resolver("lagmemo_help", _help_text)
+
+
+def _help_text() -> str:
+    """``python -m pipeline --help`` (conf/config.yaml ``hydra.help.template``; :mod:`pipeline.catalog`)."""
+    from pipeline.catalog import help_text
+
+    return help_text()
 
 
 #: one id per process: start time (UTC, microseconds) and pid, so two runs never share a Hydra run dir
