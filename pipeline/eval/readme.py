@@ -33,8 +33,8 @@ import sys
 from pathlib import Path
 from typing import Callable, Dict
 
-REPO = Path(__file__).resolve().parents[2]
-RESULTS = REPO / "benchmarks" / "results"
+from pipeline.studies import REPO
+from pipeline.studies import RESULTS_DIR as RESULTS      # the README's tables read the tracked references
 README = REPO / "README.md"
 NOTES = "readme_notes.json"
 

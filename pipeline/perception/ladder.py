@@ -41,10 +41,15 @@ import numpy as np
 
 from pipeline.errors import UserError
 
-REPO = Path(__file__).resolve().parents[2]
 YAML = "conf/perception/ladder.yaml"
 CLI_OPTS = ("rungs", "out", "publish")
-PUBLISHED = REPO / "benchmarks" / "results"
+USAGE = """usage: python -m pipeline.perception.ladder [rungs=NAME,NAME] [out=DIR] [publish=true]   (make sensor-ladder)
+
+Grows the tinyvlm image tower one change per rung (conf/perception/ladder.yaml) and measures every rung on
+dev houses: card top-1 by name and by the goal's word, image-goal match, per-frame verifier AUC, training and
+inference time. Writes sensor_ladder.{json,md} and one JSON per rung (a rerun resumes).
+  rungs=A,B        run only these rungs (names from the YAML)
+"""
 
 
 def load_ladder() -> dict:
@@ -250,17 +255,19 @@ def main(argv: list[str]) -> int:
     from pipeline.eval.results import machine
     from pipeline.perception.train_tinyvlm import load_config
 
+    from pipeline.studies import OUT_USAGE, answer_help, split_opts, study_out
+
+    if answer_help(argv, USAGE + OUT_USAGE):
+        return 0
     try:
-        opts = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv if "=" in a}
-        bad = [a for a in argv if a.split("=", 1)[0] not in CLI_OPTS]
+        opts, bad = split_opts(argv, CLI_OPTS)
         if bad:
             raise UserError(f"sensor ladder: unknown option {bad[0]!r} (options: {', '.join(CLI_OPTS)})")
         lad = load_ladder()
         from pipeline import runner
 
         root = resolve_path(str(runner.compose([]).paths.artifacts))
-        publish = opts.get("publish", "false").lower() in ("1", "true", "yes")
-        out = resolve_path(opts["out"]) if "out" in opts else (PUBLISHED if publish else root / "studies")
+        out = study_out(opts, root).path
         only = set(opts["rungs"].split(",")) if "rungs" in opts else None
         names = [r["name"] for r in lad["rungs"]]
         if only and not only <= set(names):

@@ -21,6 +21,7 @@ MAX_LINES = 40
 ENTRY_POINTS = ["pipeline.eval.evaluate", "pipeline.eval.evaluate_nav", "pipeline.eval.tune", "pipeline.eval.tune_nav",
                 "pipeline.eval.diagnose", "pipeline.eval.ablate", "pipeline.eval.repro", "pipeline.nav.calibrate",
                 "pipeline.nav.onsite_study", "pipeline.perception.sensor_card", "pipeline.perception.train_tinyvlm",
+                "pipeline.perception.ladder",
                 "pipeline.splat.warmup", "benchmarks.run"]
 
 

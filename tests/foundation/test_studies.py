@@ -15,7 +15,8 @@ REPO = Path(__file__).resolve().parents[2]
 
 #: every study command line and its option tuple
 STUDY_CLIS = ["pipeline.eval.evaluate", "pipeline.eval.evaluate_nav", "pipeline.eval.tune", "pipeline.eval.tune_nav",
-              "pipeline.eval.diagnose", "pipeline.eval.ablate", "pipeline.nav.calibrate", "pipeline.nav.onsite_study"]
+              "pipeline.eval.diagnose", "pipeline.eval.ablate", "pipeline.nav.calibrate", "pipeline.nav.onsite_study",
+              "pipeline.perception.ladder"]
 
 
 def test_default_output_is_under_the_artifact_root(tmp_path):
@@ -85,8 +86,7 @@ def test_only_the_output_helpers_name_the_reference_folder():
     allowed = {"pipeline/studies.py", "pipeline/eval/results.py", "pipeline/eval/repro.py"}   # repro reads its refs
     files = [*(REPO / "pipeline").rglob("*.py"), *(REPO / "benchmarks").glob("*.py")]
     bad = {str(f.relative_to(REPO)): ls for f in files
-           if not str(f.relative_to(REPO)).startswith("pipeline/perception/")
-           and str(f.relative_to(REPO)) not in allowed and (ls := _results_paths(f))}
+           if str(f.relative_to(REPO)) not in allowed and (ls := _results_paths(f))}
     assert not bad, f"paths into benchmarks/results outside pipeline/studies.py: {bad}"
 
 

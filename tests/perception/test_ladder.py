@@ -46,7 +46,7 @@ def test_the_shipped_ladder_is_on_dev_houses_and_every_rung_is_a_valid_training_
 
 
 def test_the_ladder_refuses_unknown_options_and_rungs(capsys):
-    assert L.main(["houses=1000"]) == 2
+    assert L.main(["houses=1000"]) == 2                  # not an option of the ladder
     assert "unknown option" in capsys.readouterr().err
     assert L.main(["rungs=nope"]) == 2
     assert "unknown rung" in capsys.readouterr().err
