@@ -6,7 +6,9 @@ houses: [2, 3, 4]
 card_stride: 2            # every 2nd explore frame's ground-truth masks (as the test-house card)
 perceive: true            # time the demo house's perceive stage with each rung's weights
 reference: true          # also measure the shipped weights as they are (a row that is not a rung)
-base: []                  # TinyVLMTrainConfig overrides of the base rung (none: the shipped training config)
+# The base rung: the training configuration the ladder started from (the sensor shipped before it), pinned
+# here so the ladder means the same after its outcome became the default.
+base: [n_houses=40, views_per_house=32, width=24, epochs=6, schedule=onecycle, early_stop=0]
 overrides: []             # Hydra overrides of the dev houses (none)
 rule:
   text: >-
@@ -34,5 +36,12 @@ rungs:
   - {name: houses80, overrides: [n_houses=80]}
   - {name: houses160, overrides: [n_houses=160], requires: houses80}
   - {name: views64, overrides: [views_per_house=64]}
+  # Second pass, added after the first pass had run (same rule): in it every change that does not add data
+  # (crop, width, context, augmentation, segmenter masks, captions) was tried at 6 epochs on 40 houses, where
+  # the tower is under-trained; the ones that regularise or add inputs are tried again on the longer schedule.
+  - {name: context-2, overrides: [context=2.0]}
+  - {name: augment-2, overrides: [augment=strong]}
+  - {name: segmenter-masks-2, overrides: [mask_source=both]}
+  - {name: epochs24, overrides: [epochs=24]}
 not_run:
   - "perception at 2x frame resolution: explore renders one resolution for perceive and reconstruction; a 320x240 sensor path is not built"

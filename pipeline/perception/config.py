@@ -142,7 +142,7 @@ class TinyVLMConfig:
     """
 
     weights: str = "pipeline/perception/weights/tinyvlm.pt"  # relative to the repository root
-    weights_sha256: str = "fdc629efc7ef24d8cbd6952dbc96ccaac6c864df2853fc31505fe571baa516c8"
+    weights_sha256: str = "c55415ebca85d1ffc1df87da108b654e913bc207a3db9395fa81b84b1fb6ac6c"
     batch_size: int = 256          # crops per forward pass
 
 
@@ -153,18 +153,18 @@ class TinyVLMTrainConfig:
     (``pipeline.world.splits``); ground truth (instance buffers, attributes) builds the data.
     """
 
-    n_houses: int = 40             # the first n train seeds (100000, 100001, ...)
-    views_per_house: int = 32      # random navigable views per house (camera as scene.camera)
+    n_houses: int = 80             # the first n train seeds (100000, 100001, ...)
+    views_per_house: int = 64      # random navigable views per house (camera as scene.camera)
     goal_views_per_house: int = 8  # goal-style views of random targets (goal camera), whole image
     pitch_deg: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, -30.0, 30.0])  # drawn uniformly
     min_px: int = 20               # smallest ground-truth mask used (pixels at 160x120)
     crop_size: int = 24            # side of the square crop (pixels)
     crop_margin: float = 0.1       # bbox margin, fraction of its side (as open_clip)
     context: float = 0.0           # > 0: a second, unmasked crop of the bbox grown this many times (8 channels)
-    width: int = 24                # channels of the first conv stage (x2 per stage, 4 stages)
-    epochs: int = 6
-    schedule: str = "onecycle"     # learning-rate schedule: onecycle | cosine (5 % warm-up)
-    early_stop: int = 0            # > 0: keep the epoch with the best check-seed top-1, stop after this many worse
+    width: int = 48                # channels of the first conv stage (x2 per stage, 4 stages)
+    epochs: int = 12
+    schedule: str = "cosine"       # learning-rate schedule: onecycle | cosine (5 % warm-up)
+    early_stop: int = 3            # > 0: keep the epoch with the best check-seed top-1, stop after this many worse
     augment: str = "basic"         # basic: flip + brightness | strong: + colour, scale / shift and mask jitter
     colour_jitter: float = 0.1     # strong: per-channel gain x U(1 - j, 1 + j)
     scale_jitter: float = 0.15     # strong: zoom into the crop by up to this fraction, shifted at random

@@ -229,6 +229,14 @@ def measure_weights(path: Path, sha: str, lad: dict, frames: VerifierFrames, pro
 
 # -- report ---------------------------------------------------------------------------------------------
 
+def _short(override: str) -> str:
+    """An override as the table shows it: a list value by its length ("templates: 9 entries")."""
+    key, _, value = override.partition("=")
+    if value.startswith("["):
+        return f"{key}: {len(json.loads(value))} entries"
+    return override
+
+
 def markdown(res: dict) -> str:
     f1 = (lambda x: "-" if x is None else f"{x:.1f}")
     lines = [f"Dev houses {res['houses']} ({res['scene']}); rule: {res['rule']['text']}", "",
@@ -238,7 +246,7 @@ def markdown(res: dict) -> str:
     rows = ([(res["reference"], None)] if res.get("reference") else []) + list(zip(res["rungs"], res["kept"]))
     for r, k in rows:
         c, a = r["card"], r["auc"]
-        change = "(shipped weights)" if k is None else (" ".join(r["overrides"]) or "(base)")
+        change = "(shipped weights)" if k is None else (" ".join(map(_short, r["overrides"])) or "(base)")
         lines.append(
             f"| {r['name']} | {change} | {'-' if k is None else 'yes' if k else 'no'} | {f1(c['top1'])} | "
             f"{f1(c.get('seen_top1'))} | {f1(c.get('synonym_top1_query_words'))} | {f1(c.get('unseen_top1_query_words'))} | "
@@ -246,7 +254,11 @@ def markdown(res: dict) -> str:
             f"{a['object']:.3f} / {a['text']:.3f} / {a['image']:.3f} | {objective(r):.1f} | {f1(r.get('seconds_train'))} | "
             f"{r['ms_per_mask']:.3f} | {f1(r['perceive_s'])} | {r.get('params', '-')} | {r['load_before'][0]:.1f} |")
     if res.get("chosen"):
-        lines += ["", f"Chosen: `{res['chosen']}` (the last kept rung)."]
+        lines += ["", f"Chosen: `{res['chosen']}` (the last kept rung): {' '.join(res['chosen_overrides'] or []) or 'the base'}."]
+    if res.get("pending"):
+        lines += ["", "Not run yet (the ladder resumes from here): " + ", ".join(f"`{n}`" for n in res["pending"]) + "."]
+    for n in res.get("not_run", []):
+        lines += ["", f"Not built: {n}."]
     return "\n".join(lines)
 
 
@@ -290,13 +302,14 @@ def main(argv: list[str]) -> int:
             reference = {"name": "shipped weights (not retrained)", "load_before": [round(x, 2) for x in os.getloadavg()],
                          **measure_weights(resolve_path(ref.weights), ref.weights_sha256, lad, frames)}
             rpath.write_text(json.dumps(reference, indent=1))
-    results, kept_over = [], []
+    results, kept_over, skipped = [], [], []
     for rung in lad["rungs"]:
         name = rung["name"]
         if only is not None and name not in only:
             continue
         if rung.get("requires") and not any(r["name"] == rung["requires"] and k for r, k in
                                             zip(results, decide(results, lad["rule"]["min_gain"], lad["rule"]["budget"]))):
+            skipped.append(name)                # its premise was dropped: not tried
             continue
         over = kept_over + list(rung.get("overrides", []))
         tc = load_config([*lad.get("base", []), *over])
@@ -325,7 +338,10 @@ def main(argv: list[str]) -> int:
                "reference": reference,
                "rungs": results, "kept": kept, "chosen": chosen,
                "chosen_overrides": next((r["cumulative"] for r in results if r["name"] == chosen), None),
-               "not_run": lad.get("not_run", []), "machine": machine()}
+               "not_run": lad.get("not_run", []),
+               "skipped": skipped,
+               "pending": [r["name"] for r in lad["rungs"] if r["name"] not in {x["name"] for x in results} | set(skipped)],
+               "machine": machine()}
     tmp = out / "sensor_ladder.json.tmp"
     tmp.write_text(json.dumps(summary, indent=1))
     os.replace(tmp, out / "sensor_ladder.json")

@@ -121,3 +121,34 @@ def test_the_card_on_segmenter_masks_scores_each_mask_as_its_majority_instance()
     assert sorted(gt["ids"].tolist()) == sorted(ex["ids"].tolist()) == [0, 1, 2, 3, 4, 5]
     half = observations(R, D, I, Enc(), 1, 20, progress=False, segmenter=Half())
     assert 3 not in half["ids"] and 5 not in half["ids"] and 0 in half["ids"]   # the merged mask is the wall's
+
+
+def test_the_published_ladder_resumes_and_its_choice_is_the_shipped_training_config():
+    """The ladder's recorded rungs are what its YAML would train (so a rerun resumes instead of retraining),
+    and the training config that ships is the configuration the ladder chose."""
+    import json
+    from dataclasses import asdict
+
+    from pipeline.config import resolve_path
+
+    res = json.loads(resolve_path("benchmarks/results/sensor_ladder.json").read_text())
+    lad = L.load_ladder()
+    base = json.loads(json.dumps(asdict(load_config(lad["base"]))))
+    assert res["rungs"][0]["name"] == "base" and res["rungs"][0]["config"] == base
+    chosen = next(r for r in res["rungs"] if r["name"] == res["chosen"])
+    assert chosen["config"] == json.loads(json.dumps(asdict(load_config([]))))
+    assert res["kept"] == L.decide(res["rungs"], lad["rule"]["min_gain"], lad["rule"]["budget"])
+
+
+def test_the_previous_weights_stay_selectable():
+    import json
+
+    from pipeline.config import resolve_path
+    from pipeline.perception.config import TinyVLMConfig
+    from pipeline.perception.tinyvlm import TinyVLMEncoder
+
+    card = json.loads(resolve_path("pipeline/perception/weights/tinyvlm_w24.json").read_text())
+    old = TinyVLMEncoder(TinyVLMConfig(weights=card["weights"], weights_sha256=card["sha256"]))
+    new = TinyVLMEncoder(TinyVLMConfig())
+    assert old.model.width == 24 and new.model.width == 48 and old.model.in_ch == new.model.in_ch == 4
+    assert card["sha256"] != TinyVLMConfig().weights_sha256

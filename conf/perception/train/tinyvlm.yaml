@@ -1,15 +1,19 @@
 # Training of the tinyvlm image tower (python -m pipeline.perception.train_tinyvlm; make train-sensor).
 # Keys: pipeline/perception/config.py TinyVLMTrainConfig. Houses: the first n_houses TRAIN seeds
 # (pipeline/world/splits.py); check_seed is a later train seed never trained on.
-# The sizes (40 houses, 24 px crops, width 24, 6 epochs) were fixed a priori to fit the 2-core CPU
-# budget, not tuned; the only look at a dev house was a check after training (demo house, seed 0:
-# single-view zero-shot top-1 64.5 %, benchmarks/results/sensor_card_dev.json; docs/perception.md).
-n_houses: 40
-views_per_house: 32
+# Chosen by the sensor ladder on dev houses (conf/perception/ladder.yaml, make sensor-ladder; results
+# benchmarks/results/sensor_ladder.md): over the base (40 houses, 32 views, width 24, 6 epochs) it kept
+# width 48, 12 epochs with a cosine schedule and early stop, 80 houses and 64 views per house; larger
+# crops, the context crop, strong augmentation, segmenter masks, more caption templates and 160 houses
+# did not pay where they were tried.
+n_houses: 80
+views_per_house: 64
 goal_views_per_house: 8
 crop_size: 24
-width: 24
-epochs: 6
+width: 48
+epochs: 12
+schedule: cosine
+early_stop: 3
 batch_instances: 64
 batch_views: 4
 lr: 0.003
