@@ -28,6 +28,12 @@ Loss, per batch of ``batch_instances`` x ``batch_views`` samples (P instances, K
 * instance loss (weight ``instance_weight``): supervised contrastive over the batch, positives
   = other views of the same instance (goal views included), temperature ``instance_temperature``.
 
+Options the sensor ladder measures (``conf/perception/ladder.yaml``): ``mask_source`` adds the classical
+segmenter's own masks of the same views, each labelled by its majority instance (:func:`segment_masks`), so
+training sees what inference sees; ``context`` adds an unmasked crop of the grown box (8 input channels);
+``augment=strong`` adds colour, scale / shift and mask jitter (:func:`augment`); ``schedule=cosine`` and
+``early_stop`` (the best epoch by the check set's top-1 is kept).
+
 Writes the float16 weights and a JSON card (``<out>.json``: seeds, data size, seconds, sha256,
 the figures on the fixed check set of :func:`check_set`).
 """
@@ -48,6 +54,7 @@ from pipeline.perception.tinyvlm import ImageTower, catalogue, embed, prepare_im
 
 DEFAULT_OUT = "pipeline/perception/weights/tinyvlm.pt"
 CHOICES_SCHEDULE = ("onecycle", "cosine")
+COSINE_WARMUP = 0.05          # share of the steps the cosine schedule warms up over (part of its definition)
 CHOICES_AUGMENT = ("basic", "strong")
 CHOICES_MASKS = ("gt", "segmenter", "both")
 YAML = "conf/perception/train/tinyvlm.yaml"
@@ -356,8 +363,12 @@ def train(data: dict, tc: TinyVLMTrainConfig, progress: bool = True) -> tuple[Im
     epochs = [batches(data["gid"], tc.batch_instances, tc.batch_views, rng) for _ in range(tc.epochs)]
     steps = sum(len(e) for e in epochs)
     if str(tc.schedule) == "cosine":
-        warm = max(int(0.05 * steps), 1)
-        sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda k: min((k + 1) / warm, 0.5 * (1 + np.cos(np.pi * min(k / max(steps, 1), 1.0)))))
+        warm = max(int(COSINE_WARMUP * steps), 1)
+
+        def lr_factor(k: int) -> float:            # linear warm-up, then half a cosine down to 0
+            return min((k + 1) / warm, 0.5 * (1 + np.cos(np.pi * min(k / max(steps, 1), 1.0))))
+
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_factor)
     else:
         sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=tc.lr, total_steps=max(steps, 1), pct_start=0.15)
     check = check_set(tc) if int(tc.early_stop) > 0 else None        # early stop on the check seed
@@ -366,7 +377,6 @@ def train(data: dict, tc: TinyVLMTrainConfig, progress: bool = True) -> tuple[Im
     cat_emb = text.encode_text(catalogue()) if check is not None else None
     gid_t = torch.from_numpy(data["gid"])
     T = len(tc.templates)
-    model.train()
     bar = tqdm(total=steps, desc="tinyvlm: train", disable=not progress)
     hist = []
     n_epochs = 0
@@ -438,12 +448,9 @@ def check_figures(model: ImageTower, tc: TinyVLMTrainConfig, text=None) -> dict:
 
     text = text or MiniLMTextEncoder()
     data = check_set(tc)
-    cats = catalogue()
     z = embed(model, data["crops"], data["geom"])
-    pred = (z @ text.encode_text(cats).T).argmax(1)
-    true = np.array([cats.index(f[0]) for f in data["fields"]])
     return {"check_seed": int(tc.check_seed), "check_masks": int(len(z)),
-            "check_top1": round(float((pred == true).mean()), 4),
+            "check_top1": round(_top1(model, data, text.encode_text(catalogue())), 4),
             "check_feature_sum": round(float(np.abs(z).sum()), 2)}
 
 
