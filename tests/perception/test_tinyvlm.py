@@ -197,6 +197,8 @@ def test_context_channels_follow_the_mask_crop_and_round_trip_through_the_weight
     assert enc.context == 2.0 and enc.model.in_ch == 8
     f = enc.encode_masks(rgb, lab, depth=d)
     assert f.shape == (4, 384) and np.allclose(np.linalg.norm(f, axis=1), 1, atol=1e-5)
+    garbage = np.random.default_rng(0).integers(0, 9, inst.shape)              # the context input reads pixels only
+    np.testing.assert_array_equal(enc.encode_masks(rgb, lab, instance=garbage, depth=d), f)
     assert enc.encode_image(rgb).shape == (384,)
     # a weights file without the key is a plain 4-channel tower (the shipped one)
     old = TinyVLMEncoder(TinyVLMConfig())
