@@ -42,6 +42,31 @@ def gt_masks(instance: np.ndarray, min_px: int) -> tuple[np.ndarray, np.ndarray]
     return new[inv].reshape(instance.shape).astype(np.int16), ids[keep]
 
 
+def segment_masks(rgb: np.ndarray, depth: np.ndarray, instance: np.ndarray, segmenter, min_px: int,
+                  purity: float) -> tuple[np.ndarray, np.ndarray]:
+    """The classical segmenter's masks of a training view, each labelled by its majority instance:
+    (labels [H, W] int16 0..K-1, instance id [K]). A mask is kept when it has at least ``min_px`` pixels
+    and at least ``purity`` of them belong to that instance (ground truth labels the masks only)."""
+    seg, _ = segmenter.segment_with_scores(rgb, depth)
+    M = int(seg.max()) + 1 if seg.size else 0
+    labels = np.full(seg.shape, -1, np.int16)
+    ids = []
+    for m in range(M):
+        sel = seg == m
+        n = int(sel.sum())
+        if n < int(min_px):
+            continue
+        iv = instance[sel]
+        iv = iv[iv >= 0]
+        if not len(iv):
+            continue
+        u, c = np.unique(iv, return_counts=True)
+        if c.max() / n >= float(purity):
+            labels[sel] = len(ids)
+            ids.append(int(u[int(np.argmax(c))]))
+    return labels, np.asarray(ids, np.int64)
+
+
 def catalogue_names(instances) -> list[str]:
     names = set(map(str, instances["category"]))
     try:

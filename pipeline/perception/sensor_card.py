@@ -45,7 +45,7 @@ def observations(rgb, depth, inst, encoder, stride: int, min_px: int, progress: 
     """Encode GT instance masks of every ``stride``-th frame -> features [N, D], ids [N], area [N], depth [N]."""
     from tqdm import tqdm
 
-    from pipeline.perception.calibrate import gt_masks
+    from pipeline.perception.calibrate import gt_masks, segment_masks
     from pipeline.perception.masks import mean_depth
 
     reads = getattr(encoder, "reads_instance_buffer", True)
@@ -56,8 +56,6 @@ def observations(rgb, depth, inst, encoder, stride: int, min_px: int, progress: 
         if segmenter is None:
             lab, k = gt_masks(b, min_px)
         else:                               # the segmenter's masks, each scored as its majority instance
-            from pipeline.perception.train_tinyvlm import segment_masks
-
             lab, k = segment_masks(np.asarray(rgb[i]), np.asarray(depth[i], np.float32), b, segmenter, min_px, purity)
         if not len(k):
             continue

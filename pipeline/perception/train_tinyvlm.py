@@ -49,6 +49,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from pipeline.perception.calibrate import segment_masks
 from pipeline.perception.config import TinyVLMTrainConfig
 from pipeline.perception.tinyvlm import ImageTower, catalogue, embed, prepare_image, prepare_masks, save_tower, to_tensors
 
@@ -125,31 +126,6 @@ def render_views(seed: int, tc: TinyVLMTrainConfig, views: int, goal_views: int)
         if view is not None:
             out["goals"].append((view[1].rgb, int(targets[int(t)].instance_id)))
     return out
-
-
-def segment_masks(rgb: np.ndarray, depth: np.ndarray, instance: np.ndarray, segmenter, min_px: int,
-                  purity: float) -> tuple[np.ndarray, np.ndarray]:
-    """The classical segmenter's masks of a training view, each labelled by its majority instance:
-    (labels [H, W] int16 0..K-1, instance id [K]). A mask is kept when it has at least ``min_px`` pixels
-    and at least ``purity`` of them belong to that instance (ground truth labels the masks only)."""
-    seg, _ = segmenter.segment_with_scores(rgb, depth)
-    M = int(seg.max()) + 1 if seg.size else 0
-    labels = np.full(seg.shape, -1, np.int16)
-    ids = []
-    for m in range(M):
-        sel = seg == m
-        n = int(sel.sum())
-        if n < int(min_px):
-            continue
-        iv = instance[sel]
-        iv = iv[iv >= 0]
-        if not len(iv):
-            continue
-        u, c = np.unique(iv, return_counts=True)
-        if c.max() / n >= float(purity):
-            labels[sel] = len(ids)
-            ids.append(int(u[int(np.argmax(c))]))
-    return labels, np.asarray(ids, np.int64)
 
 
 def samples_from_views(rendered: dict, tc: TinyVLMTrainConfig, segmenter=None) -> dict:
