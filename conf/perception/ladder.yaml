@@ -8,7 +8,7 @@ perceive: true            # time the demo house's perceive stage with each rung'
 reference: true          # also measure the shipped weights as they are (a row that is not a rung)
 # The base rung: the training configuration the ladder started from (the sensor shipped before it), pinned
 # here so the ladder means the same after its outcome became the default.
-base: [n_houses=40, views_per_house=32, width=24, epochs=6, schedule=onecycle, early_stop=0]
+base: [n_houses=40, views_per_house=32, width=24, epochs=6, schedule=onecycle, early_stop=0, context=0.0]
 overrides: []             # Hydra overrides of the dev houses (none)
 rule:
   text: >-

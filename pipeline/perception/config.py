@@ -142,7 +142,7 @@ class TinyVLMConfig:
     """
 
     weights: str = "pipeline/perception/weights/tinyvlm.pt"  # relative to the repository root
-    weights_sha256: str = "c55415ebca85d1ffc1df87da108b654e913bc207a3db9395fa81b84b1fb6ac6c"
+    weights_sha256: str = "03e57ca9cc5842fcea03d9f5eee309b4cf5b2542f20e98b032f56001ccb96741"
     batch_size: int = 256          # crops per forward pass
 
 
@@ -160,7 +160,7 @@ class TinyVLMTrainConfig:
     min_px: int = 20               # smallest ground-truth mask used (pixels at 160x120)
     crop_size: int = 24            # side of the square crop (pixels)
     crop_margin: float = 0.1       # bbox margin, fraction of its side (as open_clip)
-    context: float = 0.0           # > 0: a second, unmasked crop of the bbox grown this many times (8 channels)
+    context: float = 2.0           # > 0: a second, unmasked crop of the bbox grown this many times (8 channels)
     width: int = 48                # channels of the first conv stage (x2 per stage, 4 stages)
     epochs: int = 12
     schedule: str = "cosine"       # learning-rate schedule: onecycle | cosine (5 % warm-up)

@@ -150,5 +150,5 @@ def test_the_previous_weights_stay_selectable():
     card = json.loads(resolve_path("pipeline/perception/weights/tinyvlm_w24.json").read_text())
     old = TinyVLMEncoder(TinyVLMConfig(weights=card["weights"], weights_sha256=card["sha256"]))
     new = TinyVLMEncoder(TinyVLMConfig())
-    assert old.model.width == 24 and new.model.width == 48 and old.model.in_ch == new.model.in_ch == 4
+    assert old.model.width == 24 and new.model.width == 48 and old.model.in_ch == 4 and new.model.in_ch == 8
     assert card["sha256"] != TinyVLMConfig().weights_sha256

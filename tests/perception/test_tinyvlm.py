@@ -200,8 +200,9 @@ def test_context_channels_follow_the_mask_crop_and_round_trip_through_the_weight
     garbage = np.random.default_rng(0).integers(0, 9, inst.shape)              # the context input reads pixels only
     np.testing.assert_array_equal(enc.encode_masks(rgb, lab, instance=garbage, depth=d), f)
     assert enc.encode_image(rgb).shape == (384,)
-    # a weights file without the key is a plain 4-channel tower (the shipped one)
-    old = TinyVLMEncoder(TinyVLMConfig())
+    # a weights file without the key is a plain 4-channel tower (the previous weights, kept selectable)
+    w24 = json.loads(resolve_path("pipeline/perception/weights/tinyvlm_w24.json").read_text())
+    old = TinyVLMEncoder(TinyVLMConfig(weights=w24["weights"], weights_sha256=w24["sha256"]))
     assert old.context == 0.0 and old.model.in_ch == 4
 
 
