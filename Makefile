@@ -8,7 +8,7 @@ SCENE ?= demo
 ARGS ?=
 export PYTHONUNBUFFERED := 1
 
-.PHONY: install warmup test test-slow localize navigate status clean view view-shot sweep ablate bench calibrate calibrate-verify study-verify evaluate evaluate-nav tune tune-nav train-sensor sensor-ladder sensor-card check-repro diagnose help
+.PHONY: install warmup test test-slow localize navigate status clean view view-shot sweep ablate bench calibrate calibrate-verify study-verify evaluate evaluate-nav tune tune-nav train-sensor sensor-ladder sensor-card check-repro numerics-probe diagnose help
 
 # One line per target: the text after "## " (tests/foundation/test_commands.py checks none is missing).
 help: ## this list
@@ -67,6 +67,11 @@ bench: install ## every benchmarks/bench_*.py and their RESULTS.md
 # benchmarks/results/repro_$(SCENE).json (ARGS=write=true rewrites it; pipeline/eval/repro.py).
 check-repro: install ## same bytes as benchmarks/results/repro_SCENE.json? (ARGS=write=true rewrites it)
 	$(BIN)/python -m pipeline.eval.repro scene=$(SCENE) $(ARGS)
+
+# Which kernel computes other bytes on another machine? ARGS='--out here.json' on each machine, then
+# ARGS='--compare a.json b.json' (pipeline/numerics_probe.py; docs/architecture.md "One result on every machine").
+numerics-probe: install ## sha256 of every CPU-dependent kernel (ARGS='--out F.json' or '--compare F.json')
+	$(BIN)/python -m pipeline.numerics_probe $(ARGS)
 
 calibrate: install ## calibration of the perception sensor (pipeline/perception/calibrate.py)
 	$(BIN)/python -m pipeline.perception.calibrate $(ARGS)

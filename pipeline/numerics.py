@@ -19,6 +19,8 @@ MKL_CBWR                AVX2         MKL's conditional numerical reproducibility
 NPY_DISABLE_CPU_FEATURES X86_V4 ...  NumPy's runtime dispatch above x86-64-v3 (AVX-512 SVML exp/log)
 NUMBA_CPU_NAME          x86-64-v3    numba's code generation target (default: the host CPU)
 NUMBA_CPU_FEATURES      "" (empty)   ... with exactly that level's features (default: the host's)
+NUMBA_DISABLE_INTEL_SVML 1           numba's math through glibc's libm, never Intel's SVML (default:
+                                     SVML whenever an ``icc_rt`` package is installed)
 OPENBLAS_CORETYPE       Haswell      NumPy's OpenBLAS kernels (default: by CPU, e.g. SkylakeX)
 ======================  ===========  =============================================================
 
@@ -33,14 +35,20 @@ jobs, ``make evaluate``'s multirun) inherit the environment; SLURM jobs inherit 
 ``--export=ALL`` and set it again when they import ``pipeline``.
 
 :func:`fingerprint` reports the numerics a process actually runs with (torch's capability as torch reports
-it, NumPy's enabled dispatch targets, numba's target, the pinned variables, library versions, the machine
-architecture). It enters every stage key (``pipeline/runner.py``), so artifacts computed under different
-numerics never serve each other: a shared cache on a cluster of mixed CPUs is safe, and a machine whose
-numerics differ recomputes instead of reusing.
+it, NumPy's enabled dispatch targets, numba's target and whether it uses SVML, the pinned variables, library
+versions, the C library, the machine architecture and the CPU's :func:`isa_class`). It enters every stage key
+(``pipeline/runner.py``), so artifacts computed under different numerics never serve each other: a shared
+cache on a cluster of mixed CPUs is safe, and a machine whose numerics differ recomputes instead of reusing.
 
-What it does not pin: glibc's libm picks FMA variants of exp/log/pow by CPU (these agree to the last bit in
-almost all cases), GPU kernels, and the thread count (``runtime.torch_threads``; the numba kernels and torch's
+What the pins cannot reach, hence the ISA class (CPU vendor / highest x86-64 level, e.g.
+``AuthenticAMD/x86-64-v3``) in the fingerprint: MKL honours ``MKL_CBWR=AVX2`` on Intel CPUs only (on other
+CPUs it runs its AUTO branch, chosen by the CPU), and Open3D's ray caster (Embree, the explore stage's
+sensor) divides by way of the approximate reciprocal instruction (``rcpps``), whose last bits differ
+between CPU vendors. Same class, same kernels; another class never shares artifacts. Not pinned either:
+glibc's libm (``exp``/``log``/``pow``/``sin`` of NumPy at the pinned level and of numba; its version is in
+the fingerprint), GPU kernels, and the thread count (``runtime.torch_threads``; the numba kernels and torch's
 deterministic mode make 1 and 2 threads give the same bytes, tested in tests/test_end_to_end.py).
+``python -m pipeline.numerics_probe`` digests each of these kernels on fixed inputs, to compare two machines.
 """
 
 from __future__ import annotations
@@ -62,6 +70,9 @@ X86_PINS = {
     "NPY_DISABLE_CPU_FEATURES": "X86_V4 AVX512_ICL AVX512_SPR",
     "NUMBA_CPU_NAME": "x86-64-v3",
     "NUMBA_CPU_FEATURES": "",
+    # SVML (Intel's vector math, used by numba only when an icc_rt package is installed) would replace
+    # glibc's exp/log/sin in vectorised loops with other roundings
+    "NUMBA_DISABLE_INTEL_SVML": "1",
     # NumPy's bundled OpenBLAS (matmul in the query indexes) picks its kernels by CPU too
     "OPENBLAS_CORETYPE": "Haswell",
 }
@@ -74,16 +85,101 @@ def _is_x86() -> bool:
     return platform.machine().lower() in ("x86_64", "amd64", "x86-64")
 
 
-def _cpu_flags() -> set[str] | None:
-    """The CPU's feature flags from /proc/cpuinfo (Linux), or None where they cannot be read."""
+#: x86-64 micro-architecture levels (the psABI's): each level's /proc/cpuinfo flags on top of the level below
+#: (``pni`` is SSE3, ``abm`` LZCNT; x86-64 itself, v1, is every x86-64 CPU)
+X86_LEVELS = (
+    ("x86-64-v2", frozenset({"cx16", "lahf_lm", "popcnt", "pni", "sse4_1", "sse4_2", "ssse3"})),
+    ("x86-64-v3", frozenset({"avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe", "xsave"})),
+    ("x86-64-v4", frozenset({"avx512f", "avx512bw", "avx512cd", "avx512dq", "avx512vl"})),
+)
+#: aarch64 "CPU implementer" codes of /proc/cpuinfo -> vendor (others are kept as their code)
+ARM_IMPLEMENTERS = {"0x41": "ARM", "0x42": "Broadcom", "0x43": "Cavium", "0x46": "Fujitsu", "0x48": "HiSilicon",
+                    "0x4e": "NVIDIA", "0x50": "AppliedMicro", "0x51": "Qualcomm", "0x61": "Apple", "0xc0": "Ampere"}
+#: aarch64 features that change which kernels NumPy / torch dispatch to (part of the class when present)
+ARM_DISPATCH_FEATURES = ("sve", "sve2")
+
+
+def _cpuinfo_text() -> str | None:
+    """/proc/cpuinfo (Linux), or None where it cannot be read."""
     try:
         with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("flags"):
-                    return set(line.split(":", 1)[1].split())
+            return f.read()
     except OSError:
         return None
-    return None
+
+
+def _cpuinfo_fields(text: str) -> dict[str, str]:
+    """The first processor's ``key : value`` lines of a /proc/cpuinfo text (keys lower-case)."""
+    out: dict[str, str] = {}
+    for line in text.splitlines():
+        if not line.strip():
+            if out:                      # the blank line after the first processor's block
+                break
+            continue
+        if ":" in line:
+            k, v = line.split(":", 1)
+            out.setdefault(k.strip().lower(), v.strip())
+    return out
+
+
+def x86_level(flags: set[str]) -> str:
+    """The highest x86-64 level whose flags (and every lower level's) are all in ``flags``."""
+    level, need = "x86-64", set()
+    for name, adds in X86_LEVELS:
+        need |= adds
+        if not need <= flags:
+            break
+        level = name
+    return level
+
+
+def parse_cpuinfo(text: str | None, machine: str) -> dict:
+    """CPU ``vendor``, ``model``, ``flags`` (set, or None) and ``isa_class`` from a /proc/cpuinfo text.
+
+    ``machine`` is :func:`platform.machine`. x86-64: class ``<vendor_id>/<highest level>``, e.g.
+    ``GenuineIntel/x86-64-v4`` (AVX-512 F/BW/CD/DQ/VL), ``AuthenticAMD/x86-64-v3`` (AVX2, FMA, BMI2, ...).
+    aarch64: ``<implementer>/aarch64`` plus ``+sve`` / ``+sve2`` when present. No text: vendor ``unknown``.
+    """
+    machine = machine.lower()
+    arch = "x86-64" if machine in ("x86_64", "amd64", "x86-64") else machine
+    f = _cpuinfo_fields(text or "")
+    if arch == "x86-64":
+        flags = set(f["flags"].split()) if "flags" in f else None
+        vendor = f.get("vendor_id", "unknown")
+        model = f.get("model name", "unknown")
+        level = x86_level(flags) if flags is not None else "x86-64-unknown"
+        return {"vendor": vendor, "model": model, "flags": flags, "isa_class": f"{vendor}/{level}"}
+    if arch in ("aarch64", "arm64"):
+        flags = set(f["features"].split()) if "features" in f else None
+        code = f.get("cpu implementer", "").lower()
+        vendor = ARM_IMPLEMENTERS.get(code, code or "unknown")
+        model = f.get("model name") or (f"part {f['cpu part']}" if "cpu part" in f else "unknown")
+        ext = "".join(f"+{x}" for x in ARM_DISPATCH_FEATURES if flags and x in flags)
+        return {"vendor": vendor, "model": model, "flags": flags, "isa_class": f"{vendor}/aarch64{ext}"}
+    return {"vendor": "unknown", "model": "unknown", "flags": None, "isa_class": f"unknown/{arch}"}
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_info() -> dict:
+    """This machine's :func:`parse_cpuinfo` (read once per process)."""
+    return parse_cpuinfo(_cpuinfo_text(), platform.machine())
+
+
+def isa_class() -> str:
+    """This CPU's vendor and instruction-set level, e.g. ``AuthenticAMD/x86-64-v3`` (:func:`parse_cpuinfo`):
+    what decides the kernels the pins cannot reach (module doc). Part of :func:`fingerprint`."""
+    return cpu_info()["isa_class"]
+
+
+def cpu_summary() -> dict:
+    """The CPU in one small record (model, vendor, ISA class), for references and probe files."""
+    c = cpu_info()
+    return {"model": c["model"], "vendor": c["vendor"], "isa_class": c["isa_class"]}
+
+
+def _cpu_flags() -> set[str] | None:
+    """The CPU's feature flags from /proc/cpuinfo (Linux), or None where they cannot be read."""
+    return cpu_info()["flags"]
 
 
 def pins() -> dict[str, str]:
@@ -122,9 +218,17 @@ def _fingerprint(_env: tuple) -> dict:
     out: dict = {
         "mode": os.environ.get(MODE_VAR, "pinned").strip().lower() or "pinned",
         "machine": platform.machine().lower(),
+        "isa_class": isa_class(),
+        "libc": " ".join(platform.libc_ver()).strip() or "unknown",
         "env": {k: os.environ[k] for k in NUMERICS_VARS if k in os.environ},
         "numpy": np.__version__,
     }
+    try:    # the explore stage's ray caster (Embree inside); its version without importing it
+        from importlib.metadata import PackageNotFoundError, version
+
+        out["open3d"] = version("open3d")
+    except PackageNotFoundError:
+        pass
     try:
         from numpy._core import _multiarray_umath as mu
     except ImportError:   # numpy < 2
@@ -154,6 +258,7 @@ def _fingerprint(_env: tuple) -> dict:
         return out
     out["numba"] = numba.__version__
     out["llvmlite"] = llvmlite.__version__
+    out["numba_svml"] = bool(getattr(nconfig, "USING_SVML", False))
     if nconfig.CPU_NAME is None or nconfig.CPU_FEATURES is None:
         import llvmlite.binding as ll
 
@@ -180,6 +285,8 @@ def late_pins() -> list[str]:
         bad.append(f"torch runs {fp['torch_cpu_capability']} (import pipeline before torch)")
     if held("NUMBA_CPU_NAME") and fp.get("numba_cpu", p["NUMBA_CPU_NAME"]) != p["NUMBA_CPU_NAME"]:
         bad.append(f"numba targets {fp['numba_cpu']} (import pipeline before numba)")
+    if held("NUMBA_DISABLE_INTEL_SVML") and fp.get("numba_svml"):
+        bad.append("numba uses Intel's SVML (import pipeline before numba)")
     over = sorted(set(p.get("NPY_DISABLE_CPU_FEATURES", "").split()) & set(fp.get("numpy_dispatch", [])))
     if held("NPY_DISABLE_CPU_FEATURES") and over:
         bad.append(f"NumPy dispatches {' '.join(over)} (import pipeline before numpy)")

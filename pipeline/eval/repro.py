@@ -9,9 +9,13 @@ key, and a content hash of every output file (zarr chunks and metadata as writte
 through their decoded contents without the wall-clock timing columns; manifests excluded: they hold
 times and hosts). Then it prints, per stage, whether key and content match the reference and which
 files differ. Keys contain the numerics fingerprint (pipeline/numerics.py: pinned instruction-set
-levels, library versions), so another machine with the pins in effect should match keys *and*
-contents; a key that differs with contents that match means other library versions or pins that
-happen to give the same bytes. Exit status: 0 all contents match, 1 some differ, 2 bad input.
+levels, library versions, the CPU's ISA class), so another machine of the same ISA class with the pins
+in effect should match keys *and* contents; a reference made on another ISA class (another CPU vendor
+or x86-64 level) has other keys by construction, and the check says so ("keys differ: other ISA
+class"). A key that differs with contents that match means other library versions or pins that
+happen to give the same bytes; contents that differ under the same key are what must never happen
+(a shared cache would mix them). References record the CPU that made them (model, vendor, ISA
+class). Exit status: 0 all contents match, 1 some differ, 2 bad input.
 """
 
 from __future__ import annotations
@@ -63,16 +67,25 @@ def stage_record(art) -> dict:
     return rec
 
 
+def isa_note(ref: dict, now: dict) -> str | None:
+    """``other ISA class (reference: A, here: B)`` when both runs record their ISA class and the classes
+    differ (their keys then differ by construction), else None."""
+    a, b = ((r.get("numerics") or {}).get("isa_class") for r in (ref, now))
+    return f"other ISA class (reference: {a}, here: {b})" if a and b and a != b else None
+
+
 def compare(ref: dict, now: dict) -> tuple[list[str], bool]:
     """Lines saying per stage whether key and content match; True when every content matches."""
     lines, ok = [], True
+    other_isa = isa_note(ref, now) is not None
     for stage in ref["stages"]:
         r, n = ref["stages"][stage], now["stages"].get(stage)
         if n is None:
             lines.append(f"{stage:<12} missing in this run")
             ok = False
             continue
-        key = "key same" if r["key"] == n["key"] else "key differs"
+        key = "key same" if r["key"] == n["key"] else \
+            "key differs: other ISA class" if other_isa else "key differs"
         if r["content"] == n["content"]:
             lines.append(f"{stage:<12} MATCH    ({key})")
             continue
@@ -86,14 +99,15 @@ def compare(ref: dict, now: dict) -> tuple[list[str], bool]:
 def run(overrides: list[str]) -> dict:
     """Run ``score`` with ``overrides`` and fingerprint every stage."""
     from pipeline import runner
-    from pipeline.numerics import fingerprint
     from pipeline.eval.results import machine
+    from pipeline.numerics import cpu_summary, fingerprint
 
     cfg = runner.compose(overrides)
     runner.configure_threads(cfg)
     arts = runner.run_target(cfg, "score")
-    return {"scene": str(cfg.scene.name), "overrides": [o for o in overrides if not o.startswith("runtime.")], "machine": machine(),
-            "numerics": fingerprint(), "torch_threads": arts["score"].manifest.get("torch_threads"),
+    return {"scene": str(cfg.scene.name), "overrides": [o for o in overrides if not o.startswith("runtime.")],
+            "machine": machine(), "cpu": cpu_summary(), "numerics": fingerprint(),
+            "torch_threads": arts["score"].manifest.get("torch_threads"),
             "stages": {n: stage_record(a) for n, a in arts.items()}}
 
 
@@ -147,13 +161,38 @@ def main(argv: list[str]) -> int:
     lines, ok = compare(ref, now)
     print(f"\nReproducibility of scene {scene} against {ref_path}")
     print(f"  reference: {ref['machine']}\n  this run:  {now['machine']}")
-    for k in ("torch_cpu_capability", "numba_cpu", "numpy_dispatch", "torch", "numba", "numpy"):
+    print(f"  reference CPU: {_cpu_line(ref)}\n  this CPU:      {_cpu_line(now)}")
+    note = isa_note(ref, now)
+    if note:
+        print(f"  keys differ: {note}: a cache never serves one class's artifacts to the other")
+    elif "isa_class" not in ref["numerics"]:
+        print("  the reference records no ISA class (written before the class entered the keys): every key "
+              f"differs; rewrite it with `make check-repro SCENE={scene} ARGS=write=true`")
+    for k in ("torch_cpu_capability", "numba_cpu", "numpy_dispatch", "torch", "numba", "numpy", "open3d", "libc"):
         a, b = ref["numerics"].get(k), now["numerics"].get(k)
         if a != b:
             print(f"  numerics differ: {k} reference {a} / here {b}")
     print("\n".join("  " + ln for ln in lines))
-    print("all stages match" if ok else "some stages differ (see above; docs/architecture.md \"One result on every machine\")")
+    same_key = [s for s in ref["stages"] if s in now["stages"] and ref["stages"][s]["key"] == now["stages"][s]["key"]
+                and ref["stages"][s]["content"] != now["stages"][s]["content"]]
+    if ok:
+        print("all stages match")
+    elif same_key:
+        print(f"{', '.join(same_key)} differ under the same key: something the key does not capture, a "
+              "CPU-dependent path or a code change without a stage version bump (bisect two machines with "
+              "`make numerics-probe`; docs/architecture.md \"One result on every machine\")")
+    else:
+        print("some stages differ, and so do their keys (a shared cache keeps them apart; docs/architecture.md "
+              "\"One result on every machine\")")
     return 0 if ok else 1
+
+
+def _cpu_line(rec: dict) -> str:
+    """``model (ISA class)`` of a run record; references written before CPUs were recorded say so."""
+    cpu = rec.get("cpu")
+    if not cpu:
+        return f"not recorded (ISA class {rec['numerics'].get('isa_class', 'not recorded')})"
+    return f"{cpu['model']} ({cpu['isa_class']})"
 
 
 if __name__ == "__main__":

@@ -55,3 +55,20 @@ def test_committed_references_are_complete():
         ref = json.loads(f.read_text())
         assert set(ref["stages"]) == closure and ref["numerics"]["torch"]
         assert all(len(r["key"]) == 16 and r["files"] for r in ref["stages"].values())
+
+
+def test_a_reference_of_another_isa_class_is_named(tmp_path):
+    """Another CPU vendor / x86-64 level: every key differs by construction, and the comparison says why
+    instead of a bare 'key differs'."""
+    from pipeline.eval.repro import isa_note
+
+    a = _record(run_target(make_cfg(str(tmp_path / "one")), registry=REGISTRY, report=lambda s: None))
+    ref = {**a, "numerics": {"isa_class": "GenuineIntel/x86-64-v4"},
+           "stages": {n: {**r, "key": "0" * 16} for n, r in a["stages"].items()}}
+    now = {**a, "numerics": {"isa_class": "AuthenticAMD/x86-64-v3"}}
+    assert isa_note(ref, now) == "other ISA class (reference: GenuineIntel/x86-64-v4, here: AuthenticAMD/x86-64-v3)"
+    lines, ok = compare(ref, now)
+    assert ok and all("MATCH" in ln and "key differs: other ISA class" in ln for ln in lines)
+    assert isa_note(now, now) is None and isa_note({"stages": {}}, now) is None   # same class / not recorded
+    lines, _ = compare({**ref, "numerics": {}}, now)
+    assert all("key differs)" in ln for ln in lines)

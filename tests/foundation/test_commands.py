@@ -22,7 +22,7 @@ ENTRY_POINTS = ["pipeline.eval.evaluate", "pipeline.eval.evaluate_nav", "pipelin
                 "pipeline.eval.diagnose", "pipeline.eval.ablate", "pipeline.eval.repro", "pipeline.nav.calibrate",
                 "pipeline.nav.onsite_study", "pipeline.perception.sensor_card", "pipeline.perception.train_tinyvlm",
                 "pipeline.perception.ladder",
-                "pipeline.splat.warmup", "benchmarks.run"]
+                "pipeline.splat.warmup", "pipeline.numerics_probe", "benchmarks.run"]
 
 
 def _run(*args, timeout=120):
