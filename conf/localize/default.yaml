@@ -16,8 +16,8 @@ lagmemo:
     min_cluster_gaussians: 5
 vlmaps:
   mode: labels             # threshold (ours) | labels (VLMaps original) | contrast. labels: the dev-house study
-                           # conf/tune/vlmaps.yaml (180 dev goals; benchmarks/results/tune_vlmaps.md) selected a labels
-                           # variant (37.2 %) over threshold (36.7) and contrast (33.3)
+                           # conf/tune/vlmaps.yaml (180 dev goals; benchmarks/results/tune_vlmaps.md) selected the
+                           # paper's label-set query (59.4 %) over threshold (58.3) and contrast (51.7)
   vocabulary: [wall, floor, chair, door, table, picture, cabinet, cushion, window, sofa, bed, curtain,
     chest of drawers, plant, sink, stairs, ceiling, toilet, stool, towel, mirror, tv monitor, shower, column,
     bathtub, counter, fireplace, lighting, beam, railing, shelving, blinds, gym equipment, seating, board panel,
@@ -31,16 +31,18 @@ vlmaps:
   margin_growth: 1.6
   exclusion_m: 0.5
   closing_iters: 3
-  min_component_cells: 1   # the dev-house study (conf/tune/vlmaps.yaml) chose 1 over 4 (37.2 vs 36.7 %)
+  min_component_cells: 4   # the dev-house study (conf/tune/vlmaps.yaml) chose the paper's 4 over 1 (59.4 vs 57.2 %)
   connectivity: 2
 # Per goal modality (object / text / image), keys of lagmemo / vlmaps above that a goal of that modality
 # is queried with instead (empty = the settings above), e.g. ++localize.by_modality.text.vlmaps.mode=threshold.
-# Chosen per modality by the dev-house studies (conf/tune/*.yaml, rule `per_modality_selection`); today's
-# defaults keep one setting for every modality until those studies have run.
+# Chosen per modality by the dev-house studies (conf/tune/*.yaml, rule `per_modality_selection`;
+# benchmarks/results/tune_*.md): VLMaps queries object goals without the closing (labels-no-closing, 76.7 vs
+# 75.0 %) and image goals with the threshold rule at margin 0.10 (61.7 vs 55.0 %); its text goals and every
+# LagMemo modality keep the overall choice. The settings pinned are those of the chosen study configuration.
 by_modality:
-  object: {lagmemo: {}, vlmaps: {}}
+  object: {lagmemo: {}, vlmaps: {mode: labels, closing_iters: 0, min_component_cells: 4}}
   text: {lagmemo: {}, vlmaps: {}}
-  image: {lagmemo: {}, vlmaps: {}}
+  image: {lagmemo: {}, vlmaps: {mode: threshold, threshold_margin: 0.10, min_component_cells: 4}}
 # candidates.parquet, read by navigation: nav_candidates per method and goal, ground-plane positions at least
 # candidate_spacing_m apart whenever the map holds that many (predictions.parquet, which score reads, is unchanged)
 nav_candidates: 5

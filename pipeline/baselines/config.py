@@ -43,7 +43,7 @@ class VLMapsQueryConfig:
     margin_growth: float = 1.6        # ours: factor applied to the margin at each widening
     exclusion_m: float = 0.5          # ours: at a wider margin, ignore cells this close to accepted components
     closing_iters: int = 3            # binary closing of the kept mask (VLMaps: 3)
-    min_component_cells: int = 1      # ours: drop components smaller than this (dev-house study: 1 over 4)
+    min_component_cells: int = 4      # ours: drop components smaller than this (dev-house study: the paper's 4)
     connectivity: int = 2             # 1 = 4-neighbour, 2 = 8-neighbour components
 
 

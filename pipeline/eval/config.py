@@ -21,9 +21,12 @@ class ModalityQueryConfig:
 class ByModalityConfig:
     """Per goal modality, the settings each method queries with (chosen on dev houses, conf/tune/*.yaml)."""
 
-    object: ModalityQueryConfig = field(default_factory=ModalityQueryConfig)
+    # the dev-house studies' per-modality choices (benchmarks/results/tune_vlmaps.md; LagMemo kept its overall choice)
+    object: ModalityQueryConfig = field(default_factory=lambda: ModalityQueryConfig(
+        vlmaps={"mode": "labels", "closing_iters": 0, "min_component_cells": 4}))
     text: ModalityQueryConfig = field(default_factory=ModalityQueryConfig)
-    image: ModalityQueryConfig = field(default_factory=ModalityQueryConfig)
+    image: ModalityQueryConfig = field(default_factory=lambda: ModalityQueryConfig(
+        vlmaps={"mode": "threshold", "threshold_margin": 0.10, "min_component_cells": 4}))
 
 
 @dataclass

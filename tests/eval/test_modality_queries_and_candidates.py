@@ -33,11 +33,33 @@ def test_modality_query_merges_the_modality_keys_over_the_base():
     cfg = compose(["++localize.by_modality.text.vlmaps.mode=threshold", "++localize.by_modality.text.vlmaps.threshold_margin=0.1",
                    "++localize.by_modality.image.lagmemo.nms_radius=0.0", "localize.vlmaps.closing_iters=1"]).localize
     validate_localize(cfg)
-    t, o = modality_query(cfg, "vlmaps", "text"), modality_query(cfg, "vlmaps", "object")
+    t, o, i = (modality_query(cfg, "vlmaps", m) for m in ("text", "object", "image"))
     assert (t.mode, t.threshold_margin, t.closing_iters) == ("threshold", 0.1, 1)     # base keys still apply
-    assert (o.mode, o.threshold_margin, o.closing_iters) == ("labels", 0.05, 1)
+    assert (o.mode, o.threshold_margin, o.closing_iters) == ("labels", 0.05, 0)       # the shipped object key wins
+    assert (i.mode, i.threshold_margin, i.closing_iters) == ("threshold", 0.10, 1)
     assert modality_query(cfg, "lagmemo", "image").nms_radius == 0.0
     assert modality_query(cfg, "lagmemo", "object").nms_radius == modality_query(cfg, "lagmemo", "text").nms_radius == 1.0
+
+
+def test_the_shipped_per_modality_settings_are_the_published_study_choices():
+    """Each method's published per-modality choice (benchmarks/results/tune_<method>.json), applied as its
+    study configuration's localize overrides, is what a goal of that modality is queried with by default."""
+    import json
+
+    import yaml
+
+    from pipeline.config import resolve_path
+
+    cfg = compose([]).localize
+    for method in ("vlmaps", "lagmemo"):
+        res = json.loads(resolve_path(f"benchmarks/results/tune_{method}.json").read_text())
+        overrides = {r["name"]: r["overrides"] for r in res["results"]}
+        for modality, choice in res["selected_per_modality"].items():
+            q = modality_query(cfg, method, modality)
+            for o in overrides[choice["name"]]:
+                key, value = o.split("=", 1)
+                if key.startswith(f"localize.{method}."):
+                    assert getattr(q, key.rsplit(".", 1)[1]) == yaml.safe_load(value), (method, modality, o)
 
 
 def test_unknown_or_bad_modality_keys_are_user_errors():
