@@ -26,6 +26,9 @@ POSES = [(1.0, 1.0), (3.0, 1.0), (1.0, 3.0), (3.0, 3.0)]
 BOXES = {1: ((0.7, -0.1, 0.7), (1.3, 0.3, 1.3)), 2: ((2.7, -0.1, 2.7), (3.3, 0.3, 3.3))}
 VEC = {"floor": [0, 0, 1, 0], "chair": [1, 0, 0, 0], "table": [0, 1, 0, 0]}
 CAT = {0: "floor", 1: "chair", 2: "table"}
+# the fake 4-d encoder knows only the scene's words, not VLMaps' label vocabulary: the threshold query, for
+# object goals too (their shipped per-modality setting is the label-set query)
+THRESHOLD = ["localize.vlmaps.mode=threshold", "localize.by_modality.object.vlmaps.mode=threshold"]
 
 
 def instance_at(xz):
@@ -129,9 +132,7 @@ def arts(tmp_path_factory):
     mp = pytest.MonkeyPatch()
     mp.setattr(pipeline.perception, "build_encoder", lambda cfg=None, instances=None: FakeEncoder())
     root = tmp_path_factory.mktemp("artifacts")
-    # the fake 4-d encoder knows only the scene's words, not VLMaps' label vocabulary: the threshold query
-    cfg = compose([f"paths.artifacts={root}", "runtime.progress=false", "baseline.pixel_stride=1",
-                   "localize.vlmaps.mode=threshold"])
+    cfg = compose([f"paths.artifacts={root}", "runtime.progress=false", "baseline.pixel_stride=1", *THRESHOLD])
     try:
         yield run_target(cfg, "score", registry=registry(), report=lambda s: None)
     finally:
@@ -182,7 +183,7 @@ def test_query_only_change_recomputes_localize_and_score_only(tmp_path, monkeypa
     import pipeline.perception
 
     monkeypatch.setattr(pipeline.perception, "build_encoder", lambda cfg=None, instances=None: FakeEncoder())
-    base = [f"paths.artifacts={tmp_path}", "runtime.progress=false", "localize.vlmaps.mode=threshold"]
+    base = [f"paths.artifacts={tmp_path}", "runtime.progress=false", *THRESHOLD]
 
     def run(extra):
         lines = []
@@ -230,7 +231,7 @@ def test_each_goal_is_answered_with_its_modality_setting(tmp_path, monkeypatch):
     import pipeline.perception
 
     monkeypatch.setattr(pipeline.perception, "build_encoder", lambda cfg=None, instances=None: FakeEncoder())
-    base = [f"paths.artifacts={tmp_path}", "runtime.progress=false", "localize.vlmaps.mode=threshold"]
+    base = [f"paths.artifacts={tmp_path}", "runtime.progress=false", *THRESHOLD]
     plain = run_target(compose(base), "localize", registry=registry(), report=lambda s: None)["localize"]
     per = run_target(compose(base + ["++localize.by_modality.text.vlmaps.threshold_floor=2.0"]), "localize",
                      registry=registry(), report=lambda s: None)["localize"]
