@@ -52,7 +52,7 @@ planner:
 # pooled; embedding over ORB by AUC 0.73 vs 0.54).
 verify:
   rule: hypothesis
-  gate_m: 0.8
+  gate_m: 1.2
   occlusion_tol_m: 0.5
   edge_margin_px: 4.0
   view_m: 2.5
@@ -64,13 +64,13 @@ verify:
     bathtub, counter, fireplace, lighting, beam, railing, shelving, blinds, gym equipment, seating, board panel,
     furniture, appliances, clothes, objects, misc]   # VLMaps' mp3dcat list without "void"
   same_label_cos: 0.7
-  image_query: central
+  image_query: mean
   pick: best
-  fusion: score_mean
-  distractor_weight: {object: 1.0, text: 1.0, image: 1.0}
-  accept: {object: -0.0849, text: 0.0202, image: 0.4489}
-  memory_weight: 0.0
-  floor_margin: 0.05
+  fusion: mean
+  distractor_weight: {object: 1.0, text: 1.0, image: 0.0}
+  accept: {object: 0.0941, text: 0.0615, image: 0.8901}
+  memory_weight: 0.5
+  floor_margin: 0.1
   frontier_min_views: 2
   text_threshold: 0.1417
   min_mask_frac: 0.004

@@ -107,7 +107,7 @@ class VerifyConfig:
 
     rule: str = "hypothesis"          # hypothesis | frame
     # -- hypothesis rule
-    gate_m: float = 0.8               # a mask belongs to the candidate when its median point lies this close (ground plane)
+    gate_m: float = 1.2               # a mask belongs to the candidate when its median point lies this close (ground plane)
     occlusion_tol_m: float = 0.5      # the candidate is hidden when the frame's depth there is this much nearer
     edge_margin_px: float = 4.0       # the candidate must project this far inside the image
     view_m: float = 2.5               # approach frames within this of the candidate join its hypothesis
@@ -116,13 +116,13 @@ class VerifyConfig:
     object_radius_m: float = 0.3      # line of sight on the map: occupied cells this close to the candidate are the object
     distractors: List[str] = field(default_factory=lambda: list(MP3D_NAMES))
     same_label_cos: float = 0.7       # distractor names this close to the query name the goal (dropped)
-    image_query: str = "central"        # image goals: whole picture | central object | mean of both
+    image_query: str = "mean"         # image goals: whole picture | central object | mean of both
     pick: str = "best"                # per frame, the gated mask with the best score | nearest to the candidate
-    fusion: str = "score_mean"              # views fused by the mean feature | the mean of the views' scores
-    distractor_weight: PerModality = field(default_factory=lambda: PerModality(1.0, 1.0, 1.0))
-    accept: PerModality = field(default_factory=lambda: PerModality(-0.0849, 0.0202, 0.4489))   # combined score threshold
-    memory_weight: float = 0.0        # combined = on-site + this x (candidate's memory score - the list's best)
-    floor_margin: float = 0.05        # no candidate passed: return to the best visited one within this of the threshold
+    fusion: str = "mean"              # views fused by the mean feature | the mean of the views' scores
+    distractor_weight: PerModality = field(default_factory=lambda: PerModality(1.0, 1.0, 0.0))
+    accept: PerModality = field(default_factory=lambda: PerModality(0.0941, 0.0615, 0.8901))    # combined score threshold
+    memory_weight: float = 0.5        # combined = on-site + this x (candidate's memory score - the list's best)
+    floor_margin: float = 0.1         # no candidate passed: return to the best visited one within this of the threshold
     frontier_min_views: int = 2       # frontier search accepts an object seen (gated) in this many frames
     # -- frame rule (and the per-frame calibration study)
     text_threshold: float = 0.1417    # object / text goals: min cosine(mask feature, query embedding)

@@ -438,7 +438,7 @@ def main(argv: list[str]) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     table = res.pop("_table")
-    res.update({"scene": scene, "houses": houses, "start_m": start_m, "overrides": extra, "machine": machine(),
+    res.update({"scene": scene, "houses": houses, "start_m": start_m, "max_goals": max_goals, "overrides": extra, "machine": machine(),
                 "seconds": round(time.perf_counter() - t0, 1)})
     tmp = out / "onsite_study.parquet.tmp"
     table.to_parquet(tmp, index=False)

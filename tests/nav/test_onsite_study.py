@@ -119,3 +119,20 @@ def test_study_refuses_test_houses(capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "dev houses only" in err[0]
     assert main(["houses=2", "start_m=far"]) == 2
+
+
+def test_the_shipped_verifier_settings_are_the_published_study_choice():
+    """conf/nav/default.yaml (and VerifyConfig) hold what the dev-house study selected (onsite_study.json)."""
+    import json
+
+    from pipeline.config import resolve_path
+    from pipeline.runner import compose
+
+    sel = json.loads(resolve_path("benchmarks/results/onsite_study.json").read_text())["settings"]
+    for v in (compose([]).nav.verify, OmegaConf.structured(VerifyConfig)):
+        for key in ("gate_m", "pick", "fusion", "same_label_cos", "view_m", "look_turns", "image_query",
+                    "memory_weight", "floor_margin"):
+            assert v[key] == sel[key], key
+        assert (v.distractor_weight.object, v.distractor_weight.text, v.distractor_weight.image) == \
+            (sel["distractor_weight"], sel["distractor_weight"], sel["image_distractor_weight"])
+        assert {m: v.accept[m] for m in ("object", "text", "image")} == sel["accept"]
