@@ -43,7 +43,9 @@ planner:
   crop_margin_m: 3.0
   stuck_collisions: 3
   recovery_turn_deg: 90.0
-# On-site verification (pipeline/nav/config.py VerifyConfig). rule=hypothesis: object hypotheses at the
+# On-site verification (pipeline/nav/config.py VerifyConfig). rule: the dev navigation study
+# conf/tune/nav/onsite.yaml chose frame over hypothesis (mean SR over four methods 17.5 vs 16.2 %;
+# benchmarks/results/tune_nav_onsite.md). rule=hypothesis: object hypotheses at the
 # candidate; gate_m through image_query, accept, memory_weight and floor_margin are the choices of the
 # dev-house study `make study-verify` (houses 2-4, the first 30 goals of each, both memories' candidate
 # lists, its selection rule in pipeline/nav/onsite_study.py; benchmarks/results/onsite_study.md).
@@ -51,7 +53,7 @@ planner:
 # the per-frame calibration study (python -m pipeline.nav.calibrate; balanced accuracy, object + text
 # pooled; embedding over ORB by AUC 0.73 vs 0.54).
 verify:
-  rule: hypothesis
+  rule: frame
   gate_m: 1.2
   occlusion_tol_m: 0.5
   edge_margin_px: 4.0

@@ -105,7 +105,7 @@ class VerifyConfig:
     frame of a ``scan_turns`` scan against ``text_threshold`` / ``image_threshold`` (the per-frame
     calibration study ``python -m pipeline.nav.calibrate``)."""
 
-    rule: str = "hypothesis"          # hypothesis | frame
+    rule: str = "frame"               # hypothesis | frame (the dev navigation study conf/tune/nav/onsite.yaml)
     # -- hypothesis rule
     gate_m: float = 1.2               # a mask belongs to the candidate when its median point lies this close (ground plane)
     occlusion_tol_m: float = 0.5      # the candidate is hidden when the frame's depth there is this much nearer

@@ -248,7 +248,7 @@ def scripted_navigator(scores, **over):
     free = world((80, 80))
     sim = GridSim(free)
     sim.reset(*cell_xz(40, 10), 0.0)
-    cfg = nav_cfg(**over)
+    cfg = nav_cfg(**{"verify.rule": "hypothesis", **over})        # the object-hypothesis policy under test
     nav = Navigator(AgentView(sim), empty_map(free.shape, cfg), cfg, ScriptedVerifier(scores), 30.0)
     nav.observe_and_map()
 

@@ -5,7 +5,9 @@
 # them, on the same dev houses, episodes and start poses, by the mean over `methods` of their SR (primary
 # rule: STOP within 1.0 m of the target's footprint). lagmemo_noverify does not verify: it is the
 # reference for the verification gain and the same in both configurations. Ties go to the earlier
-# configuration, i.e. to the default.
+# configuration, i.e. to the default. Run 2026-12-22 (the ladder's sensor, today's goals, the on-site study's
+# settings of that day): `frame` was selected (mean SR 17.5 vs 16.2) and is the default now, so `hypothesis`
+# names its rule; each configuration means what it meant in the run.
 scene: eval_house
 houses: [2, 3, 4]          # dev seeds (pipeline/world/splits.py: 0-999); never test seeds
 episodes: 1                # the first episode (20 subtasks) of each house: the 2-core time budget
@@ -13,5 +15,5 @@ methods: [lagmemo, vlmaps, frontier, lagmemo_noverify]
 budget: 2
 selection: highest mean SR over methods on the study houses; ties go to the earlier configuration
 configs:
-  - {name: hypothesis, overrides: []}
-  - {name: frame, overrides: [nav.verify.rule=frame]}
+  - {name: hypothesis, overrides: [nav.verify.rule=hypothesis]}
+  - {name: frame, overrides: []}
