@@ -74,6 +74,9 @@ verify:
   memory_weight: 0.5
   floor_margin: 0.1
   frontier_min_views: 2
+  budget_return: false      # hypothesis rule: walk back to the best object seen when the steps left only cover that
+  return_path_factor: 1.3   # steps per forward step of the distance back, plus the margin (a priori, untuned)
+  return_margin_steps: 8
   text_threshold: 0.1417
   min_mask_frac: 0.004
   max_depth_m: 3.5

@@ -124,6 +124,12 @@ class VerifyConfig:
     memory_weight: float = 0.5        # combined = on-site + this x (candidate's memory score - the list's best)
     floor_margin: float = 0.1         # no candidate passed: return to the best visited one within this of the threshold
     frontier_min_views: int = 2       # frontier search accepts an object seen (gated) in this many frames
+    # budget return: when the steps left only just cover the walk back to the best-scoring object seen so far
+    # (a visited candidate or a frontier hypothesis), walk there and STOP instead of spending the budget
+    # (a forced end fails under the primary rule; a stop at the best guess may not). false = keep searching.
+    budget_return: bool = False
+    return_path_factor: float = 1.3   # steps per forward step of the geodesic distance back (turns on the way; a priori)
+    return_margin_steps: int = 8      # plus this many (facing the object: up to 180 deg / turn_deg turns)
     # -- frame rule (and the per-frame calibration study)
     text_threshold: float = 0.1417    # object / text goals: min cosine(mask feature, query embedding)
     min_mask_frac: float = 0.004      # masks smaller than this fraction of the frame are ignored

@@ -14,7 +14,9 @@ For the method's candidates (top-k for the query, in rank order; world xyz and t
    modality's ``accept`` threshold. Accepted: walk to the traversable cells within ``stop_near_m`` of the
    object's back-projected points, face it, STOP. Rejected: the next candidate. When every candidate was
    visited without a pass, the best visited one is taken if it lies within ``floor_margin`` of the
-   threshold (outcome ``best_visited``);
+   threshold (outcome ``best_visited``). With ``verify.budget_return`` the best object seen so far (a
+   visited candidate, or an object seen during frontier search) is kept as a fallback: when the steps left
+   only just cover the estimated walk back to it, the agent walks there and STOPs (outcome ``budget_best``);
    ``verify.rule=frame``: scan ``scan_turns`` x ``turn_deg`` in place and verify every scan frame by its
    best mask (``scan_decision=first`` takes the first passing frame, ``best`` the best of the scan);
    without verification (``lagmemo_noverify``): after driving, face the candidate and stop;
@@ -48,11 +50,25 @@ class _Budget(Exception):
     """The subtask's step limit is spent."""
 
 
+class _Return(Exception):
+    """``verify.budget_return``: the steps left only just cover the walk back to the best object seen."""
+
+
+@dataclass
+class _Fallback:
+    """The best-scoring object hypothesis seen so far in a subtask, and the way back to it."""
+
+    score: float
+    rank: int                           # candidate rank (0: found by frontier search)
+    hyp: object                         # its Hypothesis
+    dist_m: np.ndarray                  # [Gz, Gx] geodesic metres to the cells within stop_near_m of its points
+
+
 @dataclass
 class SubtaskOutcome:
     steps: int = 0
     path_m: float = 0.0
-    outcome: str = ""                   # verified | best_visited | first_candidate | budget | no_frontier | no_candidates
+    outcome: str = ""                   # verified | best_visited | budget_best | first_candidate | budget | no_frontier | no_candidates
     stopped: bool = False               # the agent issued STOP within the budget (False: the budget was spent)
     candidates: list = field(default_factory=list)       # [[x, y, z], ...] in rank order
     tried: list = field(default_factory=list)            # ranks driven to
@@ -77,7 +93,9 @@ class Navigator:
         self.agent, self.map, self.cfg, self.verifier = agent, navmap, nav_cfg, verifier
         self.turn_deg = float(turn_deg)
         self.grid = navmap.grid
-        self.planner = FMMPlanner(self.grid, nav_cfg.planner, float(getattr(agent, 'forward_m', 0.25)), self.turn_deg)
+        self.forward_m = float(getattr(agent, 'forward_m', 0.25))
+        self.planner = FMMPlanner(self.grid, nav_cfg.planner, self.forward_m, self.turn_deg)
+        self.fallback: _Fallback | None = None
         self.reach_m = float(agent.depth_range[1]) + 0.5
         self.min_frontier_cells = int(min_frontier_cells)
         self.step_ms: list[float] = []
@@ -95,6 +113,10 @@ class Navigator:
         o = self.out
         if o.steps >= int(self.cfg.max_steps):
             raise _Budget()
+        if self.fallback is not None:
+            need = self._return_steps()
+            if np.isfinite(need) and int(self.cfg.max_steps) - o.steps <= need:
+                raise _Return()
         x0, z0, yaw0 = self.agent.pose()
         res = self.agent.step(action)
         o.steps += 1
@@ -176,6 +198,7 @@ class Navigator:
         """Accepted: go to the traversable cells within ``stop_near_m`` of the object's ground points
         ``xz`` [P, 2] and face their median (STOP follows)."""
         o = self.out
+        self.fallback = None                          # committed: nothing interrupts the walk to the stop
         centre = np.median(xz, axis=0)
         o.accepted_rank, o.accepted_xz, o.outcome = rank, [float(centre[0]), float(centre[1])], outcome
         goal = self._goal_near(xz, float(self.cfg.stop_near_m), float(self.cfg.approach_max_m))
@@ -344,6 +367,32 @@ class Navigator:
         xz = hyp.footprint_xz()
         self._walk_to(xz if len(xz) else hyp.xyz[[0, 2]][None], rank, outcome)
 
+    def _offer(self, hyp: Hypothesis, rank: int, score: float) -> None:
+        """``verify.budget_return``: keep ``hyp`` as the fallback when it has a view and beats the current
+        one (with the geodesic distance field to its stop cells, computed once on today's map)."""
+        if not bool(self.cfg.verify.budget_return) or not hyp.n_views or not np.isfinite(score):
+            return
+        if self.fallback is not None and score <= self.fallback.score:
+            return
+        xz = hyp.footprint_xz()
+        goal = self._goal_near(xz if len(xz) else hyp.xyz[[0, 2]][None], float(self.cfg.stop_near_m),
+                               float(self.cfg.approach_max_m))
+        if goal is None:
+            return
+        x, z, _ = self.agent.pose()
+        dist = geodesic_distance(self.map.traversable(x, z), goal, self.grid.cell_m)        # [Gz, Gx]
+        self.fallback = _Fallback(float(score), int(rank), hyp, dist)
+
+    def _return_steps(self) -> float:
+        """Estimated steps from here to the fallback's stop (inf when the way back is unknown)."""
+        x, z, _ = self.agent.pose()
+        r, c = self.grid.to_cell(x, z)
+        if not self.grid.inside(r, c):
+            return float("inf")
+        d = float(self.fallback.dist_m[r, c])
+        v = self.cfg.verify
+        return d / self.forward_m * float(v.return_path_factor) + int(v.return_margin_steps)
+
     def visit(self, goal: GoalQuery, rank: int, xyz, memory_score: float = 0.0) -> Hypothesis | None:
         """Drive to one candidate (approach frames within ``verify.view_m`` join its hypothesis) and
         inspect it on arrival; None when no approach cell is reachable (``unreachable`` records the rank)."""
@@ -389,6 +438,7 @@ class Navigator:
             o.rejected.append(rank)
             if hyp.n_views:
                 visited.append((score, rank, hyp))
+                self._offer(hyp, rank, score)
         if visited:
             score, rank, hyp = max(visited, key=lambda t: (t[0], -t[1]))
             if score >= thr - float(self.cfg.verify.floor_margin):
@@ -426,10 +476,13 @@ class Navigator:
                     i = len(hyps) - 1
                 hyps[i].add(fm.features[m], fm.points[m], float(s[m]), "frontier")
                 added.add(i)
-            for h in hyps:
-                if h.n_views >= int(vc.frontier_min_views) and v.onsite_score(h, goal) >= thr:
+            for i in sorted(added):
+                h = hyps[i]
+                score = v.onsite_score(h, goal)
+                if h.n_views >= int(vc.frontier_min_views) and score >= thr:
                     state["hyp"] = h
                     return True
+                self._offer(h, 0, v.combined_score(h, goal))
             return False
 
         return on_frame
@@ -443,6 +496,7 @@ class Navigator:
         self.out = o = SubtaskOutcome(candidates=[[float(v) for v in p] for p in cands])
         self.queue: list[str] = []
         self.stuck = StuckMonitor(self.cfg.planner, self.turn_deg)
+        self.fallback = None
         if verify and self.verifier is None:
             raise ValueError("verification requested without a verifier")
         try:
@@ -479,6 +533,13 @@ class Navigator:
         except _Budget:
             o.outcome = "budget"
             return self._finish(stopped=False)
+        except _Return:
+            fb = self.fallback
+            try:
+                self._accept_hypothesis(fb.hyp, fb.rank, "budget_best")
+            except _Budget:
+                o.outcome = "budget"
+                return self._finish(stopped=False)
         return self._finish()
 
     def _finish(self, stopped: bool = True) -> SubtaskOutcome:

@@ -42,7 +42,7 @@ def test_tiny_episode_end_to_end(run):
     assert nav.attrs["methods"] == methods
     assert sub.groupby("method").size().to_dict() == {m: 3 for m in methods}
     assert sub["steps"].between(0, int(cfg.nav.max_steps)).all()
-    assert set(sub["outcome"]) <= {"verified", "best_visited", "first_candidate", "budget", "no_frontier", "no_candidates"}
+    assert set(sub["outcome"]) <= {"verified", "best_visited", "budget_best", "first_candidate", "budget", "no_frontier", "no_candidates"}
     assert (sub.loc[sub["method"] == "frontier", "n_candidates"] == 0).all()
     assert (sub.loc[sub["method"].isin(["lagmemo_noverify", "oracle_goal"]), "verify_calls"] == 0).all()
     assert (sub.loc[sub["method"] == "oracle_goal", "n_candidates"] == 1).all()

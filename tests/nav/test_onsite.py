@@ -286,6 +286,33 @@ def test_no_candidate_passes_the_best_visited_one_within_the_floor_is_taken():
     assert out2.outcome == "no_frontier" and out2.accepted_rank == -1
 
 
+def test_budget_return_walks_back_to_the_best_visited_object_instead_of_a_forced_end():
+    """No candidate passes (threshold 0.5, no floor); rank 2 scores best. With 20 steps the agent visits
+    ranks 1 and 2 and sets off for rank 3: without the guard the budget ends the subtask on the way (a
+    forced end); with it the agent turns back to rank 2's object and issues STOP within the budget."""
+    scores = {1: 0.2, 2: 0.4, 3: 0.3}
+    goal = GoalQuery("g", "object", E[0])
+    over = {"verify.floor_margin": 0.0, "max_steps": 20, "verify.return_margin_steps": 2}
+    nav, sim, cands = scripted_navigator(scores, **over)
+    out = nav.run(goal, cands, True)
+    assert out.outcome == "budget" and not out.stopped and out.steps == 20 and out.scanned == [1, 2]
+    nav, sim, cands = scripted_navigator(scores, **over, **{"verify.budget_return": True})
+    out = nav.run(goal, cands, True)
+    assert out.outcome == "budget_best" and out.stopped and out.accepted_rank == 2 and out.steps <= 20
+    assert out.log[-1][4] == "stop" and nav.fallback is None
+    x, z, _ = sim.pose()                                           # next to rank 2's object points (3.3, 3.0)
+    assert np.hypot(x - 3.3, z - 3.0) <= nav.cfg.stop_near_m + 0.25
+    # a budget too short for the walk back still ends in a forced end, not in a stop somewhere else
+    nav, _, cands = scripted_navigator(scores, **{**over, "max_steps": 18, "verify.budget_return": True})
+    out = nav.run(goal, cands, True)
+    assert out.outcome == "budget" and not out.stopped
+    # with a long budget the guard never fires: every candidate is visited as without it
+    nav, _, cands = scripted_navigator(scores, **{**over, "max_steps": 200, "verify.budget_return": True})
+    nav._frontier = lambda goal: setattr(nav.out, "outcome", "no_frontier")
+    out = nav.run(goal, cands, True)
+    assert out.outcome == "no_frontier" and out.scanned == [1, 2, 3]
+
+
 def test_frontier_search_accepts_an_object_only_after_two_gated_views():
     labels, depth = two_object_frame()
     good, bad = unit([1.0, 0.1, 0, 0]), unit([0.0, 1.0, 0, 0])     # mask 0 matches the goal, mask 1 does not
@@ -298,6 +325,7 @@ def test_frontier_search_accepts_an_object_only_after_two_gated_views():
     hook = nav._frontier_hypothesis_hook(GoalQuery("g", "object", E[0]), state)
     obs = Observation(np.zeros((30, 40, 3), np.uint8), depth, C2W, np.full((30, 40), -1, np.int32))
     assert hook(obs) is False and "hyp" not in state             # one view is not enough
+    assert nav.fallback is None                                  # budget_return off: no fallback is kept
     assert hook(obs) is True
     h = state["hyp"]
     assert h.n_views == 2 and h.sources == ["frontier", "frontier"]
@@ -307,3 +335,30 @@ def test_frontier_search_accepts_an_object_only_after_two_gated_views():
     nav.verifier = v2
     hook2 = nav._frontier_hypothesis_hook(GoalQuery("g2", "object", E[0]), {})
     assert not any(hook2(obs) for _ in range(4))
+
+
+def test_frontier_hypotheses_become_the_budget_fallback():
+    """budget_return: an object seen once during frontier search (not yet accepted) is the fallback, rank 0,
+    with the way back measured on the agent's map; a better one replaces it, a worse one does not."""
+    labels, depth = two_object_frame()
+    good, fair = unit([1.0, 0.1, 0, 0]), unit([1.0, 0.9, 0, 0])
+    cfg = nav_cfg(**{"verify.accept.object": 0.5, "verify.frontier_min_views": 2, "verify.budget_return": True,
+                     "verify.gate_m": 0.8})
+    cfg.verify.distractors = []
+    obs = Observation(np.zeros((30, 40, 3), np.uint8), depth, C2W, np.full((30, 40), -1, np.int32))
+    v = ObjectVerifier(FakeSegmenter(labels), FakeEncoder([fair, good]), cfg.verify, INTR)
+    sim = GridSim(world((80, 80)))
+    sim.reset(1.0, 1.0, 0.0)
+    nav = Navigator(AgentView(sim), empty_map((80, 80), cfg), cfg, v, 30.0)
+    nav.out = SubtaskOutcome()
+    goal = GoalQuery("g", "object", E[0])
+    assert nav._frontier_hypothesis_hook(goal, {})(obs) is False
+    fb = nav.fallback
+    assert fb is not None and fb.rank == 0 and fb.hyp.n_views == 1
+    assert fb.score == pytest.approx(float(good @ E[0]), abs=1e-6)                 # the better of the two masks
+    r, c = nav.grid.to_cell(1.0, 1.0)
+    assert 0.0 < fb.dist_m[r, c] < np.inf and np.isfinite(nav._return_steps())
+    worse = Hypothesis([0.0, 0.0, 2.5])
+    worse.add(fair, np.array([[0.0, 0.0, 2.5]]), 0.0)
+    nav._offer(worse, 3, 0.1)
+    assert nav.fallback is fb                                                     # a lower score does not replace it

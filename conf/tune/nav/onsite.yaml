@@ -7,13 +7,17 @@
 # reference for the verification gain and the same in both configurations. Ties go to the earlier
 # configuration, i.e. to the default. Run 2026-12-22 (the ladder's sensor, today's goals, the on-site study's
 # settings of that day): `frame` was selected (mean SR 17.5 vs 16.2) and is the default now, so `hypothesis`
-# names its rule; each configuration means what it meant in the run.
+# names its rule; each configuration means what it meant in the run. That run's hypothesis agent issued
+# STOP in only 22 % of its subtasks (the 200-step budget ran out on the way to the next candidate), so
+# a third configuration was added afterwards, before its run, under the same rule: `hypothesis-return`,
+# the hypothesis rule with the budget return (walk back to the best object seen and STOP).
 scene: eval_house
 houses: [2, 3, 4]          # dev seeds (pipeline/world/splits.py: 0-999); never test seeds
 episodes: 1                # the first episode (20 subtasks) of each house: the 2-core time budget
 methods: [lagmemo, vlmaps, frontier, lagmemo_noverify]
-budget: 2
+budget: 3
 selection: highest mean SR over methods on the study houses; ties go to the earlier configuration
 configs:
   - {name: hypothesis, overrides: [nav.verify.rule=hypothesis]}
   - {name: frame, overrides: []}
+  - {name: hypothesis-return, overrides: [nav.verify.rule=hypothesis, nav.verify.budget_return=true]}
