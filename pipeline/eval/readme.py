@@ -13,6 +13,9 @@ Blocks (:data:`BLOCKS`):
   two lines of reading computed from the same JSON;
 * ``navigation``: the test-house navigation table of ``evaluation_nav.json`` (`make evaluate-nav`),
   with the success rules the JSON holds (an older JSON scored only the lenient rule, and says so);
+* ``localisation-change``: what moved the paired gap between the earlier run (``evaluation_earlier/``),
+  the same protocol with today's goals and sensor but VLMaps' earlier query (``evaluation_earlier_query/``)
+  and today's run, per modality: which part came from the goals (with the sensor) and which from the query;
 * ``localize-tiny``: the literal transcript ``localize_tiny.txt`` of `make localize SCENE=tiny`
   on a fresh artifact root, and its times.
 
@@ -42,7 +45,7 @@ BLOCK_RE = re.compile(r"(<!-- results:(?P<name>[a-z0-9_-]+) -->\n)(?P<body>.*?)(
 MODALITIES = ("object", "text", "image", "average")
 
 #: names a report shows; "[reads ground truth]" marks a reference that no method is given
-LOC_LABELS = {"lagmemo": "LagMemo", "vlmaps": "VLMaps (label-set query)",
+LOC_LABELS = {"lagmemo": "LagMemo", "vlmaps": "VLMaps (dev-chosen query per modality)",
               "room-prior": "room prior [reads ground truth: the floor plan]",
               "chance-room": "room prior [reads ground truth: the floor plan]",   # the same row's older name
               "chance-random": "5 random navigable points (chance)",
@@ -142,10 +145,10 @@ def localisation(results: Path = RESULTS) -> str:
                        for mod in MODALITIES[:3])
     ref = [m for m in d["methods"] if m not in (a, b) and "reads ground truth" in LOC_LABELS.get(m, "")]
     rnd = pooled.get(("chance-random", "average"))
-    lines += ["", f"- {LOC_LABELS.get(a, a)} leads {LOC_LABELS.get(b, b).split(' (')[0]} by "
-                  f"{_signed(gap['average']['value'])} points on average, ahead on {g['n_positive']} of "
-                  f"{g['n_houses']} houses (sign-flip permutation test over house gaps, p {_p(g['p'])}); "
-                  f"by modality {by_mod}."]
+    lines += ["", f"- {LOC_LABELS.get(a, a)} - {LOC_LABELS.get(b, b).split(' (')[0]}: "
+                  f"{_signed(gap['average']['value'])} points on average, {LOC_LABELS.get(a, a)} ahead on "
+                  f"{g['n_positive']} of {g['n_houses']} houses (sign-flip permutation test over house gaps, "
+                  f"p {_p(g['p'])}); by modality {by_mod}."]
     second = []
     for m in ref:
         second.append(f"the {LOC_LABELS[m].split(' [')[0]} reads ground truth no method is given and is a "
@@ -156,6 +159,45 @@ def localisation(results: Path = RESULTS) -> str:
     if second:
         text = "; ".join(second)
         lines.append(f"- {text[0].upper()}{text[1:]}.")
+    return "\n".join(lines) + "\n"
+
+
+#: the runs of the ``localisation-change`` block: (results subfolder or "" for today's, what it ran with)
+CHANGE_RUNS = (("evaluation_earlier", "earlier goals (every text goal named its room) and sensor (`tinyvlm_w24`), "
+                                      "VLMaps' label-set query"),
+               ("evaluation_earlier_query", "today's goals and sensor, VLMaps' earlier label-set query"),
+               ("", "today's goals and sensor, VLMaps' dev-chosen query per modality"))
+
+
+def localisation_change(results: Path = RESULTS) -> str:
+    """The ``localisation-change`` block: the paired gap of the three runs of :data:`CHANGE_RUNS`."""
+    runs = []
+    for sub, what in CHANGE_RUNS:
+        d = _load(results / sub if sub else results, "evaluation.json")
+        a, b = d.get("pair", ["lagmemo", "vlmaps"])
+        gap = {g["modality"]: g for g in d["gap"]}
+        pooled = {(p["method"], p["modality"]): p for p in d["pooled"]}
+        runs.append((what, _commit_and_date(d.get("machine", ""))[0], gap, pooled, a, b, d))
+    a, b = runs[-1][4], runs[-1][5]
+    la, lb = LOC_LABELS.get(a, a), LOC_LABELS.get(b, b).split(" (")[0]
+    lines = [f"{la} - {lb} (paired, points; the mean over houses) in three runs of `make evaluate` on the same "
+             f"{_houses(runs[-1][6]['houses'])}:", "",
+             f"| run | commit | object | text | image | average | {la} / {lb} average |",
+             "|---|---|---:|---:|---:|---:|---:|"]
+    for what, commit, gap, pooled, ra, rb, _ in runs:
+        cells = [_signed(gap[m]["value"]) if m in gap else "-" for m in MODALITIES]
+        lines.append(f"| {what} | {commit} | {' | '.join(cells)} | "
+                     f"{_pct(pooled[(ra, 'average')]['value'])} / {_pct(pooled[(rb, 'average')]['value'])} |")
+    (_, _, g0, *_), (_, _, g1, *_), (_, _, g2, *_) = runs
+    part = ", ".join(f"{m} {_signed(g1[m]['value'] - g0[m]['value'])} / {_signed(g2[m]['value'] - g1[m]['value'])}"
+                     for m in MODALITIES[:3])
+    lines += ["", f"- Of the change in the average gap ({_signed(g0['average']['value'])} to "
+                  f"{_signed(g2['average']['value'])}), today's goals and sensor account for "
+                  f"{_signed(g1['average']['value'] - g0['average']['value'])} points and VLMaps' per-modality "
+                  f"query for {_signed(g2['average']['value'] - g1['average']['value'])} (goals and sensor / query, "
+                  f"by modality: {part}).",
+              "- The goals and the sensor changed together between the first two runs, so these runs do not "
+              "split their shares."]
     return "\n".join(lines) + "\n"
 
 
@@ -235,8 +277,8 @@ def localize_tiny(results: Path = RESULTS) -> str:
             "the same command again reuses every stage and prints the table in seconds.\n")
 
 
-BLOCKS: Dict[str, Callable[[Path], str]] = {"localisation": localisation, "navigation": navigation,
-                                            "localize-tiny": localize_tiny}
+BLOCKS: Dict[str, Callable[[Path], str]] = {"localisation": localisation, "localisation-change": localisation_change,
+                                            "navigation": navigation, "localize-tiny": localize_tiny}
 
 
 def render(text: str, results: Path = RESULTS) -> str:

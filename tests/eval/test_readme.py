@@ -9,7 +9,8 @@ import pytest
 from pipeline.eval import readme
 
 ROOT = Path(__file__).resolve().parents[2]
-FILES = ("evaluation.json", "evaluation_nav.json", "localize_tiny.txt", readme.NOTES)
+FILES = ("evaluation.json", "evaluation_nav.json", "localize_tiny.txt", readme.NOTES,
+         "evaluation_earlier/evaluation.json", "evaluation_earlier_query/evaluation.json")
 
 
 @pytest.fixture()
@@ -18,6 +19,7 @@ def copy(tmp_path):
     res = tmp_path / "results"
     res.mkdir()
     for f in FILES:
+        (res / f).parent.mkdir(parents=True, exist_ok=True)
         shutil.copy(ROOT / "benchmarks" / "results" / f, res / f)
     md = tmp_path / "README.md"
     shutil.copy(ROOT / "README.md", md)
@@ -105,3 +107,31 @@ def test_bad_input_is_one_line(copy, capsys):
     md.write_text((ROOT / "README.md").read_text())
     assert readme.main(["--check", "--readme", str(md), "--results", str(res)]) == 2
     assert "evaluation.json: missing" in capsys.readouterr().err
+
+
+def _run(commit, gaps, lag, vl):
+    """A minimal evaluation.json: per-modality gaps and the two methods' average success."""
+    return {"pair": ["lagmemo", "vlmaps"], "houses": list(range(1000, 1026)),
+            "machine": f"x86_64, commit {commit}, 2026-12-22 04:00 UTC",
+            "gap": [{"modality": m, "value": v} for m, v in zip(readme.MODALITIES, gaps)],
+            "pooled": [{"method": "lagmemo", "modality": "average", "value": lag},
+                       {"method": "vlmaps", "modality": "average", "value": vl}]}
+
+
+def test_the_change_block_splits_the_gap_into_goals_and_query(tmp_path):
+    """Earlier gap +9.4, the same protocol on today's goals +5.0, today's +8.0 (average): goals and sensor
+    -4.4 points, the query +3.0; per modality the same differences."""
+    runs = {"evaluation_earlier": _run("aaa", [0.035, 0.161, 0.088, 0.094], 0.453, 0.359),
+            "evaluation_earlier_query": _run("bbb", [0.02, 0.10, 0.03, 0.05], 0.40, 0.35),
+            "": _run("ccc", [0.02, 0.15, 0.07, 0.08], 0.40, 0.32)}
+    for sub, d in runs.items():
+        (tmp_path / sub).mkdir(exist_ok=True)
+        (tmp_path / sub / "evaluation.json").write_text(json.dumps(d))
+    text = readme.localisation_change(tmp_path)
+    assert "| aaa | +3.5 | +16.1 | +8.8 | +9.4 | 45.3 / 35.9 |" in text
+    assert "| ccc | +2.0 | +15.0 | +7.0 | +8.0 | 40.0 / 32.0 |" in text
+    assert "(+9.4 to +8.0), today's goals and sensor account for -4.4 points and VLMaps' per-modality query for +3.0" in text
+    assert "object -1.5 / +0.0, text -6.1 / +5.0, image -5.8 / +4.0" in text
+    (tmp_path / "evaluation_earlier_query" / "evaluation.json").unlink()
+    with pytest.raises(readme.ReadmeError, match="evaluation_earlier_query"):
+        readme.localisation_change(tmp_path)
