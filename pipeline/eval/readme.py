@@ -198,6 +198,13 @@ def localisation_change(results: Path = RESULTS) -> str:
                   f"by modality: {part}).",
               "- The goals and the sensor changed together between the first two runs, so these runs do not "
               "split their shares."]
+    p1, p2 = runs[1][3], runs[2][3]
+    v1, v2 = p1[(runs[1][5], "average")]["value"], p2[(b, "average")]["value"]
+    if v2 < v1:
+        lines.append(f"- {lb} finds less on the test houses with its dev-chosen per-modality query than with its "
+                     f"earlier one ({_pct(v2)} against {_pct(v1)} % on average): the dev choice did not carry over. "
+                     "Test houses choose nothing, so the default stays; the smaller gap, "
+                     f"{_signed(min(g1['average']['value'], g2['average']['value']))} points, is the conservative figure.")
     return "\n".join(lines) + "\n"
 
 

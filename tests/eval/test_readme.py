@@ -66,10 +66,12 @@ def test_a_changed_result_file_fails_the_check_until_written(copy):
 
 def test_the_earlier_configuration_note_follows_the_commit(copy):
     md, res = copy
-    notes = json.loads((res / readme.NOTES).read_text())
-    assert notes["evaluation.json"]["note"] in readme.localisation(res)
     d = json.loads((res / "evaluation.json").read_text())
-    d["machine"] = d["machine"].replace(notes["evaluation.json"]["commit"], "fffffff")   # a rerun at another commit
+    commit = readme._commit_and_date(d["machine"])[0]
+    notes = {"evaluation.json": {"commit": commit, "note": "Made with an earlier configuration (test)."}}
+    (res / readme.NOTES).write_text(json.dumps(notes))
+    assert notes["evaluation.json"]["note"] in readme.localisation(res)
+    d["machine"] = d["machine"].replace(commit, "fffffff")                                # a rerun at another commit
     (res / "evaluation.json").write_text(json.dumps(d))
     out = readme.localisation(res)
     assert notes["evaluation.json"]["note"] not in out and "commit fffffff" in out
@@ -132,6 +134,11 @@ def test_the_change_block_splits_the_gap_into_goals_and_query(tmp_path):
     assert "| ccc | +2.0 | +15.0 | +7.0 | +8.0 | 40.0 / 32.0 |" in text
     assert "(+9.4 to +8.0), today's goals and sensor account for -4.4 points and VLMaps' per-modality query for +3.0" in text
     assert "object -1.5 / +0.0, text -6.1 / +5.0, image -5.8 / +4.0" in text
+    # VLMaps found less with today's query (32.0 against 35.0 %): said, with the smaller gap as the conservative one
+    assert "(32.0 against 35.0 % on average)" in text and "the smaller gap, +5.0 points" in text
+    runs["evaluation_earlier_query"]["pooled"][1]["value"] = 0.30
+    (tmp_path / "evaluation_earlier_query" / "evaluation.json").write_text(json.dumps(runs["evaluation_earlier_query"]))
+    assert "did not carry over" not in readme.localisation_change(tmp_path)
     (tmp_path / "evaluation_earlier_query" / "evaluation.json").unlink()
     with pytest.raises(readme.ReadmeError, match="evaluation_earlier_query"):
         readme.localisation_change(tmp_path)
