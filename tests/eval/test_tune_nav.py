@@ -103,3 +103,17 @@ def test_two_configurations_on_a_tiny_dev_house(tmp_path, monkeypatch):
     assert all(r["n_subtasks"] == {"lagmemo": 2, "frontier": 2} for r in j["results"])
     assert (out / "tune_nav_tiny" / "strict" / "evaluation_nav.md").exists()
     assert "(selected)" in (out / "tune_nav_tiny.md").read_text()
+
+
+@pytest.mark.parametrize("name", ["onsite", "planner"])
+def test_the_defaults_hold_each_published_selection(name):
+    """A published study's selected configuration, applied to today's defaults, changes nothing: its choice
+    is the default (the rule, the budget return, the planner margin)."""
+    from pipeline.studies import RESULTS_DIR
+
+    f = RESULTS_DIR / f"tune_nav_{name}.json"
+    if not f.is_file():
+        pytest.skip(f"{f.name} not published")
+    d = json.loads(f.read_text())
+    chosen = next(c for c in d["study"]["configs"] if c["name"] == d["selected"])
+    assert compose(list(chosen["overrides"])).nav == compose([]).nav, (d["selected"], chosen["overrides"])
