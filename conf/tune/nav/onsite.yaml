@@ -10,7 +10,8 @@
 # names its rule; each configuration means what it meant in the run. That run's hypothesis agent issued
 # STOP in only 22 % of its subtasks (the 200-step budget ran out on the way to the next candidate), so
 # a third configuration was added afterwards, before its run, under the same rule: `hypothesis-return`,
-# the hypothesis rule with the budget return (walk back to the best object seen and STOP).
+# the hypothesis rule with the budget return (walk back to the best object seen and STOP). Its run
+# (2026-12-22, all three configurations): frame 17.5, hypothesis 16.2, hypothesis-return 14.6 mean SR.
 scene: eval_house
 houses: [2, 3, 4]          # dev seeds (pipeline/world/splits.py: 0-999); never test seeds
 episodes: 1                # the first episode (20 subtasks) of each house: the 2-core time budget
