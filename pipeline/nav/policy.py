@@ -60,7 +60,7 @@ class _Fallback:
 
     score: float
     rank: int                           # candidate rank (0: found by frontier search)
-    hyp: object                         # its Hypothesis
+    hyp: Hypothesis
     dist_m: np.ndarray                  # [Gz, Gx] geodesic metres to the cells within stop_near_m of its points
 
 

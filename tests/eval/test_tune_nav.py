@@ -112,8 +112,7 @@ def test_the_defaults_hold_each_published_selection(name):
     from pipeline.studies import RESULTS_DIR
 
     f = RESULTS_DIR / f"tune_nav_{name}.json"
-    if not f.is_file():
-        pytest.skip(f"{f.name} not published")
+    assert f.is_file(), f"{f} is tracked: the defaults are tied to it"
     d = json.loads(f.read_text())
     chosen = next(c for c in d["study"]["configs"] if c["name"] == d["selected"])
     assert compose(list(chosen["overrides"])).nav == compose([]).nav, (d["selected"], chosen["overrides"])
