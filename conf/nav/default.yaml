@@ -45,8 +45,7 @@ planner:
   recovery_turn_deg: 90.0
 # On-site verification (pipeline/nav/config.py VerifyConfig). rule: the dev navigation study
 # conf/tune/nav/onsite.yaml chose frame over hypothesis and hypothesis + budget return (mean SR over four
-# methods 17.5 vs 16.2 vs 14.6 %;
-# benchmarks/results/tune_nav_onsite.md). rule=hypothesis: object hypotheses at the
+# methods 17.5 vs 16.2 vs 14.6 %; benchmarks/results/tune_nav_onsite.md). rule=hypothesis: object hypotheses at the
 # candidate; gate_m through image_query, accept, memory_weight and floor_margin are the choices of the
 # dev-house study `make study-verify` (houses 2-4, the first 30 goals of each, both memories' candidate
 # lists, its selection rule in pipeline/nav/onsite_study.py; benchmarks/results/onsite_study.md).

@@ -482,7 +482,7 @@ class Navigator:
                 if h.n_views >= int(vc.frontier_min_views) and score >= thr:
                     state["hyp"] = h
                     return True
-                self._offer(h, 0, v.combined_score(h, goal))
+                self._offer(h, 0, score)                # no memory term off the candidate list
             return False
 
         return on_frame
