@@ -86,6 +86,46 @@ def _pairs(params, cam) -> int:
         return int(len(render(*params, cam, backend="numba", return_weights=True).weights.weight))
 
 
+def _kernel_seconds(params, cam, repeats) -> dict:
+    """Median seconds of each numba kernel of one forward + backward, float64 and float32 kernels
+    interleaved: the scene set-up (projection, depth order, packing, tile lists), the compositing
+    forward and backward, and the gradient reduction with the projection backward."""
+    from pipeline.splat import numba32_backend as n32
+    from pipeline.splat import numba_backend as nb
+    m, rad, op, rgb = (nb._np(x) for x in params[:1] + params[2:4] + params[1:2])
+    feat = np.empty((m.shape[0], 0), np.float32)
+    H, W = cam.height, cam.width
+    go = np.ones((H, W, 5), np.float32)
+    runs: dict = {"float64": [], "float32": []}
+    for i in range(repeats + 1):
+        for prec in runs:
+            dt = np.float64 if prec == "float64" else np.float32
+            t0 = time.perf_counter()
+            sc = nb._Scene(m, rad, op, rgb, feat, cam, n32.LANES, dtype=dt)
+            t1 = time.perf_counter()
+            out, tf = np.empty((H, W, 5), np.float32), np.empty((H, W), dt)
+            ne, cnt = np.empty((H, W), np.int64), np.empty((H, W), np.int64)
+            gE, tl = np.empty((len(sc.lists), 10), dt), np.empty(sc.TW * sc.TH, np.int64)
+            if prec == "float64":
+                nb._forward(sc.P, sc.F, *sc.geometry, out, tf, ne, cnt)
+                t2 = time.perf_counter()
+                nb._backward(sc.P, sc.F, *sc.geometry, go, tf, ne, gE, tl)
+            else:
+                n32._forward32(sc.P, sc.F, sc.offsets, sc.lists, sc.tiles, H, W, sc.TW, out, tf, ne, cnt)
+                t2 = time.perf_counter()
+                n32._backward32(sc.P, sc.F, sc.offsets, sc.lists, sc.tiles, H, W, sc.TW, go, tf, ne, gE, tl)
+            t3 = time.perf_counter()
+            grad = np.zeros((sc.N, 8), np.float32)
+            nb._project_backward(gE, sc.goff, sc.entry_of, sc.TB, sc.TW, tl, sc.order, sc.Q, sc.R, sc.cam, grad)
+            t4 = time.perf_counter()
+            if i > 0:
+                runs[prec].append((t1 - t0, t2 - t1, t3 - t2, t4 - t3))
+    names = ("set-up", "forward", "backward", "reduction + projection backward")
+    res = {prec: dict(zip(names, (float(x) for x in np.median(np.array(r), 0)))) for prec, r in runs.items()}
+    res["entries"] = int(len(sc.lists))
+    return res
+
+
 _FIRST_CALL = """
 import time, numpy as np, torch
 t0 = time.perf_counter()
@@ -131,10 +171,10 @@ def main(quick: bool = False, results_dir: Path | None = None) -> str:
                  "load_average_1min_at_start": round(os.getloadavg()[0], 2)}
 
     params = _scene(intr, n_main)
-    t = _time_interleaved(params, cam, ("numba", "torch"), reps)
-    (f, b, out), (fn, bn, outn) = t["torch"], t["numba"]
+    t = _time_interleaved(params, cam, ("numba", "numba32", "torch"), reps)
+    (f, b, out), (fn, bn, outn), (f32, b32, out32) = t["torch"], t["numba"], t["numba32"]
     cpu_torch, cpu_numba = _CPU["torch"], _CPU["numba"]
-    best_torch, best_numba = _BEST["torch"], _BEST["numba"]
+    best_torch, best_numba, best_32 = _BEST["torch"], _BEST["numba"], _BEST["numba32"]
     pairs = _pairs(params, cam)
     visible = int(out.visible.sum())
     # The dense reference costs exactly N x pixels, so it is timed on a band of rows (same Gaussians,
@@ -161,17 +201,24 @@ def main(quick: bool = False, results_dir: Path | None = None) -> str:
                    "pairs_per_s": pairs / (f + b), "numba_pairs_per_s": pairs / (fn + bn),
                    "repeats": reps, "torch_best_s": best_torch, "numba_best_s": best_numba,
                    "speedup_numba_vs_torch_best": best_torch / best_numba, "numba_pairs_per_s_best": pairs / best_numba,
-                   "max_abs_color_diff": diff(out), "numba_max_abs_diff_vs_dense": diff(outn)}
+                   "max_abs_color_diff": diff(out), "numba_max_abs_diff_vs_dense": diff(outn),
+                   "numba32_fwd_s": f32, "numba32_bwd_s": b32, "numba32_best_s": best_32,
+                   "numba32_pairs_per_s": pairs / (f32 + b32), "numba32_pairs_per_s_best": pairs / best_32,
+                   "speedup_numba32_vs_numba": (fn + bn) / (f32 + b32), "numba32_max_abs_diff_vs_dense": diff(out32)}
 
     big = _scene(intr, n_big, seed=1)
-    t = _time_interleaved(big, cam, ("numba", "torch"), reps)
-    (f2, b2, out2), (fn2, bn2, _) = t["torch"], t["numba"]
+    t = _time_interleaved(big, cam, ("numba", "numba32", "torch"), reps)
+    (f2, b2, out2), (fn2, bn2, _), (f32b, b32b, _) = t["torch"], t["numba"], t["numba32"]
     pairs2 = _pairs(big, cam)
     res["big"] = {"n": n_big, "visible": int(out2.visible.sum()), "pairs": pairs2,
                   "torch_fwd_s": f2, "torch_bwd_s": b2, "numba_fwd_s": fn2, "numba_bwd_s": bn2,
                   "speedup_numba_vs_torch": (f2 + b2) / (fn2 + bn2), "numba_pairs_per_s": pairs2 / (fn2 + bn2),
                   "torch_best_s": _BEST["torch"], "numba_best_s": _BEST["numba"],
-                  "speedup_numba_vs_torch_best": _BEST["torch"] / _BEST["numba"], "numba_pairs_per_s_best": pairs2 / _BEST["numba"]}
+                  "speedup_numba_vs_torch_best": _BEST["torch"] / _BEST["numba"], "numba_pairs_per_s_best": pairs2 / _BEST["numba"],
+                  "numba32_fwd_s": f32b, "numba32_bwd_s": b32b, "numba32_best_s": _BEST["numba32"],
+                  "numba32_pairs_per_s": pairs2 / (f32b + b32b), "numba32_pairs_per_s_best": pairs2 / _BEST["numba32"],
+                  "speedup_numba32_vs_numba": (fn2 + bn2) / (f32b + b32b)}
+    res["kernels_big"] = _kernel_seconds(big, cam, reps)
 
     res["tile_sweep"] = {}
     for ts in (2, 4, 8, 16):
@@ -224,11 +271,25 @@ def main(quick: bool = False, results_dir: Path | None = None) -> str:
         "| scene | backend | forward | backward | fwd+bwd | pairs/s | fastest fwd+bwd | pairs/s (fastest) |",
         "|---|---|---|---|---|---|---|---|",
         row(f"{m['visible']} visible", "numba (compiled)", m["numba_fwd_s"], m["numba_bwd_s"], m["pairs"], m["numba_best_s"]),
+        row(f"{m['visible']} visible", "numba32 (float32 lanes)", m["numba32_fwd_s"], m["numba32_bwd_s"], m["pairs"], m["numba32_best_s"]),
         row(f"{m['visible']} visible", "torch (tiled)", m["torch_fwd_s"], m["torch_bwd_s"], m["pairs"], m["torch_best_s"]),
         f"| {m['visible']} visible | dense reference | {m['dense_fwd_s']:.1f} s | {m['dense_bwd_s']:.1f} s | "
         f"{m['dense_fwd_s'] + m['dense_bwd_s']:.1f} s | {m['pairs'] / (m['dense_fwd_s'] + m['dense_bwd_s']) / 1e6:.2f} M | | |",
         row(f"{bg['visible']} visible", "numba (compiled)", bg["numba_fwd_s"], bg["numba_bwd_s"], bg["pairs"], bg["numba_best_s"]),
+        row(f"{bg['visible']} visible", "numba32 (float32 lanes)", bg["numba32_fwd_s"], bg["numba32_bwd_s"], bg["pairs"], bg["numba32_best_s"]),
         row(f"{bg['visible']} visible", "torch (tiled)", bg["torch_fwd_s"], bg["torch_bwd_s"], bg["pairs"], bg["torch_best_s"]),
+        "",
+        f"float32 lanes vs the float64 kernels (same run): **{m['speedup_numba32_vs_numba']:.2f}x** at {m['visible']} visible, "
+        f"**{bg['speedup_numba32_vs_numba']:.2f}x** at {bg['visible']} ({bg['numba32_pairs_per_s'] / 1e6:.1f} M pairs/s; target >= 50 M); "
+        f"max |difference to the dense reference| {m['numba32_max_abs_diff_vs_dense']:.1e}.",
+        "",
+        f"Where the time goes at {bg['visible']} visible ({bg['pairs']} pairs, {res['kernels_big']['entries']} tile-list entries; "
+        "median ms per kernel, threads as above):",
+        "",
+        "| kernel | " + " | ".join(k for k in res["kernels_big"]["float64"]) + " |",
+        "|---|" + "---:|" * len(res["kernels_big"]["float64"]),
+        *(f"| {prec} | " + " | ".join(f"{1e3 * v:.1f}" for v in res["kernels_big"][prec].values()) + " |"
+          for prec in ("float64", "float32")),
         "",
         f"Medians of {reps} runs with numba and torch interleaved (one of each per repetition); \"fastest\" is the "
         "quickest of those runs (a shared machine only ever adds time, so it is the better estimate of the code's own cost).",

@@ -126,7 +126,7 @@ class MemoryConfig:
     codebook: CodebookConfig = field(default_factory=CodebookConfig)
     association: AssociationConfig = field(default_factory=AssociationConfig)
     autoencoder: AutoencoderConfig = field(default_factory=AutoencoderConfig)
-    render_backend: str = "auto"  # rasteriser backend (pipeline.splat): auto | numba | torch | dense | gsplat
+    render_backend: str = "auto"  # rasteriser backend (pipeline.splat): auto | numba | numba32 | torch | dense | gsplat
     label: str = ""               # method-name suffix in the scores (``lagmemo-<label>``), for ablation variants
     seed: int = 0
     device: str = "auto"

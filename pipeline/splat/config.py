@@ -13,7 +13,7 @@ from dataclasses import dataclass
 @dataclass
 class ReconConfig:
     # --- backend and data selection -------------------------------------------------
-    backend: str = "auto"          # auto | numba | torch | dense | gsplat (rasteriser backend; auto = numba on CPU)
+    backend: str = "auto"          # auto | numba | numba32 | torch | dense | gsplat (rasteriser backend; auto = numba on CPU)
     device: str = "auto"           # auto | cpu | cuda (non-semantic)
     frame_stride: int = 4          # map every k-th frame of the recording (eval renders all)
     resolution_scale: float = 1.0  # render resolution relative to the explore frames

@@ -619,9 +619,11 @@ def _camera_consts(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 class _Scene:
-    """Projection, packing and tile lists of one render (numpy, detached; packed arrays float64)."""
+    """Projection, packing and tile lists of one render (numpy, detached). The projection and packing
+    compute in float64; the packed rows P and features F are stored in ``dtype`` (float64 for these
+    kernels, float32 for :mod:`pipeline.splat.numba32_backend`)."""
 
-    def __init__(self, means, radius, opacity, rgb, feat, camera: Camera, tile: int):
+    def __init__(self, means, radius, opacity, rgb, feat, camera: Camera, tile: int, dtype=np.float64):
         self.H, self.W, self.t = camera.height, camera.width, tile
         self.TW, self.TH = (self.W + tile - 1) // tile, (self.H + tile - 1) // tile
         self.N = means.shape[0]
@@ -630,7 +632,8 @@ class _Scene:
         _project(means, radius, opacity, self.R, tv, self.cam, depth, self.visible)
         self.order = _depth_order(depth, self.visible)                      # [n] front to back
         n = len(self.order)
-        self.P, self.F, self.Q = np.empty((n, PACK_COLS)), np.empty((n, feat.shape[1])), np.empty((n, 4))
+        self.P, self.F = np.empty((n, PACK_COLS), dtype), np.empty((n, feat.shape[1]), dtype)
+        self.Q = np.empty((n, 4))
         self.TB = np.empty((n, 4), np.int64)
         counts = np.zeros(((n + PACK_CHUNK - 1) // PACK_CHUNK, self.TW * self.TH), np.int64)
         _pack(means, radius, opacity, rgb, feat, self.order, self.R, tv, self.cam, tile, self.TW,
@@ -694,13 +697,19 @@ def render_numba(means, rgb, radius, opacity, camera: Camera, features=None, ret
     return RenderOutput.from_channels(img, features is not None, visible, weights)
 
 
-def _pixel_weights(sc: _Scene, n_end, count, dtype) -> PixelWeights:
-    """:class:`PixelWeights` grouped by pixel (raster order), front to back within a pixel."""
+def _pixel_weights(sc: _Scene, n_end, count, dtype, fill=None, weight_dtype=np.float64) -> PixelWeights:
+    """:class:`PixelWeights` grouped by pixel (raster order), front to back within a pixel.
+
+    ``fill(starts, pix, gau, wts)`` writes the rows (default: :func:`_weights` on this scene; the float32
+    kernels pass their own, which repeats their forward's arithmetic)."""
     counts = count.numpy().reshape(-1)                                      # [H * W]
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
     M = int(counts.sum())
-    pix, gau, wts = np.empty(M, np.int64), np.empty(M, np.int64), np.empty(M)
+    pix, gau, wts = np.empty(M, np.int64), np.empty(M, np.int64), np.empty(M, weight_dtype)
     numba.set_num_threads(threads())
-    _weights(sc.P, *sc.geometry, n_end.numpy(), starts, pix, gau, wts)
+    if fill is None:
+        _weights(sc.P, *sc.geometry, n_end.numpy(), starts, pix, gau, wts)
+    else:
+        fill(starts, pix, gau, wts)
     gauss = torch.from_numpy(sc.order[gau])                                 # index into the caller's means
     return PixelWeights(torch.from_numpy(pix), gauss, torch.from_numpy(wts).to(dtype), sc.H, sc.W)

@@ -1,7 +1,7 @@
 """Rasteriser dispatcher: :func:`render` (input checks, backend choice, background).
 
 Types, constants and the projection live in :mod:`pipeline.splat.core`; imports run one way,
-this module -> backends (``dense``, ``tiles``, ``numba_backend``, ``gsplat_backend``) -> ``core``.
+this module -> backends (``dense``, ``tiles``, ``numba_backend``, ``numba32_backend``, ``gsplat_backend``) -> ``core``.
 
 Semantics shared by every backend (``dense`` reference, ``torch`` tiled, ``numba`` compiled CPU, ``gsplat`` CUDA)
 ------------------------------------------------------------------------------------------------------------------
@@ -41,12 +41,12 @@ from __future__ import annotations
 import torch
 
 from pipeline.errors import UserError
-from pipeline.splat import gsplat_backend, numba_backend
+from pipeline.splat import gsplat_backend, numba32_backend, numba_backend
 from pipeline.splat.core import Camera, RenderOutput
 from pipeline.splat.dense import render_dense
 from pipeline.splat.tiles import render_tiles
 
-BACKENDS = ("auto", "dense", "torch", "numba", "gsplat")
+BACKENDS = ("auto", "dense", "torch", "numba", "numba32", "gsplat")
 
 
 def _check_inputs(means, rgb, radius, opacity, camera, features, bg) -> None:
@@ -76,8 +76,8 @@ def select_backend(backend: str, device: torch.device) -> str:
     if backend != "auto":
         if backend == "gsplat" and (device.type != "cuda" or not gsplat_backend.available()):
             raise UserError("render: backend 'gsplat' needs CUDA tensors and the gsplat package; use backend=numba on CPU")
-        if backend == "numba" and device.type != "cpu":
-            raise UserError(f"render: backend 'numba' runs on CPU tensors only, got device {device}; use backend=torch or gsplat")
+        if backend in ("numba", "numba32") and device.type != "cpu":
+            raise UserError(f"render: backend {backend!r} runs on CPU tensors only, got device {device}; use backend=torch or gsplat")
         return backend
     if device.type == "cuda":
         return "gsplat" if gsplat_backend.available() else "torch"
@@ -107,10 +107,11 @@ def render(
         features: optional [N, C] channels composited with the same weights as colour.
         backend: ``auto`` (``gsplat`` on CUDA when installed, ``numba`` on CPU), ``dense`` (O(N x pixels)
             reference), ``torch`` (tiled, pure PyTorch, CPU or GPU), ``numba`` (compiled tiled CPU
-            kernels, :mod:`pipeline.splat.numba_backend`), ``gsplat`` (CUDA).
+            float64 kernels, :mod:`pipeline.splat.numba_backend`), ``numba32`` (the same in float32
+            SIMD lanes, :mod:`pipeline.splat.numba32_backend`), ``gsplat`` (CUDA).
         bg: optional [3] background colour added as ``(1 - alpha) bg`` to ``color`` only.
         return_weights: also return the sparse per-pixel weights (:class:`PixelWeights`; ``dense``,
-            ``torch`` and ``numba`` backends), e.g. for top-k contributors per pixel or one-hot label silhouettes
+            ``torch``, ``numba`` and ``numba32`` backends), e.g. for top-k contributors per pixel or one-hot label silhouettes
             through :func:`splat_labels` without an [N, labels] feature tensor.
         backend_kwargs: backend-specific options (``torch``: ``tile_size`` = 4, ``block`` = 32,
             ``max_per_tile`` = 4096; ``numba``: ``tile_size`` = 8;
@@ -123,7 +124,7 @@ def render(
     _check_inputs(means, rgb, radius, opacity, camera, features, bg)
     name = select_backend(backend, means.device)
     fn = {"dense": render_dense, "torch": render_tiles, "numba": numba_backend.render_numba,
-          "gsplat": gsplat_backend.render_gsplat}[name]
+          "numba32": numba32_backend.render_numba32, "gsplat": gsplat_backend.render_gsplat}[name]
     out = fn(means, rgb, radius, opacity, camera, features=features, return_weights=return_weights, **backend_kwargs)
     if bg is not None:
         out.color = out.color + (1.0 - out.alpha)[..., None] * bg.to(out.color)

@@ -189,20 +189,22 @@ def test_single_gaussian_on_tile_borders(backend, tile):
         assert float(out.alpha.detach().max()) > 0.5
 
 
-def test_numba_deterministic_across_thread_counts():
-    """Gradients go to per-entry slots summed in list order: bit-identical for 1 and 2 threads."""
+@pytest.mark.parametrize("backend", ["numba", "numba32"])
+def test_numba_deterministic_across_thread_counts(backend):
+    """Gradients go to per-entry slots summed in list order (per-lane sums in a fixed order for the
+    float32 kernels): bit-identical for 1 and 2 threads, feature channels included."""
     cam = _camera(40, 30, dtype=torch.float32)
-    params = _scene(800, 4, dtype=torch.float32, rad=(0.05, 0.2))
+    params = _scene(800, 4, dtype=torch.float32, rad=(0.05, 0.2), C=3)
     n = torch.get_num_threads()
     results = []
     try:
         for threads in (1, 2):
             torch.set_num_threads(threads)
-            results.append(_render_with_grads(params, cam, "numba"))
+            results.append(_render_with_grads(params, cam, backend))
     finally:
         torch.set_num_threads(n)
     (o1, g1), (o2, g2) = results
-    assert torch.equal(o1.color, o2.color) and torch.equal(o1.alpha, o2.alpha)
+    assert torch.equal(o1.color, o2.color) and torch.equal(o1.alpha, o2.alpha) and torch.equal(o1.features, o2.features)
     assert all(torch.equal(a, b) for a, b in zip(g1, g2))
 
 
