@@ -51,7 +51,9 @@ LOC_LABELS = {"lagmemo": "LagMemo", "vlmaps": "VLMaps (dev-chosen query per moda
               "chance-random": "5 random navigable points (chance)",
               "chance-layout": "fixed 5-point layout (chance)"}
 NAV_LABELS = {"lagmemo": "LagMemo", "vlmaps": "VLMaps-guided", "frontier": "frontier (no memory)",
-              "lagmemo_noverify": "LagMemo, no verification"}
+              "lagmemo_noverify": "LagMemo, no verification",
+              "oracle_goal": "oracle goal (the planner's ceiling)",
+              "oracle_candidates": "oracle candidates (the verifier's ceiling)"}
 #: ceilings of older navigation JSONs, which did not list the methods that read ground truth
 LEGACY_NAV_GT = ("oracle",)
 
@@ -247,7 +249,9 @@ def navigation(results: Path = RESULTS) -> str:
     lines.append("")
     read, fewer = [], []
     for b in [m for m in d["methods"] if m != a and (m, "average") in gaps]:
-        if b in gt or len(d["houses"].get(b, [])) < d["n_houses"]:   # ceilings and ablations: no pairing line
+        if b in gt:                                                   # ceilings: no pairing line
+            continue
+        if len(d["houses"].get(b, [])) < d["n_houses"]:              # ablations on fewer houses
             fewer.append(NAV_LABELS.get(b, b))
             continue
         g = gaps[(b, "average")]["success"]
@@ -256,14 +260,19 @@ def navigation(results: Path = RESULTS) -> str:
                     f"(ahead / behind / tied {g['perm']['n_positive']} / {g['perm']['n_negative']} / "
                     f"{g['perm']['n_zero']}, p {_p(g['perm']['p'])})")
     lines.append("- Paired gaps: " + "; ".join(read) + ".")
+    ceilings = [m for m in d["methods"] if m in gt and (m, "average") in pooled]
+    if ceilings and (a, "average") in pooled:
+        lines.append("- Ceilings (they read ground truth): " + "; ".join(
+            f"{NAV_LABELS.get(m, m)} {_pct(pooled[(m, 'average')]['success']['value'])} %" for m in ceilings)
+            + f", against {NAV_LABELS.get(a, a)}'s {_pct(pooled[(a, 'average')]['success']['value'])} % SR.")
     fails = {f["method"]: f for f in d.get("failures", [])}
     if a in fails:
         f = fails[a]
         lines.append(f"- Where {NAV_LABELS.get(a, a)}'s subtasks fail: memory indexing "
                      f"{f['memory_indexing_pct']:.1f} %, verification {f['verification_pct']:.1f} %, "
                      f"navigation {f['navigation_pct']:.1f} % (success {100 * f['n_success'] / f['n_subtasks']:.1f} "
-                     f"%)" + (f"; the rows on fewer houses ({'; '.join(fewer)}) are ablations and ceilings, run "
-                              "on the first houses only." if fewer else "."))
+                     f"%)" + (f"; the rows on fewer houses ({'; '.join(fewer)}) ran on the first houses only."
+                              if fewer else "."))
     return "\n".join(lines) + "\n"
 
 

@@ -88,6 +88,22 @@ def test_ground_truth_rows_are_labelled(copy):
     assert "oracle" not in nav.split("- Paired gaps:")[1].split("\n")[0]     # a ceiling is not paired against
 
 
+def test_navigation_ceilings_are_named_and_a_full_ablation_is_paired(copy):
+    """Each ceiling gets its own line with its SR from the JSON; an ablation run on every house is paired."""
+    md, res = copy
+    d = json.loads((res / "evaluation_nav.json").read_text())
+    gt = d.get("reads_ground_truth") or []
+    assert len(gt) == 2
+    nav = readme.navigation(res)
+    ceil = next(ln for ln in nav.splitlines() if ln.startswith("- Ceilings"))
+    for m in gt:
+        sr = next(p for p in d["pooled"] if p["method"] == m and p["modality"] == "average")["success"]["value"]
+        assert f"{readme.NAV_LABELS[m]} {100 * sr:.1f} %" in ceil
+    assert len(d["houses"]["lagmemo_noverify"]) == d["n_houses"]                # the default: every house
+    assert "LagMemo, no verification:" in nav.split("- Paired gaps:")[1].split("\n")[0]
+    assert "ran on the first houses only" not in nav
+
+
 def test_today_s_navigation_json_shows_the_primary_rule(copy):
     md, res = copy
     d = json.loads((res / "evaluation_nav.json").read_text())
