@@ -85,6 +85,12 @@ class Verifier:
 
     def _sensor(self, rgb, depth, emb: np.ndarray, threshold: float) -> Verdict:
         labels, _ = self.segmenter.segment_with_scores(rgb, depth)
+        return self.score_masks(rgb, depth, labels, emb, threshold)
+
+    def score_masks(self, rgb, depth, labels: np.ndarray, emb: np.ndarray, threshold: float) -> Verdict:
+        """The best eligible mask of ``labels`` [H, W] (int, -1 = none) by its feature's cosine with ``emb``
+        [D]: masks under ``min_mask_frac`` of the frame or with a median depth beyond ``max_depth_m`` never
+        count. The frame rule scores the segmenter's masks; the calibration also scores other masks with it."""
         M = int(labels.max()) + 1 if labels.size else 0
         if M <= 0:
             return Verdict(False, -1.0, None)

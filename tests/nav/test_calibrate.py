@@ -13,8 +13,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from omegaconf import OmegaConf
 
-from pipeline.nav.calibrate import (best_scan_threshold, best_threshold, floor_to, main, rates, replay_view, roc_auc,
-                                    scan_matrix, scan_rates, study, summarize)
+from pipeline.nav.calibrate import (best_scan_threshold, best_threshold, floor_to, instance_labels, main, rates,
+                                    replay_view, roc_auc, scan_matrix, scan_rates, study, summarize)
 from pipeline.nav.config import VerifyConfig
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -88,6 +88,26 @@ def test_image_mode_goes_to_the_higher_auc():
     assert study(tie, cur)["chosen"]["image_mode"] == "orb"          # a tie keeps orb
 
 
+def test_instance_labels_by_hand():
+    inst = np.array([[7, 7, -1], [3, 7, 12]])
+    lab = instance_labels(inst)
+    assert lab.tolist() == [[1, 1, -1], [0, 1, 2]]                 # contiguous, one label per instance
+    assert instance_labels(np.full((2, 2), -1)).tolist() == [[-1, -1], [-1, -1]]
+
+
+def test_instance_mask_scores_are_reported_not_chosen():
+    """The ground-truth mask rows get their own AUC, and changing them moves no chosen threshold."""
+    cur = OmegaConf.structured(VerifyConfig)
+    lab = [True, True, False, False]
+    df = pd.concat([_frames("image", [0.9, 0.8, 0.1, 0.2], [3, 9, 5, 7], lab),
+                    _frames("object", [0.5, 0.6, 0.2, 0.1], np.nan, lab)])
+    a = study(df.assign(sensor_instance=[0.1, 0.2, 0.3, 0.4] * 2), cur)
+    b = study(df.assign(sensor_instance=[0.9, 0.8, 0.1, 0.2] * 2), cur)
+    assert a["scores"]["object+text/instance masks"]["auc"] == 0.0
+    assert b["scores"]["object+text/instance masks"]["auc"] == 1.0 and b["scores"]["image/instance masks"]["auc"] == 1.0
+    assert a["chosen"] == b["chosen"] == study(df, cur)["chosen"]
+
+
 # -- scan level ------------------------------------------------------------------------------------------
 
 def test_scan_rates_first_and_best_by_hand():
@@ -156,7 +176,11 @@ def test_tiny_calibration_structure(tiny):
     assert (root / "verify_calibration.md").read_text().startswith("## Verifier calibration")
     assert res["houses"] == [0] and res["resolution"] == "80x60"
     s = res["study"]["scores"]
-    assert set(s) == {"object/sensor", "text/sensor", "object+text/sensor", "image/embedding", "image/orb"}
+    assert set(s) == {"object/sensor", "text/sensor", "object+text/sensor", "image/embedding", "image/orb",
+                      "object+text/instance masks", "image/instance masks"}
+    assert set(res["study"]["scans"]) >= {"object+text/instance masks", "image/instance masks"}
+    neg = res["study"]["scans"]["object+text/sensor"]["neg_pass_thresholds"]
+    assert float(neg["0.5"]) <= float(neg["0.25"])                 # a stricter threshold lets fewer wrong scans pass
     assert res["study"]["chosen"]["image_mode"] in ("orb", "embedding")
     assert df["goal_id"].nunique() == 6
     rows = df[df["kind"] != "none"]
@@ -252,6 +276,8 @@ def test_tiny_scores_are_the_verifiers_and_labels_hold(tiny):
                 assert v.check(obs.rgb, obs.depth, q).score == r[col]
         else:
             assert Verifier(seg, enc, cfg.nav.verify).check(obs.rgb, obs.depth, q).score == r["sensor"]
+        gt = Verifier(seg, enc, cfg.nav.verify).score_masks(obs.rgb, obs.depth, instance_labels(obs.instance), emb, 0.0)
+        assert gt.score == r["sensor_instance"]
     assert {("object", "target"), ("image", "target"), ("image", "other")} <= checked
 
 

@@ -33,13 +33,13 @@ Modules: :mod:`~pipeline.nav.calibrate.stats` (AUC, thresholds, the choice), :mo
 """
 
 from pipeline.nav.calibrate.cli import CLI_OPTS, main, validate_calibrate
-from pipeline.nav.calibrate.frames import FrameBank, calibrate_house, goal_frames, goal_scans, replay_view
+from pipeline.nav.calibrate.frames import FrameBank, calibrate_house, goal_frames, goal_scans, instance_labels, replay_view
 from pipeline.nav.calibrate.report import house_counts, summary_markdown
 from pipeline.nav.calibrate.stats import (SCAN_GROUPS, THRESHOLD_DECIMALS, best_scan_threshold, best_threshold, floor_to,
                                           quantiles, rates, roc_auc, scan_matrix, scan_rates, scan_study, study,
                                           summarize)
 
 __all__ = ["CLI_OPTS", "FrameBank", "SCAN_GROUPS", "THRESHOLD_DECIMALS", "best_scan_threshold", "best_threshold",
-           "calibrate_house", "floor_to", "goal_frames", "goal_scans", "house_counts", "main", "quantiles", "rates",
+           "calibrate_house", "floor_to", "goal_frames", "goal_scans", "house_counts", "instance_labels", "main", "quantiles", "rates",
            "replay_view", "roc_auc", "scan_matrix", "scan_rates", "scan_study", "study", "summarize", "summary_markdown",
            "validate_calibrate"]

@@ -143,11 +143,26 @@ def goal_scans(bank: FrameBank, goal, ccfg, turns: int, wrong_m: float) -> list[
     return out
 
 
+def instance_labels(instance: np.ndarray) -> np.ndarray:
+    """[H, W] int mask labels 0..M-1 (-1 = no instance) of the simulator's instance buffer [H, W]: one mask
+    per visible instance, structures (walls, floors) included, as a perfect segmenter would cut the frame.
+    Reads ground truth: the calibration's segmenter ceiling, never the agent's input."""
+    inst = np.asarray(instance)
+    labels = np.full(inst.shape, -1, np.int64)
+    ok = inst >= 0
+    if ok.any():
+        labels[ok] = np.unique(inst[ok], return_inverse=True)[1].reshape(-1)
+    return labels
+
+
 def calibrate_house(cfg, arts, progress: bool = True) -> tuple[pd.DataFrame, dict, pd.DataFrame]:
     """Per-frame scores of every goal of one house (rows: house-independent columns of the module doc),
     the house's ORB keypoint counts {frames: [..], pictures: [..]} and its scan table (one row per scan
     frame: ``scan``, ``frame`` 1..scan_turns, the scores and whether the frame's matched pixels lie on a
-    target, ``sensor_on_target`` / ``orb_on_target``; :func:`goal_scans`)."""
+    target, ``sensor_on_target`` / ``orb_on_target``; :func:`goal_scans`). Beside the verifier's scores,
+    ``sensor_instance`` (and ``sensor_instance_on_target``) is the same best-mask cosine over the frame's
+    instance masks (:func:`instance_labels`, ground truth): the ceiling a perfect segmenter would give the
+    sensor, so the report can say whether the masks or the features limit the verifier."""
     from omegaconf import OmegaConf
 
     from pipeline.eval.localize import encode_goals, one_blas_thread
@@ -186,11 +201,14 @@ def calibrate_house(cfg, arts, progress: bool = True) -> tuple[pd.DataFrame, dic
         labelled = [(o, True, "target", i) for o, i in pos] + [(o, False, k, i) for o, k, i in neg]
         if not pos:
             rows.append({"goal_id": gid, "modality": mod, "category": str(goal["category"]), "positive": True,
-                         "kind": "none", "viewed_instance": -1, "sensor": np.nan, "orb_inliers": np.nan})
+                         "kind": "none", "viewed_instance": -1, "sensor": np.nan, "orb_inliers": np.nan,
+                         "sensor_instance": np.nan})
             continue
         for obs, label, kind, iid in labelled:
             r = {"goal_id": gid, "modality": mod, "category": str(goal["category"]), "positive": label, "kind": kind,
                  "viewed_instance": iid, "cam_x": float(obs.c2w[0, 3]), "cam_z": float(obs.c2w[2, 3])}
+            r["sensor_instance"] = ver["embedding"].score_masks(obs.rgb, obs.depth, instance_labels(obs.instance),
+                                                                 q.embedding, 0.0).score
             if mod == "image":
                 r["sensor"] = ver["embedding"].check(obs.rgb, obs.depth, q).score
                 r["orb_inliers"] = ver["orb"].check(obs.rgb, obs.depth, q).score
@@ -214,6 +232,9 @@ def calibrate_house(cfg, arts, progress: bool = True) -> tuple[pd.DataFrame, dic
                     r[col] = v.score
                     hit = v.pixels is not None and bool(np.isin(obs.instance[v.pixels], targets).mean() >= 0.5)
                     r["sensor_on_target" if col == "sensor" else "orb_on_target"] = hit
+                v = ver["embedding"].score_masks(obs.rgb, obs.depth, instance_labels(obs.instance), q.embedding, 0.0)
+                r["sensor_instance"] = v.score
+                r["sensor_instance_on_target"] = v.pixels is not None and bool(np.isin(obs.instance[v.pixels], targets).mean() >= 0.5)
                 scan_rows.append(r)
             n_scans += 1
     df = pd.DataFrame(rows)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from pipeline.nav.calibrate.stats import SCAN_GROUPS, SCAN_RULES
+from pipeline.nav.calibrate.stats import NEG_PASS_RATES, SCAN_INSTANCE_GROUPS, SCAN_RULES
 
 
 def house_counts(df: pd.DataFrame) -> dict:
@@ -61,7 +61,7 @@ def summary_markdown(res: dict) -> str:
                   "| group | rule | pos / neg scans | AUC (scan max) | threshold | bal. acc. | TPR | FPR | "
                   "TPR / FPR at the thresholds configured when run |",
                   "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
-        for name in SCAN_GROUPS:
+        for name in [k for k in sc if k != "current_rule"]:
             g = sc[name]
             for rule in SCAN_RULES:
                 r = g[rule]
@@ -70,6 +70,16 @@ def summary_markdown(res: dict) -> str:
                              f"{_fmt(r['threshold'], nd)} | {_fmt(r['balanced_accuracy'])} | {_fmt(r['tpr'])} | "
                              f"{_fmt(r['fpr'])} | {_fmt(r['current_tpr'], 2)} / {_fmt(r['current_fpr'], 2)} "
                              f"(at {_fmt(r['current_threshold'], nd)}) |")
+        neg = [f"{name} {' / '.join(_fmt(t, 4) for t in sc[name]['neg_pass_thresholds'].values())}"
+               for name in ("object+text/sensor", "image/embedding") if sc.get(name, {}).get("neg_pass_thresholds")]
+        if neg:
+            lines += ["", "Thresholds at which a scan at a wrong candidate passes with probability "
+                      f"{' / '.join(str(p) for p in NEG_PASS_RATES)} (quantiles of the negative scans' best frame): "
+                      + "; ".join(neg) + "."]
+        if any(k in sc for k in SCAN_INSTANCE_GROUPS):
+            lines += ["", "Rows named *instance masks* score the same sensor over the simulator's instance masks "
+                      "(ground truth: what a perfect segmenter would hand the sensor), on the same frames; they bound "
+                      "what better masks could give and are never used for a choice."]
         lines += ["", f"Scan-level optimum: scan_decision = **{ch['scan_decision']}** (higher mean scan balanced "
                   f"accuracy over object + text and image/{ch['image_mode']}), text_threshold = {ch['text_threshold']}, "
                   f"image_mode = **{ch['image_mode']}** (per-frame AUC), image_threshold = {ch['image_threshold']}, "

@@ -155,6 +155,9 @@ def study(df: pd.DataFrame, current, scans: pd.DataFrame | None = None, turns: i
         "image/embedding": (im, "sensor", THRESHOLD_DECIMALS, float(current.image_threshold)),
         "image/orb": (im, "orb_inliers", None, float(current.orb_min_inliers)),
     }
+    if "sensor_instance" in d.columns:                # the segmenter ceiling (reads ground truth; reported only)
+        groups[INSTANCE_GROUPS[0]] = (ot, "sensor_instance", THRESHOLD_DECIMALS, float(current.text_threshold))
+        groups[INSTANCE_GROUPS[1]] = (im, "sensor_instance", THRESHOLD_DECIMALS, float(current.image_threshold))
     out = {}
     for name, (sub, col, dec, cur) in groups.items():
         s = summarize(sub, col, dec)
@@ -177,6 +180,13 @@ def study(df: pd.DataFrame, current, scans: pd.DataFrame | None = None, turns: i
 SCAN_GROUPS = {"object/sensor": (("object",), "sensor"), "text/sensor": (("text",), "sensor"),
                "object+text/sensor": (("object", "text"), "sensor"), "image/embedding": (("image",), "sensor"),
                "image/orb": (("image",), "orb_inliers")}
+# The same sensor over the frame's instance masks (ground truth: a perfect segmenter's ceiling); reported
+# beside the verifier's scores, never used for a choice.
+INSTANCE_GROUPS = ("object+text/instance masks", "image/instance masks")
+SCAN_INSTANCE_GROUPS = {INSTANCE_GROUPS[0]: (("object", "text"), "sensor_instance"),
+                        INSTANCE_GROUPS[1]: (("image",), "sensor_instance")}
+NEG_PASS_RATES = (0.5, 0.25)
+ON_TARGET = {"sensor": "sensor_on_target", "orb_inliers": "orb_on_target", "sensor_instance": "sensor_instance_on_target"}
 
 
 def scan_study(scans: pd.DataFrame, current, image_mode: str, turns: int, current_rule: str) -> tuple[dict, dict]:
@@ -186,16 +196,24 @@ def scan_study(scans: pd.DataFrame, current, image_mode: str, turns: int, curren
     over object + text and the image goals' mode (a tie keeps ``first``)."""
     cur_t = {"sensor": None, "orb_inliers": float(current.orb_min_inliers)}
     out = {}
-    for name, (mods, col) in SCAN_GROUPS.items():
+    groups = dict(SCAN_GROUPS)
+    if "sensor_instance" in scans.columns:
+        groups.update(SCAN_INSTANCE_GROUPS)
+    for name, (mods, col) in groups.items():
         sub = scans[scans["modality"].isin(mods)]
-        onc = "sensor_on_target" if col == "sensor" else "orb_on_target"
+        onc = ON_TARGET[col]
         s_pos, t_pos = scan_matrix(sub[sub["positive"]], col, onc, turns)
         s_neg, _ = scan_matrix(sub[~sub["positive"]], col, onc, turns)
         cur = cur_t[col] if col == "orb_inliers" else float(current.image_threshold if mods == ("image",) else current.text_threshold)
         dec = None if col == "orb_inliers" else THRESHOLD_DECIMALS
         per = {"n_pos": int(len(s_pos)), "n_neg": int(len(s_neg)),
                "pos_on_target_best": float(t_pos[np.arange(len(s_pos)), np.argmax(s_pos, axis=1)].mean()) if len(s_pos) else None,
-               "auc_max": roc_auc(s_pos.max(axis=1) if len(s_pos) else [], s_neg.max(axis=1) if len(s_neg) else [])}
+               "auc_max": roc_auc(s_pos.max(axis=1) if len(s_pos) else [], s_neg.max(axis=1) if len(s_neg) else []),
+               # thresholds at which a wrong-candidate scan passes with probability 0.5 / 0.25 (quantiles of
+               # the negative scans' best frame): the settings the navigation study compares
+               "neg_pass_thresholds": {str(p): (floor_to(float(np.quantile(s_neg.max(axis=1), 1.0 - p)), dec)
+                                                if dec is not None else float(np.quantile(s_neg.max(axis=1), 1.0 - p)))
+                                       for p in NEG_PASS_RATES} if len(s_neg) else {}}
         for rule in SCAN_RULES:
             t, bal, tpr, fpr = best_scan_threshold(s_pos, t_pos, s_neg, rule, dec)
             ctpr, cfpr = scan_rates(s_pos, t_pos, s_neg, [cur], rule) if len(s_pos) and len(s_neg) else ([np.nan], [np.nan])
