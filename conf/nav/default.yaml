@@ -77,6 +77,7 @@ verify:
   budget_return: false      # hypothesis rule: walk back to the best object seen when the steps left only cover that
   return_path_factor: 1.3   # steps per forward step of the distance back, plus the margin (a priori, untuned)
   return_margin_steps: 8
+  frame_gate: false         # frame rule at a candidate: only masks within gate_m of it count, the stop goes to that object
   text_threshold: 0.1417
   min_mask_frac: 0.004
   max_depth_m: 3.5

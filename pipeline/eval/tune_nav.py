@@ -159,7 +159,10 @@ def main(argv: list[str]) -> int:
     except UserError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    # the defaults the configurations' overrides apply to (the selected one's values are the ones to ship)
+    defaults = OmegaConf.to_container(runner.compose(extra).nav, resolve=True)
     res = {"name": name, "study": study, "results": results, "selected": select(results), "extra_overrides": extra,
+           "nav_defaults": {k: defaults[k] for k in ("verify", "scan_decision", "scan_turns")},
            "reports": str(reports.relative_to(REPO)) if reports.is_relative_to(REPO) else str(reports),
            "machine": machine(), "seconds": round(time.perf_counter() - t0, 1), "partial": "only" in opts}
     md = markdown(res)

@@ -103,7 +103,8 @@ class VerifyConfig:
     names and together with the memory's score; its values come from the dev-house candidate study
     (``python -m pipeline.nav.onsite_study``, docs/navigation.md). ``rule=frame``: the best mask of every
     frame of a ``scan_turns`` scan against ``text_threshold`` / ``image_threshold`` (the per-frame
-    calibration study ``python -m pipeline.nav.calibrate``)."""
+    calibration study ``python -m pipeline.nav.calibrate``); with ``frame_gate`` the best of the masks that
+    lie at the candidate (``gate_m``)."""
 
     rule: str = "frame"               # hypothesis | frame (the dev navigation study conf/tune/nav/onsite.yaml)
     # -- hypothesis rule
@@ -131,6 +132,8 @@ class VerifyConfig:
     return_path_factor: float = 1.3   # steps per forward step of the geodesic distance back (turns on the way; a priori)
     return_margin_steps: int = 8      # plus this many (facing the object: up to 180 deg / turn_deg turns)
     # -- frame rule (and the per-frame calibration study)
+    frame_gate: bool = False          # at a candidate, only masks whose median point lies within gate_m of it count
+                                      # (the stop goes to that object); frontier search and image_mode=orb stay ungated
     text_threshold: float = 0.1417    # object / text goals: min cosine(mask feature, query embedding)
     min_mask_frac: float = 0.004      # masks smaller than this fraction of the frame are ignored
     max_depth_m: float = 3.5          # a match must lie this close (median mask depth)

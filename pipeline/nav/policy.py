@@ -18,7 +18,9 @@ For the method's candidates (top-k for the query, in rank order; world xyz and t
    visited candidate, or an object seen during frontier search) is kept as a fallback: when the steps left
    only just cover the estimated walk back to it, the agent walks there and STOPs (outcome ``budget_best``);
    ``verify.rule=frame``: scan ``scan_turns`` x ``turn_deg`` in place and verify every scan frame by its
-   best mask (``scan_decision=first`` takes the first passing frame, ``best`` the best of the scan);
+   best mask (``scan_decision=first`` takes the first passing frame, ``best`` the best of the scan; with
+   ``verify.frame_gate`` the best of the masks within ``gate_m`` of the candidate, and the agent walks to
+   that object);
    without verification (``lagmemo_noverify``): after driving, face the candidate and stop;
 3. no candidate left (or none given, the ``frontier`` method): frontier exploration on the online
    map, verifying every ``frontier_verify_every``-th frame (hypothesis rule: an object whose masks pass
@@ -215,23 +217,32 @@ class Navigator:
             return
         self._walk_to(pts[:, [0, 2]], rank, "verified")
 
-    def _scan(self, goal: GoalQuery, rank: int) -> bool:
-        o = self.out
+    def _scan(self, goal: GoalQuery, rank: int, xyz=None) -> bool:
+        """Frame rule at candidate ``rank`` (world position ``xyz`` [3]): scan in place and accept the first
+        (or best) passing frame; with ``verify.frame_gate`` only masks at the candidate count."""
+        o, vc = self.out, self.cfg.verify
         x, z, _ = self.agent.pose()
         o.scan_points.append([float(x), float(z)])
         o.scanned.append(rank)
         first = str(self.cfg.scan_decision) == "first"
-        best = None                                   # (verdict, obs) of the best-scoring passing frame
+        gate = bool(vc.frame_gate) and xyz is not None and not (goal.modality == "image" and str(vc.image_mode) == "orb")
+        best = None                                   # (verdict, obs, gated mask points) of the best passing frame
         for _ in range(int(self.cfg.scan_turns)):
             obs = self._do("turn_left", "scan")
-            v = self.verifier.check(obs.rgb, obs.depth, goal)
+            if gate:
+                v, pts = self.verifier.check_gated(obs.rgb, obs.depth, obs.c2w, goal, xyz)
+            else:
+                v, pts = self.verifier.check(obs.rgb, obs.depth, goal), None
             o.verify_calls += 1
             if v.accepted and (best is None or v.score > best[0].score):
-                best = (v, obs)
+                best = (v, obs, pts)
                 if first:
                     break
         if best is not None:
-            self._accept(best[0], best[1], rank)
+            if best[2] is not None and len(best[2]):
+                self._walk_to(best[2][:, [0, 2]], rank, "verified")
+            else:
+                self._accept(best[0], best[1], rank)
             return True
         o.rejected.append(rank)
         return False
@@ -521,7 +532,7 @@ class Navigator:
                     self._face(cx, cz, "face")
                     o.accepted_rank, o.accepted_xz, o.outcome = rank, [cx, cz], "first_candidate"
                     return self._finish()
-                if self._scan(goal, rank):
+                if self._scan(goal, rank, p):
                     return self._finish()
             if verify:
                 self._frontier(goal)

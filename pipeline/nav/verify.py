@@ -342,6 +342,20 @@ class ObjectVerifier(Verifier):
             return False
         return float(np.median(win)) >= z - float(self.cfg.occlusion_tol_m)
 
+    def check_gated(self, rgb: np.ndarray, depth: np.ndarray, c2w: np.ndarray, goal: GoalQuery, xyz) -> tuple[Verdict, np.ndarray]:
+        """The frame rule at a candidate ``xyz`` [3] (world): the best-scoring eligible mask among those within
+        ``gate_m`` of it (:meth:`gated`), the same raw cosine and thresholds as :meth:`check`. Returns the
+        verdict (``pixels`` None) and the mask's world points [P, 3] (empty when no mask is gated)."""
+        fm = self.frame_masks(rgb, depth, c2w)
+        idx = self.gated(fm, xyz)
+        if len(idx) == 0:
+            return Verdict(False, -1.0, None), np.zeros((0, 3))
+        thr = float(self.cfg.image_threshold if goal.modality == "image" else self.cfg.text_threshold)
+        sims = fm.features[idx] @ np.asarray(goal.embedding, np.float32)                 # [G]
+        j = int(np.argmax(sims))
+        s = float(sims[j])
+        return Verdict(s >= thr, s, None), fm.points[int(idx[j])]
+
     def gated(self, fm: FrameMasks, xyz) -> np.ndarray:
         """Indices of the eligible masks whose centre lies within ``gate_m`` of ``xyz`` (ground plane)."""
         if len(fm.ok) == 0:

@@ -304,3 +304,41 @@ def test_non_dev_seed_exit_2_from_the_command_line(tmp_path):
                        cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert p.returncode == 2
     assert len(p.stderr.strip().splitlines()) == 1 and "1234" in p.stderr and "Traceback" not in p.stderr
+
+
+# -- the published study and the shipped thresholds --------------------------------------------------------
+
+def _overrides(cfg: dict) -> dict:
+    """{key: value} of a study configuration's ``nav.verify.*`` overrides (numbers as float, true / false as bool)."""
+    out = {}
+    for o in cfg["overrides"]:
+        k, v = o.split("=", 1)
+        out[k.rsplit(".", 1)[-1]] = v == "true" if v in ("true", "false") else float(v)
+    return out
+
+
+def test_the_threshold_study_points_are_the_published_calibration():
+    """conf/tune/nav/verify.yaml's per-frame and scan-fpr-50 points are read off verify_calibration.json."""
+    from pipeline.eval.tune_nav import load_nav_study
+
+    cal = json.loads((ROOT / "benchmarks/results/verify_calibration.json").read_text())["study"]
+    per = {c["name"]: _overrides(c) for c in load_nav_study("verify")["configs"]}
+    pf = cal["chosen_per_frame"]
+    assert per["per-frame"] == {"text_threshold": pf["text_threshold"], "image_threshold": pf["image_threshold"]}
+    assert per["per-frame-gated"] == {**per["per-frame"], "frame_gate": True}
+    neg = {g: cal["scans"][g]["neg_pass_thresholds"]["0.5"] for g in ("object+text/sensor", "image/embedding")}
+    assert per["scan-fpr-50"] == {"text_threshold": neg["object+text/sensor"], "image_threshold": neg["image/embedding"]}
+
+
+def test_the_shipped_thresholds_are_the_published_study_choice():
+    """conf/nav/default.yaml (and VerifyConfig) hold the thresholds of the configuration tune_nav_verify.json selected."""
+    from pipeline.eval.tune_nav import load_nav_study
+    from pipeline.runner import compose
+
+    res = json.loads((ROOT / "benchmarks/results/tune_nav_verify.json").read_text())
+    assert [c["name"] for c in res["study"]["configs"]] == [c["name"] for c in load_nav_study("verify")["configs"]]
+    chosen = {**res["nav_defaults"]["verify"],
+              **_overrides(next(c for c in res["study"]["configs"] if c["name"] == res["selected"]))}
+    for v in (compose([]).nav.verify, OmegaConf.structured(VerifyConfig)):
+        for key in ("rule", "frame_gate", "text_threshold", "image_threshold", "image_mode", "gate_m"):
+            assert v[key] == chosen[key], key

@@ -102,6 +102,67 @@ def test_gating_picks_the_object_at_the_candidate_not_the_better_match_beside_it
     assert np.allclose(h3.features[0], right)
 
 
+def test_gated_frame_rule_scores_only_the_object_at_the_candidate():
+    """Frame rule with ``frame_gate``: the same raw cosine and threshold as the best-mask rule, but only over
+    the masks within gate_m of the candidate; the points returned are that object's (the walk-to target)."""
+    labels, depth = two_object_frame()
+    right, wrong = unit([1.0, 0.3, 0, 0]), unit([1.0, 0, 0, 0])
+    v = ObjectVerifier(FakeSegmenter(labels), FakeEncoder([right, wrong]), vcfg(gate_m=0.8, text_threshold=0.9), INTR)
+    goal = GoalQuery("g", "object", E[0])
+    rgb = np.zeros((30, 40, 3), np.uint8)
+    plain = v.check(rgb, depth, goal)
+    assert plain.accepted and plain.score == pytest.approx(1.0) and plain.pixels[0, 35]     # the wrong object
+    verdict, pts = v.check_gated(rgb, depth, C2W, goal, np.array([0.0, 0.0, 2.0]))
+    assert verdict.score == pytest.approx(float(right @ E[0]), abs=1e-6) and verdict.accepted   # 0.958 >= 0.9
+    assert np.median(pts[:, 2]) == pytest.approx(2.5) and np.abs(pts[:, 0]).max() < 0.6      # columns 15-24 at 2.5 m
+    strict = ObjectVerifier(FakeSegmenter(labels), FakeEncoder([right, wrong]), vcfg(gate_m=0.8, text_threshold=0.97), INTR)
+    assert not strict.check_gated(rgb, depth, C2W, goal, np.array([0.0, 0.0, 2.0]))[0].accepted
+    none, pts = v.check_gated(rgb, depth, C2W, goal, np.array([-3.0, 0.0, 6.0]))       # nothing near it
+    assert not none.accepted and pts.shape == (0, 3)
+
+
+class GateScriptVerifier:
+    """The frame rule's two checks, scripted: the ungated best mask never passes; the gated one passes
+    with points at ``obj``."""
+
+    def __init__(self, obj):
+        self.obj, self.gated_calls, self.plain_calls = np.asarray(obj, float), 0, 0
+
+    def check(self, rgb, depth, goal):
+        from pipeline.nav.verify import Verdict
+        self.plain_calls += 1
+        return Verdict(False, 0.0, None)
+
+    def check_gated(self, rgb, depth, c2w, goal, xyz):
+        from pipeline.nav.verify import Verdict
+        self.gated_calls += 1
+        assert np.allclose(xyz, [3.0, 0.5, 3.0])                   # gated on the candidate being scanned
+        return Verdict(True, 0.9, None), np.repeat(self.obj[None], 5, axis=0)
+
+
+@pytest.mark.parametrize("gate", [True, False])
+def test_frame_rule_scan_uses_the_gate_and_walks_to_the_gated_object(gate):
+    from tests.nav.helpers import GridSim, cell_xz
+
+    free = world((80, 80))
+    sim = GridSim(free)
+    sim.reset(*cell_xz(40, 10), 0.0)
+    cfg = nav_cfg(**{"verify.rule": "frame", "verify.frame_gate": gate, "max_steps": 120})
+    v = GateScriptVerifier([3.3, 0.5, 3.4])
+    nav = Navigator(AgentView(sim), empty_map(free.shape, cfg), cfg, v, 30.0)
+    nav.observe_and_map()
+    nav._frontier = lambda goal: setattr(nav.out, "outcome", "no_frontier")
+    out = nav.run(GoalQuery("g", "object", E[0]), np.array([[3.0, 0.5, 3.0]]), True)
+    if gate:
+        assert out.outcome == "verified" and out.accepted_rank == 1 and v.plain_calls == 0 and v.gated_calls == 1
+        assert out.accepted_xz == pytest.approx([3.3, 3.4])
+        x, z, _ = sim.pose()
+        assert np.hypot(x - 3.3, z - 3.4) <= cfg.stop_near_m + 0.25
+    else:
+        assert out.outcome == "no_frontier" and out.rejected == [1] and v.gated_calls == 0
+        assert v.plain_calls == cfg.scan_turns
+
+
 def test_visible_needs_the_candidate_in_the_image_in_front_and_not_occluded():
     labels, depth = two_object_frame()
     v = ObjectVerifier(FakeSegmenter(labels), FakeEncoder([E[0], E[1]]), vcfg(occlusion_tol_m=0.5), INTR)
