@@ -49,9 +49,11 @@ planner:
 # candidate; gate_m through image_query, accept, memory_weight and floor_margin are the choices of the
 # dev-house study `make study-verify` (houses 2-4, the first 30 goals of each, both memories' candidate
 # lists, its selection rule in pipeline/nav/onsite_study.py; benchmarks/results/onsite_study.md).
-# rule=frame: the best mask of a 12-turn scan; its text_threshold, image_mode, image_threshold come from
-# the per-frame calibration study (python -m pipeline.nav.calibrate; balanced accuracy, object + text
-# pooled; embedding over ORB by AUC 0.73 vs 0.54).
+# rule=frame: the best mask of a 12-turn scan (with frame_gate, of the masks at the candidate); text_threshold,
+# image_threshold and frame_gate are the dev navigation study's choice conf/tune/nav/verify.yaml (per-frame-gated:
+# mean SR 18.3 against 16.1 for the earlier thresholds ungated; benchmarks/results/tune_nav_verify.md), its
+# thresholds the per-frame balanced-accuracy optimum of the calibration (python -m pipeline.nav.calibrate,
+# object + text pooled); image_mode embedding over ORB by per-frame AUC 0.86 vs 0.56.
 verify:
   rule: frame
   gate_m: 1.2
@@ -77,12 +79,12 @@ verify:
   budget_return: false      # hypothesis rule: walk back to the best object seen when the steps left only cover that
   return_path_factor: 1.3   # steps per forward step of the distance back, plus the margin (a priori, untuned)
   return_margin_steps: 8
-  frame_gate: false         # frame rule at a candidate: only masks within gate_m of it count, the stop goes to that object
-  text_threshold: 0.1417
+  frame_gate: true          # frame rule at a candidate: only masks within gate_m of it count, the stop goes to that object
+  text_threshold: 0.148
   min_mask_frac: 0.004
   max_depth_m: 3.5
   image_mode: embedding
-  image_threshold: 0.5034
+  image_threshold: 0.56
   orb_features: 500
   orb_upscale: 4.0
   orb_patch: 15

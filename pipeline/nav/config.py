@@ -132,13 +132,13 @@ class VerifyConfig:
     return_path_factor: float = 1.3   # steps per forward step of the geodesic distance back (turns on the way; a priori)
     return_margin_steps: int = 8      # plus this many (facing the object: up to 180 deg / turn_deg turns)
     # -- frame rule (and the per-frame calibration study)
-    frame_gate: bool = False          # at a candidate, only masks whose median point lies within gate_m of it count
+    frame_gate: bool = True           # at a candidate, only masks whose median point lies within gate_m of it count
                                       # (the stop goes to that object); frontier search and image_mode=orb stay ungated
-    text_threshold: float = 0.1417    # object / text goals: min cosine(mask feature, query embedding)
+    text_threshold: float = 0.148     # object / text goals: min cosine(mask feature, query embedding)
     min_mask_frac: float = 0.004      # masks smaller than this fraction of the frame are ignored
     max_depth_m: float = 3.5          # a match must lie this close (median mask depth)
     image_mode: str = "embedding"     # image goals: orb (local features + RANSAC) | embedding (tinyvlm)
-    image_threshold: float = 0.5034   # image goals, embedding mode: min cosine(mask feature, goal image embedding)
+    image_threshold: float = 0.56     # image goals, embedding mode: min cosine(mask feature, goal image embedding)
     orb_features: int = 500           # ORB keypoints per image
     orb_upscale: float = 4.0          # both images are resized by this before ORB (low-res renders)
     orb_patch: int = 15               # ORB patch size = edge threshold (pixels after upscaling)
