@@ -80,6 +80,8 @@ verify:
   return_path_factor: 1.3   # steps per forward step of the distance back, plus the margin (a priori, untuned)
   return_margin_steps: 8
   frame_gate: true          # frame rule at a candidate: only masks within gate_m of it count, the stop goes to that object
+  frame_return: false       # no gated scan passed: go back to the best-scoring scanned candidate before frontier search ...
+  frame_floor_margin: 0.05  # ... when its best gated mask lies this close (cosine) below the threshold (a priori)
   text_threshold: 0.148
   min_mask_frac: 0.004
   max_depth_m: 3.5

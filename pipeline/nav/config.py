@@ -134,6 +134,10 @@ class VerifyConfig:
     # -- frame rule (and the per-frame calibration study)
     frame_gate: bool = True           # at a candidate, only masks whose median point lies within gate_m of it count
                                       # (the stop goes to that object); frontier search and image_mode=orb stay ungated
+    # no gated scan passed: return to the candidate whose best gated mask scored highest (outcome best_visited)
+    # when that score lies within frame_floor_margin (cosine) of the modality's threshold, before frontier search
+    frame_return: bool = False
+    frame_floor_margin: float = 0.05
     text_threshold: float = 0.148     # object / text goals: min cosine(mask feature, query embedding)
     min_mask_frac: float = 0.004      # masks smaller than this fraction of the frame are ignored
     max_depth_m: float = 3.5          # a match must lie this close (median mask depth)

@@ -20,7 +20,9 @@ For the method's candidates (top-k for the query, in rank order; world xyz and t
    ``verify.rule=frame``: scan ``scan_turns`` x ``turn_deg`` in place and verify every scan frame by its
    best mask (``scan_decision=first`` takes the first passing frame, ``best`` the best of the scan; with
    ``verify.frame_gate`` the best of the masks within ``gate_m`` of the candidate, and the agent walks to
-   that object);
+   that object; with ``verify.frame_return``, when every candidate was rejected, the one whose best gated
+   mask scored highest is taken if that score lies within ``frame_floor_margin`` of the threshold, outcome
+   ``best_visited``);
    without verification (``lagmemo_noverify``): after driving, face the candidate and stop;
 3. no candidate left (or none given, the ``frontier`` method): frontier exploration on the online
    map, verifying every ``frontier_verify_every``-th frame (hypothesis rule: an object whose masks pass
@@ -219,7 +221,8 @@ class Navigator:
 
     def _scan(self, goal: GoalQuery, rank: int, xyz=None) -> bool:
         """Frame rule at candidate ``rank`` (world position ``xyz`` [3]): scan in place and accept the first
-        (or best) passing frame; with ``verify.frame_gate`` only masks at the candidate count."""
+        (or best) passing frame; with ``verify.frame_gate`` only masks at the candidate count. A rejected
+        gated scan leaves its best gated mask (score and points) in ``self.scan_best`` for ``frame_return``."""
         o, vc = self.out, self.cfg.verify
         x, z, _ = self.agent.pose()
         o.scan_points.append([float(x), float(z)])
@@ -227,10 +230,13 @@ class Navigator:
         first = str(self.cfg.scan_decision) == "first"
         gate = bool(vc.frame_gate) and xyz is not None and not (goal.modality == "image" and str(vc.image_mode) == "orb")
         best = None                                   # (verdict, obs, gated mask points) of the best passing frame
+        seen = None                                   # gated: (score, points [P, 3]) of the best gated mask, passing or not
         for _ in range(int(self.cfg.scan_turns)):
             obs = self._do("turn_left", "scan")
             if gate:
                 v, pts = self.verifier.check_gated(obs.rgb, obs.depth, obs.c2w, goal, xyz)
+                if len(pts) and (seen is None or v.score > seen[0]):
+                    seen = (float(v.score), pts)
             else:
                 v, pts = self.verifier.check(obs.rgb, obs.depth, goal), None
             o.verify_calls += 1
@@ -239,12 +245,14 @@ class Navigator:
                 if first:
                     break
         if best is not None:
-            if best[2] is not None and len(best[2]):
+            if gate:
                 self._walk_to(best[2][:, [0, 2]], rank, "verified")
             else:
                 self._accept(best[0], best[1], rank)
             return True
         o.rejected.append(rank)
+        if seen is not None and (self.scan_best is None or seen[0] > self.scan_best[0]):
+            self.scan_best = (seen[0], rank, seen[1])
         return False
 
     def _frontier(self, goal: GoalQuery) -> None:
@@ -508,6 +516,7 @@ class Navigator:
         self.queue: list[str] = []
         self.stuck = StuckMonitor(self.cfg.planner, self.turn_deg)
         self.fallback = None
+        self.scan_best: tuple | None = None           # frame rule: (score, rank, points [P, 3]) of the best rejected gated scan
         if verify and self.verifier is None:
             raise ValueError("verification requested without a verifier")
         try:
@@ -533,6 +542,11 @@ class Navigator:
                     o.accepted_rank, o.accepted_xz, o.outcome = rank, [cx, cz], "first_candidate"
                     return self._finish()
                 if self._scan(goal, rank, p):
+                    return self._finish()
+            if verify and bool(self.cfg.verify.frame_return) and self.scan_best is not None:
+                score, rank, pts = self.scan_best
+                if score >= self.verifier.frame_threshold(goal) - float(self.cfg.verify.frame_floor_margin):
+                    self._walk_to(pts[:, [0, 2]], rank, "best_visited")
                     return self._finish()
             if verify:
                 self._frontier(goal)

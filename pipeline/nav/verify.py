@@ -350,11 +350,15 @@ class ObjectVerifier(Verifier):
         idx = self.gated(fm, xyz)
         if len(idx) == 0:
             return Verdict(False, -1.0, None), np.zeros((0, 3))
-        thr = float(self.cfg.image_threshold if goal.modality == "image" else self.cfg.text_threshold)
+        thr = self.frame_threshold(goal)
         sims = fm.features[idx] @ np.asarray(goal.embedding, np.float32)                 # [G]
         j = int(np.argmax(sims))
         s = float(sims[j])
         return Verdict(s >= thr, s, None), fm.points[int(idx[j])]
+
+    def frame_threshold(self, goal: GoalQuery) -> float:
+        """The frame rule's raw-cosine threshold for the goal's modality (embedding mode)."""
+        return float(self.cfg.image_threshold if goal.modality == "image" else self.cfg.text_threshold)
 
     def gated(self, fm: FrameMasks, xyz) -> np.ndarray:
         """Indices of the eligible masks whose centre lies within ``gate_m`` of ``xyz`` (ground plane)."""

@@ -163,6 +163,49 @@ def test_frame_rule_scan_uses_the_gate_and_walks_to_the_gated_object(gate):
         assert v.plain_calls == cfg.scan_turns
 
 
+class ReturnScriptVerifier:
+    """Gated scans that never pass: candidate i's object sits at ``objs[i]`` and scores ``scores[i]``
+    (threshold 0.148); the frame facing away from every candidate shows nothing."""
+
+    def __init__(self, objs, scores):
+        self.objs, self.scores = [np.asarray(o, float) for o in objs], list(scores)
+
+    def frame_threshold(self, goal):
+        return 0.148
+
+    def check_gated(self, rgb, depth, c2w, goal, xyz):
+        from pipeline.nav.verify import Verdict
+        i = int(np.argmin([np.hypot(o[0] - xyz[0], o[2] - xyz[2]) for o in self.objs]))
+        return Verdict(False, self.scores[i], None), np.repeat(self.objs[i][None], 5, axis=0)
+
+
+@pytest.mark.parametrize("frame_return, margin, expect", [(True, 0.05, "best_visited"), (True, 0.01, "no_frontier"),
+                                                          (False, 0.05, "no_frontier")])
+def test_frame_return_goes_back_to_the_best_scanned_candidate(frame_return, margin, expect):
+    """Two candidates, both rejected (gated scores 0.13 and 0.10 under the threshold 0.148): with
+    ``frame_return`` the agent goes back to the better one (rank 1) when it lies within the floor margin,
+    walks to its object and STOPs; below the floor, or without the option, frontier search follows."""
+    from tests.nav.helpers import cell_xz
+
+    free = world((80, 80))
+    sim = GridSim(free)
+    sim.reset(*cell_xz(40, 10), 0.0)
+    cfg = nav_cfg(**{"verify.rule": "frame", "verify.frame_gate": True, "verify.frame_return": frame_return,
+                     "verify.frame_floor_margin": margin, "max_steps": 200})
+    v = ReturnScriptVerifier([[1.5, 0.5, 3.2], [3.0, 0.5, 1.2]], [0.13, 0.10])
+    nav = Navigator(AgentView(sim), empty_map(free.shape, cfg), cfg, v, 30.0)
+    nav.observe_and_map()
+    nav._frontier = lambda goal: setattr(nav.out, "outcome", "no_frontier")
+    out = nav.run(GoalQuery("g", "object", E[0]), np.array([[1.5, 0.5, 3.0], [3.0, 0.5, 1.0]]), True)
+    assert out.rejected == [1, 2] and out.outcome == expect and out.stopped
+    if expect == "best_visited":
+        assert out.accepted_rank == 1 and out.accepted_xz == pytest.approx([1.5, 3.2])
+        x, z, _ = sim.pose()
+        assert np.hypot(x - 1.5, z - 3.2) <= cfg.stop_near_m + 0.25
+    else:
+        assert out.accepted_rank == -1
+
+
 def test_visible_needs_the_candidate_in_the_image_in_front_and_not_occluded():
     labels, depth = two_object_frame()
     v = ObjectVerifier(FakeSegmenter(labels), FakeEncoder([E[0], E[1]]), vcfg(occlusion_tol_m=0.5), INTR)
