@@ -34,6 +34,7 @@ map:
   unknown_traversable: true
   plan_margin_m: 0.0      # clearance beyond the base radius: 0.0 chosen by `make tune-nav ARGS=study=planner` over 0.05 and 0.10 (dev mean SR 13.3 vs 11.7 vs 9.4)
   relaxed_radius_frac: 0.5
+  forget_collisions: false  # no path left even relaxed: drop the collision marks and plan again
 planner:
   ring_min_cells: 4.0
   ring_max_cells: 5.0

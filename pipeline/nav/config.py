@@ -54,6 +54,9 @@ class MapConfig:
     unknown_traversable: bool = True  # plan through unexplored cells (optimistic)
     plan_margin_m: float = 0.0        # planning dilation = base radius + this (clearance; dev study conf/tune/nav/planner.yaml)
     relaxed_radius_frac: float = 0.5  # fallback plan: obstacles dilated by this x the base radius only
+    # no path even on the relaxed map (or no reachable frontier): drop the collision marks, which can wall the
+    # agent into a pocket its depth map shows open, and plan again (once per drive / frontier search)
+    forget_collisions: bool = False
 
 
 @dataclass

@@ -31,7 +31,7 @@ SUBTASK_COLUMNS = ("method", "goal_id", "episode", "subtask", "modality", "episo
                    "episode_start_yaw", "steps", "path_m", "start_x", "start_z",
                    "start_yaw", "stop_x", "stop_z", "stop_yaw", "outcome", "stopped", "n_candidates", "candidates", "tried",
                    "scanned", "rejected", "unreachable", "accepted_rank", "accepted_xz", "scan_points", "visited",
-                   "verify_calls", "collisions", "recoveries", "seconds")
+                   "verify_calls", "forgot_collisions", "collisions", "recoveries", "seconds")
 
 
 @dataclass
@@ -140,7 +140,7 @@ def run_method(method: str, verify: bool, queries: pd.DataFrame, candidates: dic
                 "tried": out.tried, "scanned": out.scanned, "rejected": out.rejected, "unreachable": out.unreachable,
                 "accepted_rank": out.accepted_rank, "accepted_xz": out.accepted_xz, "scan_points": out.scan_points,
                 "visited": out.visited,
-                "verify_calls": out.verify_calls, "collisions": out.collisions, "recoveries": out.recoveries,
+                "verify_calls": out.verify_calls, "forgot_collisions": out.forgot_collisions, "collisions": out.collisions, "recoveries": out.recoveries,
                 "seconds": time.perf_counter() - t0,
             })
             for (k, sx_, sz_, syaw_, a, col, ph) in out.log:

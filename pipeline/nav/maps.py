@@ -48,7 +48,7 @@ class NavMap:
         self.blocked = np.zeros(grid.shape, bool)
         self.blocked_relaxed = np.zeros(grid.shape, bool)
         self._stamp(np.argwhere(self.mapper.occupied))
-        self.version = 0          # bumped whenever ``blocked`` gains cells
+        self.version = 0          # bumped whenever ``blocked`` changes
         self._pending: list[np.ndarray] = []   # cells newly blocked since the last take_new_blocked()
 
     @property
@@ -119,6 +119,19 @@ class NavMap:
         cells = np.stack([r[ok], c[ok]], 1)
         self.collision[cells[:, 0], cells[:, 1]] = True
         self._note(self._stamp(cells))
+
+    def forget_collisions(self) -> bool:
+        """Drop every collision mark and rebuild ``blocked`` from the depth obstacles alone (the escape when
+        the marks wall the agent in); False when there was nothing to drop."""
+        if not self.collision.any():
+            return False
+        self.collision[:] = False
+        self.blocked[:] = False
+        self.blocked_relaxed[:] = False
+        self._stamp(np.argwhere(self.mapper.occupied))
+        self._pending = []
+        self.version += 1
+        return True
 
     def traversable(self, x: float, z: float, relaxed: bool = False) -> np.ndarray:
         """[Gz, Gx] bool: cells the planner may use (not blocked; unexplored ones count as free when

@@ -84,6 +84,7 @@ class SubtaskOutcome:
     scan_points: list = field(default_factory=list)      # [[x, z], ...] where scans were made
     visited: list = field(default_factory=list)          # hypothesis rule: [[rank, combined score (NaN: no view), views], ...]
     verify_calls: int = 0
+    forgot_collisions: int = 0          # times the collision marks were dropped (map.forget_collisions)
     collisions: int = 0
     recoveries: int = 0
     log: list = field(default_factory=list)              # per step: (step, x, z, yaw, action, collided, phase)
@@ -174,10 +175,11 @@ class Navigator:
     def drive(self, goal: np.ndarray, phase: str, near=None, on_frame=None) -> str:
         """Drive toward ``goal`` cells: ``reached`` | ``near`` (``near(x, z)`` became true) |
         ``unreachable`` | ``verified`` (``on_frame(obs)`` returned True); raises _Budget when the step
-        limit is spent. When the full base radius leaves no path, plans once more on the relaxed map."""
+        limit is spent. When the full base radius leaves no path, plans once more on the relaxed map;
+        with ``map.forget_collisions``, when that leaves none either, once more without the collision marks."""
         self.planner.set_goal(goal)
         self.map.take_new_blocked()
-        relaxed = False
+        relaxed, forgot = False, False
         for _ in range(4 * int(self.cfg.max_steps) + 10):
             x, z, yaw = self.agent.pose()
             if near is not None and near(x, z):
@@ -190,12 +192,24 @@ class Navigator:
                     relaxed = True
                     self.planner.set_goal(goal)
                     a = self.planner.act(lambda: self.map.traversable(x, z, True), x, z, yaw, self.map.take_new_blocked())
+                if a == "unreachable" and not forgot and self._forget_collisions():
+                    forgot, relaxed = True, False
+                    self.planner.set_goal(goal)
+                    a = self.planner.act(lambda: self.map.traversable(x, z), x, z, yaw, self.map.take_new_blocked())
                 if a in ("reached", "unreachable"):
                     return a
             obs = self._do(a, phase)
             if on_frame is not None and on_frame(obs):
                 return "verified"
         return "unreachable"
+
+    def _forget_collisions(self) -> bool:
+        """``map.forget_collisions``: drop the collision marks (True when there were any; counted in
+        ``forgot_collisions``)."""
+        if not bool(self.cfg.map.forget_collisions) or not self.map.forget_collisions():
+            return False
+        self.out.forgot_collisions += 1
+        return True
 
     # ------------------------------------------------------------------ search
     def _walk_to(self, xz: np.ndarray, rank: int, outcome: str) -> None:
@@ -280,6 +294,7 @@ class Navigator:
                 return True
             return False
 
+        forgot = False
         while True:
             x, z, _ = self.agent.pose()
             trav = self.map.traversable(x, z)
@@ -303,6 +318,9 @@ class Navigator:
             cand = np.where(cand < float(self.cfg.frontier_reached_m), cand + 3.0, cand)
             i = int(np.argmin(cand))
             if not np.isfinite(cand.flat[i]):
+                if not forgot and self._forget_collisions():
+                    forgot = True
+                    continue
                 o.outcome = "no_frontier"
                 return
             gr, gc = np.unravel_index(i, self.grid.shape)

@@ -133,6 +133,42 @@ def test_collision_marking_and_replanning_around_an_unknown_wall():
     assert (np.abs(marked[:, 1] - 40) <= 6).all()          # the marks sit on the wall
 
 
+@pytest.mark.parametrize("forget", [False, True])
+def test_collision_marks_that_seal_the_door_are_forgotten_when_no_path_is_left(forget):
+    """Collision marks across the only door (the agent bumped there before) leave no path even on the
+    relaxed map: without ``map.forget_collisions`` the drive ends unreachable at once; with it the marks
+    are dropped, ``blocked`` is the depth obstacles' dilation again, and the agent drives through."""
+    obst = np.zeros((80, 80), bool)
+    obst[:, 40] = True
+    obst[50:62, 40] = False                 # a 0.6 m door
+    sim, m = scene(obst)
+    clean = m.blocked.copy()
+    m.collision[48:64, 38:43] = True        # stale marks filling the doorway
+    m._note(m._stamp(np.argwhere(m.collision)))
+    sim.reset(*cell_xz(20, 20), 0.0)
+    nav = navigator(sim, m, **{"map.forget_collisions": forget})
+    res = nav.drive(goal_disc(obst.shape, 20, 60), "test")
+    if forget:
+        assert res == "reached" and nav.out.forgot_collisions == 1
+        assert not m.collision.any() or nav.out.collisions > 0
+        assert m.blocked[clean].all()                                       # at least the depth obstacles' dilation
+    else:
+        assert res == "unreachable" and nav.out.steps == 0 and nav.out.forgot_collisions == 0
+
+
+def test_forget_collisions_rebuilds_blocked_from_the_depth_obstacles():
+    obst = np.zeros((40, 40), bool)
+    obst[:, 20] = True
+    _, m = scene(obst)
+    clean, clean_relaxed = m.blocked.copy(), m.blocked_relaxed.copy()
+    assert not m.forget_collisions()                       # nothing to drop
+    m.mark_collision(0.5, 0.5, 0.0)
+    assert m.collision.any() and (m.blocked & ~clean).any()
+    v = m.version
+    assert m.forget_collisions() and m.version > v
+    assert not m.collision.any() and (m.blocked == clean).all() and (m.blocked_relaxed == clean_relaxed).all()
+
+
 def test_stuck_monitor_hands_out_recovery():
     cfg = nav_cfg().planner
     s = StuckMonitor(cfg, 30.0)
