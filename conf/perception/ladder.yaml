@@ -41,7 +41,9 @@ rungs:
   # the tower is under-trained; the ones that regularise or add inputs are tried again on the longer schedule.
   - {name: context-2, overrides: [context=2.0]}
   - {name: augment-2, overrides: [augment=strong]}
-  - {name: segmenter-masks-2, overrides: [mask_source=both]}
+  # epochs24 (about 2x the training) before segmenter-masks-2 (about 4x the samples): the cheaper of the two
+  # pending rungs first; neither had run when they were reordered
   - {name: epochs24, overrides: [epochs=24]}
+  - {name: segmenter-masks-2, overrides: [mask_source=both]}
 not_run:
   - "perception at 2x frame resolution: explore renders one resolution for perceive and reconstruction; a 320x240 sensor path is not built"

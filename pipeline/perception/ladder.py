@@ -42,13 +42,14 @@ import numpy as np
 from pipeline.errors import UserError
 
 YAML = "conf/perception/ladder.yaml"
-CLI_OPTS = ("rungs", "out", "publish")
+CLI_OPTS = ("rungs", "new", "out", "publish")
 USAGE = """usage: python -m pipeline.perception.ladder [rungs=NAME,NAME] [out=DIR] [publish=true]   (make sensor-ladder)
 
 Grows the tinyvlm image tower one change per rung (conf/perception/ladder.yaml) and measures every rung on
 dev houses: card top-1 by name and by the goal's word, image-goal match, per-frame verifier AUC, training and
 inference time. Writes sensor_ladder.{json,md} and one JSON per rung (a rerun resumes).
   rungs=A,B        run only these rungs (names from the YAML)
+  new=N            train at most N rungs without a recorded result this time (the rest stay pending; 0 = all)
 """
 
 
@@ -281,6 +282,10 @@ def main(argv: list[str]) -> int:
         root = resolve_path(str(runner.compose([]).paths.artifacts))
         out = study_out(opts, root).path
         only = set(opts["rungs"].split(",")) if "rungs" in opts else None
+        try:
+            budget_new = int(opts.get("new", 0))
+        except ValueError:
+            raise UserError(f"sensor ladder: new={opts['new']!r} is not a whole number") from None
         names = [r["name"] for r in lad["rungs"]]
         if only and not only <= set(names):
             raise UserError(f"sensor ladder: unknown rung {sorted(only - set(names))[0]!r} (rungs: {', '.join(names)})")
@@ -302,7 +307,7 @@ def main(argv: list[str]) -> int:
             reference = {"name": "shipped weights (not retrained)", "load_before": [round(x, 2) for x in os.getloadavg()],
                          **measure_weights(resolve_path(ref.weights), ref.weights_sha256, lad, frames)}
             rpath.write_text(json.dumps(reference, indent=1))
-    results, kept_over, skipped = [], [], []
+    results, kept_over, skipped, trained = [], [], [], 0
     for rung in lad["rungs"]:
         name = rung["name"]
         if only is not None and name not in only:
@@ -320,6 +325,9 @@ def main(argv: list[str]) -> int:
             if old.get("config") == json.loads(json.dumps(asdict(tc))):
                 res = old
         if res is None:
+            if budget_new > 0 and trained >= budget_new:
+                break                               # the rest stays pending (a rerun resumes here)
+            trained += 1
             print(f"sensor ladder: rung {name}: {' '.join(over) or '(base)'}", flush=True)
             res = run_rung(name, tc, lad, frames, rendered, root / "sensor_ladder")
             res["overrides"] = list(rung.get("overrides", []))

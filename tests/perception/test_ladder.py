@@ -152,3 +152,36 @@ def test_the_previous_weights_stay_selectable():
     new = TinyVLMEncoder(TinyVLMConfig())
     assert old.model.width == 24 and new.model.width == 48 and old.model.in_ch == 4 and new.model.in_ch == 8
     assert card["sha256"] != TinyVLMConfig().weights_sha256
+
+
+def test_new_limits_how_many_rungs_train_and_a_rerun_resumes(tmp_path, monkeypatch, capsys):
+    """``new=1`` trains one rung without a recorded result and leaves the rest pending; the next run reuses
+    it and trains the following one. The training and the measurements are stubbed (the bookkeeping is
+    under test)."""
+    import json
+    from dataclasses import asdict
+
+    lad = {"scene": "eval_house", "houses": [2], "card_stride": 2, "perceive": False, "reference": False,
+           "base": [], "overrides": [], "rule": {"text": "t", "min_gain": 1.0, "budget": {"train_s": 10, "perceive_s": 60}},
+           "rungs": [{"name": "base", "overrides": []}, {"name": "a", "overrides": ["epochs=2"]},
+                     {"name": "b", "overrides": ["width=8"]}], "not_run": []}
+    trained = []
+
+    def fake_rung(name, tc, lad_, frames, rendered, root):
+        trained.append(name)
+        return {"name": name, "config": asdict(tc), "seconds_train": 1.0, "ms_per_mask": 1.0, "perceive_s": None,
+                "load_before": [0.0, 0.0, 0.0], "auc": {"object": 0.5, "text": 0.5, "image": 0.5},
+                "card": {"top1": 50.0 + len(trained), "synonym_top1_query_words": 50.0, "image_goal_top1": 50.0,
+                         "image_goal_chance": 40.0}}
+
+    monkeypatch.setattr(L, "load_ladder", lambda: lad)
+    monkeypatch.setattr(L, "VerifierFrames", lambda *a, **k: None)
+    monkeypatch.setattr(L, "run_rung", fake_rung)
+    assert L.main([f"out={tmp_path}", "new=1"]) == 0
+    res = json.loads((tmp_path / "sensor_ladder.json").read_text())
+    assert trained == ["base"] and [r["name"] for r in res["rungs"]] == ["base"] and res["pending"] == ["a", "b"]
+    assert L.main([f"out={tmp_path}", "new=1"]) == 0
+    res = json.loads((tmp_path / "sensor_ladder.json").read_text())
+    assert trained == ["base", "a"] and [r["name"] for r in res["rungs"]] == ["base", "a"] and res["pending"] == ["b"]
+    assert L.main([f"out={tmp_path}", "new=two"]) == 2
+    assert "whole number" in capsys.readouterr().err
