@@ -34,7 +34,7 @@ map:
   unknown_traversable: true
   plan_margin_m: 0.0      # clearance beyond the base radius: 0.0 chosen by `make tune-nav ARGS=study=planner` over 0.05 and 0.10 (dev mean SR 13.3 vs 11.7 vs 9.4)
   relaxed_radius_frac: 0.5
-  forget_collisions: false  # no path left even relaxed: drop the collision marks and plan again
+  forget_collisions: false  # no path left even relaxed: drop the collision marks and plan again; kept off by `make tune-nav ARGS=study=unstick` (dev mean SR 18.7 vs 17.9)
 planner:
   ring_min_cells: 4.0
   ring_max_cells: 5.0
@@ -82,7 +82,8 @@ verify:
   return_margin_steps: 8
   frame_gate: true          # frame rule at a candidate: only masks within gate_m of it count, the stop goes to that object
   frame_return: false       # no gated scan passed: go back to the best-scoring scanned candidate before frontier search ...
-  frame_floor_margin: 0.05  # ... when its best gated mask lies this close (cosine) below the threshold (a priori)
+  frame_floor_margin: 0.05  # ... when its best gated mask lies this close (cosine) below the threshold; kept off by
+                            # `make tune-nav ARGS=study=return` (dev mean SR 18.3 for off, 0.05 and 1.0 alike: a tie)
   text_threshold: 0.148
   min_mask_frac: 0.004
   max_depth_m: 3.5
