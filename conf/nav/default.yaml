@@ -81,9 +81,9 @@ verify:
   return_path_factor: 1.3   # steps per forward step of the distance back, plus the margin (a priori, untuned)
   return_margin_steps: 8
   frame_gate: true          # frame rule at a candidate: only masks within gate_m of it count, the stop goes to that object
+  # frame_return kept off by `make tune-nav ARGS=study=return` (dev mean SR 18.3 for off, margin 0.05 and 1.0 alike: a tie)
   frame_return: false       # no gated scan passed: go back to the best-scoring scanned candidate before frontier search ...
-  frame_floor_margin: 0.05  # ... when its best gated mask lies this close (cosine) below the threshold; kept off by
-                            # `make tune-nav ARGS=study=return` (dev mean SR 18.3 for off, 0.05 and 1.0 alike: a tie)
+  frame_floor_margin: 0.05  # ... when its best gated mask lies this close (cosine) below the threshold (a priori)
   text_threshold: 0.148
   min_mask_frac: 0.004
   max_depth_m: 3.5
