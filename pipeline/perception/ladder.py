@@ -43,7 +43,7 @@ from pipeline.errors import UserError
 
 YAML = "conf/perception/ladder.yaml"
 CLI_OPTS = ("rungs", "new", "out", "publish")
-USAGE = """usage: python -m pipeline.perception.ladder [rungs=NAME,NAME] [out=DIR] [publish=true]   (make sensor-ladder)
+USAGE = """usage: python -m pipeline.perception.ladder [rungs=NAME,NAME] [new=N] [out=DIR] [publish=true]   (make sensor-ladder)
 
 Grows the tinyvlm image tower one change per rung (conf/perception/ladder.yaml) and measures every rung on
 dev houses: card top-1 by name and by the goal's word, image-goal match, per-frame verifier AUC, training and
