@@ -39,6 +39,7 @@ planner:
   ring_min_cells: 4.0
   ring_max_cells: 5.0
   turn_tol_deg: 15.0
+  lookahead_m: 0.0        # 0: the ring's best cell; > 0: the farthest descent-path cell in straight sight this close
   reach_m: 0.2
   replan_lookahead_m: 3.0
   crop_margin_m: 3.0

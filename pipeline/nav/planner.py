@@ -5,7 +5,11 @@ Per step: the geodesic distance field from the goal cells over the traversable c
 the whole map when that window holds no path), then the short-term goal =
 the traversable cell on a ring ``ring_min_cells``-``ring_max_cells`` out with the smallest
 distance (or the nearest goal cell when the goal is inside the ring); turn toward it while the
-heading error exceeds ``turn_tol_deg``, else move forward.
+heading error exceeds ``turn_tol_deg``, else move forward. With ``lookahead_m`` > 0 the short-term goal
+is instead the farthest cell of the field's descent path within ``lookahead_m`` of the agent that it
+sees along a straight segment of traversable cells (:meth:`FMMPlanner.lookahead_goal`): a ring 0.2-0.25 m
+out turns the 8-neighbour path's steps into heading noise of about 13 deg, so the agent, with 30 deg turns
+and a 15 deg tolerance, turns back and forth; a farther, visible aim point follows the path's direction.
 
 The field is recomputed only when the agent's way can have changed (:meth:`FMMPlanner.needs_replan`):
 a new goal, the agent outside the field, or a newly blocked cell on the current descent path
@@ -208,8 +212,41 @@ class FMMPlanner:
                 k = int(np.argmin(sub))
                 i, j = np.unravel_index(k, sub.shape)
                 return tuple(map(float, self.grid.to_world(i + r0, j + c0)))
+        if float(self.cfg.lookahead_m) > 0:
+            aim = self.lookahead_goal(int(r), int(c))
+            if aim is not None:
+                return tuple(map(float, self.grid.to_world(*aim)))
         k = int(np.argmin(v))
         return tuple(map(float, self.grid.to_world(rr[k], cc[k])))
+
+    def lookahead_goal(self, r: int, c: int) -> tuple[int, int] | None:
+        """The farthest cell (row, col) of the descent path from (r, c) that lies within ``lookahead_m``
+        (straight line) and whose segment from (r, c) crosses only cells of finite field that were not
+        blocked since the field was computed (:meth:`segment_clear`); None when no path cell beyond the
+        agent's own is visible."""
+        L = float(self.cfg.lookahead_m) / self.grid.cell_m                          # cells
+        path = self.descent_path(r, c, int(np.ceil(L * 1.5)) + 2)                   # [K, 2]
+        far = np.hypot(path[:, 0] - r, path[:, 1] - c) <= L
+        for k in range(len(path) - 1, 0, -1):
+            if far[k] and self.segment_clear(r, c, int(path[k, 0]), int(path[k, 1])):
+                return int(path[k, 0]), int(path[k, 1])
+        return None
+
+    def segment_clear(self, r0: int, c0: int, r1: int, c1: int) -> bool:
+        """Whether every cell the straight segment (r0, c0) -> (r1, c1) passes through (sampled every
+        quarter cell) has a finite field value and is not among the cells blocked since the field was
+        computed (the pending ones of :meth:`needs_replan`)."""
+        n = int(np.ceil(4 * max(abs(r1 - r0), abs(c1 - c0)))) + 1
+        t = np.linspace(0.0, 1.0, n)
+        rr = np.rint(r0 + t * (r1 - r0)).astype(np.int64)
+        cc = np.rint(c0 + t * (c1 - c0)).astype(np.int64)
+        if not np.isfinite(self.field[rr, cc]).all():
+            return False
+        if len(self._pending):
+            W = self.field.shape[1]
+            if np.isin(rr * W + cc, self._pending[:, 0] * W + self._pending[:, 1]).any():
+                return False
+        return True
 
 
 class StuckMonitor:

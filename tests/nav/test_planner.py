@@ -268,3 +268,46 @@ def test_scan_decision_first_stops_best_takes_the_top_frame(rule, turns, taken, 
     nav2 = navigator(sim, m, scan_decision=rule)
     nav2.verifier = ScriptedVerifier([0.1] * 12)
     assert nav2._scan(goal, 3) is False and nav2.out.rejected == [3] and nav2.out.steps == 12
+
+
+def _turns_and_result(obst, start_rc, yaw, goal_rc, lookahead_m, max_steps=300):
+    sim, m = scene(obst)
+    sim.reset(*cell_xz(*start_rc), yaw)
+    nav = navigator(sim, m, max_steps=max_steps, **{"planner.lookahead_m": lookahead_m})
+    res = nav.drive(goal_disc(obst.shape, *goal_rc), "test")
+    acts = [e[4] for e in nav.out.log]
+    return res, acts, nav
+
+
+def test_lookahead_follows_a_diagonal_with_fewer_turns():
+    """A goal at 45 deg, half-way between two 30-deg headings, across an empty room: both aims reach it,
+    the far aim point with fewer turns and no more steps (the ring's 0.25 m aim turns back and forth)."""
+    obst = np.zeros((120, 120), bool)
+    ring = _turns_and_result(obst, (100, 20), 0.0, (30, 90), 0.0)
+    far = _turns_and_result(obst, (100, 20), 0.0, (30, 90), 1.0)
+    assert ring[0] == far[0] == "reached"
+    n_turns = [sum(a.startswith("turn") for a in r[1]) for r in (ring, far)]
+    assert n_turns[1] < n_turns[0]
+    assert len(far[1]) <= len(ring[1])
+    assert far[2].out.collisions == 0
+
+
+def test_lookahead_does_not_cut_a_corner():
+    """An L-shaped corridor: the aim point is always in straight sight on the planning map, so the agent
+    turns the corner without touching the inner wall."""
+    obst = np.ones((100, 100), bool)
+    obst[70:86, 10:86] = False               # east-west leg (rows 70-85)
+    obst[10:86, 70:86] = False               # north-south leg (cols 70-85)
+    res, acts, nav = _turns_and_result(obst, (78, 15), 270.0, (15, 78), 1.0)
+    assert res == "reached" and nav.out.collisions == 0
+
+
+def test_segment_clear_sees_walls_and_newly_blocked_cells():
+    grid = type("G", (), {"cell_m": CELL})()
+    p = FMMPlanner(grid, nav_cfg().planner)
+    p.field = np.zeros((20, 20))
+    p.field[:, 10] = np.inf                  # a wall at column 10
+    p._pending = np.zeros((0, 2), np.int64)
+    assert p.segment_clear(5, 2, 15, 8) and not p.segment_clear(5, 2, 5, 15)
+    p._pending = np.array([[10, 5]])         # blocked after the field was computed
+    assert not p.segment_clear(10, 2, 10, 8) and p.segment_clear(2, 2, 2, 8)
