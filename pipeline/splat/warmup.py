@@ -6,8 +6,9 @@ Every kernel is compiled with ``cache=True``, so its machine code is written nex
 Without this step the first ``make localize`` on a machine compiles them inside ``reconstruct`` and
 ``memory``. The warm-up calls each kernel once on a tiny scene with the argument types the pipeline
 uses (float32 Gaussians; the memory stage's int32 / int64 rows and float32 weights): the rasteriser's
-forward, backward and per-pixel weights (:mod:`pipeline.splat.numba_backend`) and the memory stage's
-sparse kernels (:mod:`pipeline.memory.sparse`). A second run only loads the cache.
+forward, backward and per-pixel weights (:mod:`pipeline.splat.numba_backend`, and the float32 lane kernels
+of :mod:`pipeline.splat.numba32_backend`, so that ``backend=numba32`` starts without compiling too) and the
+memory stage's sparse kernels (:mod:`pipeline.memory.sparse`). A second run only loads the cache.
 
 ``pipeline`` is imported first (as ``python -m`` does), so the kernels are compiled for the pinned
 instruction set of :mod:`pipeline.numerics`, the one the pipeline runs with.
@@ -24,9 +25,9 @@ def kernels() -> dict[str, object]:
     from numba.core.registry import CPUDispatcher
 
     from pipeline.memory import sparse
-    from pipeline.splat import numba_backend
+    from pipeline.splat import numba32_backend, numba_backend
 
-    return {f"{m.__name__}.{k}": v for m in (numba_backend, sparse) for k, v in vars(m).items()
+    return {f"{m.__name__}.{k}": v for m in (numba_backend, numba32_backend, sparse) for k, v in vars(m).items()
             if isinstance(v, CPUDispatcher)}
 
 
@@ -49,8 +50,9 @@ def run() -> float:
     radius = torch.full((n,), 0.1, requires_grad=True)
     opacity = torch.full((n,), 0.6, requires_grad=True)
     feats = torch.rand(n, 4, generator=g).requires_grad_(True)
-    out = render(means, rgb, radius, opacity, cam, features=feats, backend="numba", return_weights=True)
-    (out.color.sum() + out.depth.sum() + out.features.sum()).backward()        # forward, backward, weights
+    for backend in ("numba32", "numba"):                                       # numba last: its weights feed the sparse kernels
+        out = render(means, rgb, radius, opacity, cam, features=feats, backend=backend, return_weights=True)
+        (out.color.sum() + out.depth.sum() + out.features.sum()).backward()    # forward, backward, weights
 
     w = out.weights                                                            # as pipeline.memory.render does
     rows = sparse.compact_rows(w.pixel, w.gaussian, w.weight, 0.0, intr.width * intr.height)
