@@ -26,8 +26,11 @@ $(VENV)/.installed: requirements.txt requirements-dev.txt pyproject.toml scripts
 warmup: install ## compile the numba kernels into their cache again (install does it)
 	$(BIN)/python -m pipeline.splat.warmup
 
+# The fast suite runs on every core (pytest-xdist; each test file runs whole on one worker, so its fixtures are built
+# once); TEST_WORKERS=0 runs it in this one process.
+TEST_WORKERS ?= auto
 test: install ## the fast test suite
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 test-slow: install ## the end-to-end tests (-m slow)
 	$(BIN)/python -m pytest -q -m slow
@@ -98,7 +101,7 @@ tune: install ## dev-house tuning study of METHOD=vlmaps|lagmemo (conf/tune/METH
 	$(BIN)/python -m pipeline.eval.tune method=$(METHOD) $(ARGS)
 
 # Dev-house navigation study of the verifier thresholds (conf/tune/nav/verify.yaml; pipeline/eval/tune_nav.py).
-tune-nav: install ## dev-house navigation study (conf/tune/nav/verify.yaml; ARGS=study=planner|onsite)
+tune-nav: install ## dev-house navigation study (conf/tune/nav/verify.yaml; ARGS=study=NAME of conf/tune/nav/)
 	$(BIN)/python -m pipeline.eval.tune_nav $(ARGS)
 
 # Why LagMemo misses on the dev houses of its study (reads ground truth; a scorer-side analysis).
