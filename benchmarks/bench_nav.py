@@ -3,8 +3,9 @@
 1. Per step on the demo house (quick: tiny) with the default sensor (160x120; quick 80x60): render,
    map update, plan and verification, each timed around its call while the memory-guided policy
    drives to candidates (navigable cells drawn with a fixed seed) and scans them (classical
-   segmenter + tinyvlm on every scan frame). Verification is amortised: its total time over all
-   steps. Median and p95 ms per step.
+   segmenter + tinyvlm on every scan frame). "render" is the ray cast (depth and instances); a frame's
+   colour is computed when something reads it, i.e. inside verification. Verification is amortised: its
+   total time over all steps. Median and p95 ms per step.
 2. The planner alone on a 48 m x 48 m map at 5 cm (960 x 960 cells; quick: 24 m) with walls and
    doors: per-step planner time (replan-on-need FMM + ring look-up) while driving across the map,
    and the time of one full-map FMM field (the worst case, paid on a replan whose window has no path).

@@ -41,12 +41,25 @@ from pipeline.world.geometry import Grid
 from pipeline.world.render import Renderer, camera_intrinsics
 
 
-@dataclass
 class Observation:
-    rgb: np.ndarray        # [H, W, 3] uint8
-    depth: np.ndarray      # [H, W] float32 metres, 0 = invalid
-    c2w: np.ndarray        # [4, 4] float64 OpenCV RDF camera-to-world
-    instance: np.ndarray   # [H, W] int32 simulator instance buffer (ground truth; the agent ignores it)
+    """One frame of the agent's camera. ``rgb`` may be given as a zero-argument function: it is then computed
+    on first access and kept (the simulator's frames colour themselves only when something looks)."""
+
+    __slots__ = ("_rgb", "depth", "c2w", "instance")
+
+    def __init__(self, rgb: np.ndarray | Callable[[], np.ndarray], depth: np.ndarray, c2w: np.ndarray,
+                 instance: np.ndarray):
+        self._rgb = rgb
+        self.depth = depth          # [H, W] float32 metres, 0 = invalid
+        self.c2w = c2w              # [4, 4] float64 OpenCV RDF camera-to-world
+        self.instance = instance    # [H, W] int32 simulator instance buffer (ground truth; the agent ignores it)
+
+    @property
+    def rgb(self) -> np.ndarray:
+        """[H, W, 3] uint8."""
+        if callable(self._rgb):
+            self._rgb = self._rgb()
+        return self._rgb
 
 
 @dataclass
@@ -110,8 +123,8 @@ class ProceduralSim:
 
     def observe(self) -> Observation:
         c2w = self._agent.state.c2w(self.camera_height_m, self.floor_y)
-        fr = self.renderer.render(c2w, self.intrinsics, self.depth_range, self.depth_noise_std, self._rng)
-        obs = Observation(fr.rgb, fr.depth, c2w, fr.instance)
+        fr = self.renderer.render_lazy(c2w, self.intrinsics, self.depth_range, self.depth_noise_std, self._rng)
+        obs = Observation(lambda: fr.rgb, fr.depth, c2w, fr.instance)
         if self.on_observe is not None:
             self.on_observe(obs)
         return obs

@@ -8,7 +8,8 @@ Without this step the first ``make localize`` on a machine compiles them inside 
 uses (float32 Gaussians; the memory stage's int32 / int64 rows and float32 weights): the rasteriser's
 forward, backward and per-pixel weights (:mod:`pipeline.splat.numba_backend`, and the float32 lane kernels
 of :mod:`pipeline.splat.numba32_backend`, so that ``backend=numba32`` starts without compiling too) and the
-memory stage's sparse kernels (:mod:`pipeline.memory.sparse`). A second run only loads the cache.
+memory stage's sparse kernels (:mod:`pipeline.memory.sparse`) and the occupancy mapper's ray carve
+(:mod:`pipeline.world.explore`, explore and navigation). A second run only loads the cache.
 
 ``pipeline`` is imported first (as ``python -m`` does), so the kernels are compiled for the pinned
 instruction set of :mod:`pipeline.numerics`, the one the pipeline runs with.
@@ -21,14 +22,16 @@ import time
 
 
 def kernels() -> dict[str, object]:
-    """{``module.name``: numba dispatcher} of every compiled kernel of the rasteriser and the memory stage."""
+    """{``module.name``: numba dispatcher} of every compiled kernel: the rasteriser, the memory stage, the
+    occupancy mapper."""
     from numba.core.registry import CPUDispatcher
 
     from pipeline.memory import sparse
     from pipeline.splat import numba32_backend, numba_backend
+    from pipeline.world import explore
 
-    return {f"{m.__name__}.{k}": v for m in (numba_backend, numba32_backend, sparse) for k, v in vars(m).items()
-            if isinstance(v, CPUDispatcher)}
+    mods = (numba_backend, numba32_backend, sparse, explore)
+    return {f"{m.__name__}.{k}": v for m in mods for k, v in vars(m).items() if isinstance(v, CPUDispatcher)}
 
 
 def run() -> float:
@@ -63,6 +66,9 @@ def run() -> float:
     sparse.splat_rows(f, pixel, gaussian, weight, indptr).sum().backward()
     labels = torch.arange(n, dtype=torch.int64) % 3 - 1                      # -1 = no label
     sparse.label_pairs(indptr, gaussian, weight, labels, 0.01)
+
+    from pipeline.world import explore                                         # the occupancy mapper's ray carve
+    explore._carve(np.zeros((4, 4), bool), 0.0, 0.0, 0.5, 0.0, 0.0, np.ones(2), np.ones(2), np.linspace(0.0, 1.0, 3))
     return time.perf_counter() - t0
 
 

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import skfmm
+from numba import njit
 from scipy import ndimage
 from tqdm import tqdm
 
@@ -27,6 +28,30 @@ from pipeline.world.config import ExploreConfig, SceneConfig
 from pipeline.world.geometry import Grid, disk
 from pipeline.world.house import House
 from pipeline.world.render import Renderer, camera_intrinsics
+
+
+@njit(cache=True, error_model="numpy")
+def _carve(explored, origin_x, origin_z, cell_m, ox, oz, qx, qz, s):  # pragma: no cover (compiled)
+    """Mark ``explored`` [Gz, Gx] at the points ``o + (q_i - o) * s_j`` of every ray i and sample j (the ground
+    segments from the camera ``(ox, oz)`` to the ray ends ``(qx, qz)`` [N], at fractions ``s`` [n]), with the
+    arithmetic of :meth:`Grid.to_cell`, so the marked cells are those of the array version."""
+    H, W = explored.shape
+    for i in range(qx.shape[0]):
+        dx, dz = qx[i] - ox, qz[i] - oz
+        for j in range(s.shape[0]):
+            c = int(np.floor((ox + dx * s[j] - origin_x) / cell_m + 0.5))
+            r = int(np.floor((oz + dz * s[j] - origin_z) / cell_m + 0.5))
+            if 0 <= r < H and 0 <= c < W:
+                explored[r, c] = True
+
+
+def carve_reference(explored, grid: Grid, ox: float, oz: float, qx, qz, s) -> None:
+    """Plain-NumPy :func:`_carve` (the reference the tests compare it with)."""
+    xs = ox + (np.asarray(qx)[:, None] - ox) * s[None, :]
+    zs = oz + (np.asarray(qz)[:, None] - oz) * s[None, :]
+    r, c = grid.to_cell(xs.ravel(), zs.ravel())
+    ok = grid.inside(r, c)
+    explored[r[ok], c[ok]] = True
 
 
 class OccupancyMapper:
@@ -62,10 +87,9 @@ class OccupancyMapper:
         if len(q):
             seg = np.hypot(q[:, 0] - o[0], q[:, 2] - o[2])
             n = int(np.ceil(seg.max() / self.grid.cell_m)) + 1
-            s = np.linspace(0.0, 1.0, n)[None, :]                                   # [1, n]
-            xs = o[0] + (q[:, 0:1] - o[0]) * s
-            zs = o[2] + (q[:, 2:3] - o[2]) * s
-            self._mark(self.explored, xs.ravel(), zs.ravel())
+            g = self.grid
+            _carve(self.explored, float(g.origin_x), float(g.origin_z), float(g.cell_m), float(o[0]), float(o[2]),
+                   np.ascontiguousarray(q[:, 0]), np.ascontiguousarray(q[:, 2]), np.linspace(0.0, 1.0, n))
 
     def mark_free_disc(self, x: float, z: float, radius_m: float) -> None:
         """The ground under the agent is known to be free."""

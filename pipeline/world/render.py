@@ -171,6 +171,14 @@ class Renderer:
     def render(self, c2w: np.ndarray, intr: Intrinsics, depth_range: tuple[float, float] = (0.0, np.inf),
                depth_noise_std: float = 0.0, rng: np.random.Generator | None = None) -> Frame:
         """Render the OpenCV RDF camera-to-world pose ``c2w`` [4, 4] with ``intr``."""
+        f = self.render_lazy(c2w, intr, depth_range, depth_noise_std, rng)
+        return Frame(rgb=f.rgb, depth=f.depth, instance=f.instance)
+
+    def render_lazy(self, c2w: np.ndarray, intr: Intrinsics, depth_range: tuple[float, float] = (0.0, np.inf),
+                    depth_noise_std: float = 0.0, rng: np.random.Generator | None = None) -> "LazyFrame":
+        """As :meth:`render`, with the colour computed on first access of ``rgb`` (the same bytes): depth and
+        instance ids come from the ray cast alone, the texture and shading are most of a frame's cost, and a
+        navigating agent maps most frames from depth without looking at their colour."""
         c2w = np.asarray(c2w, np.float64)
         rays_cam = pixel_rays(intr).reshape(-1, 3)             # [HW, 3], z = 1
         dirs = rays_cam @ c2w[:3, :3].T                         # world directions, z-component 1 in camera
@@ -180,10 +188,23 @@ class Renderer:
         ok = np.isfinite(t)
         H, W = intr.height, intr.width
         inst = np.full(H * W, -1, np.int32)
+        if ok.any():
+            inst[ok] = self.tri_instance[hit["prim"][ok]]
+        depth = np.where(ok, t, 0.0)
+        if depth_noise_std > 0:
+            rng = rng or np.random.default_rng(0)
+            depth = depth * (1.0 + depth_noise_std * rng.standard_normal(depth.shape))
+        lo, hi = depth_range
+        depth = np.where((depth >= lo) & (depth <= hi), depth, 0.0)
+        return LazyFrame(lambda: self._colour(origin, dirs, hit, ok, H, W),
+                         depth.astype(np.float32).reshape(H, W), inst.reshape(H, W))
+
+    def _colour(self, origin: np.ndarray, dirs: np.ndarray, hit: dict, ok: np.ndarray, H: int, W: int) -> np.ndarray:
+        """[H, W, 3] uint8 colour of the hits ``ok`` [HW] of rays ``origin`` / ``dirs`` [HW, 3]."""
         rgb = np.zeros((H * W, 3))
         if ok.any():
+            t = hit["t"]
             prim = hit["prim"][ok]
-            inst[ok] = self.tri_instance[prim]
             p = origin[ok] + dirs[ok] * t[ok, None]
             n = hit["normal"][ok]
             n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
@@ -199,14 +220,21 @@ class Renderer:
             glossy = (tex == T["metal"]) | (tex == T["ceramic"]) | (tex == T["glass"]) | (tex == T["leather"])
             spec = np.where(glossy, head ** 24 * 0.35, 0.0)
             rgb[ok] = col + spec[:, None]
-        depth = np.where(ok, t, 0.0)
-        if depth_noise_std > 0:
-            rng = rng or np.random.default_rng(0)
-            depth = depth * (1.0 + depth_noise_std * rng.standard_normal(depth.shape))
-        lo, hi = depth_range
-        depth = np.where((depth >= lo) & (depth <= hi), depth, 0.0)
-        return Frame(
-            rgb=(np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8).reshape(H, W, 3),
-            depth=depth.astype(np.float32).reshape(H, W),
-            instance=inst.reshape(H, W),
-        )
+        return (np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8).reshape(H, W, 3)
+
+
+class LazyFrame:
+    """A :class:`Frame` whose ``rgb`` [H, W, 3] uint8 is computed on first access (then kept)."""
+
+    __slots__ = ("_colour", "_rgb", "depth", "instance")
+
+    def __init__(self, colour, depth: np.ndarray, instance: np.ndarray):
+        self._colour, self._rgb = colour, None
+        self.depth = depth          # [H, W] float32 metres, 0 = invalid
+        self.instance = instance    # [H, W] int32, -1 = no hit
+
+    @property
+    def rgb(self) -> np.ndarray:
+        if self._rgb is None:
+            self._rgb, self._colour = self._colour(), None
+        return self._rgb

@@ -15,7 +15,7 @@ def test_warmup_compiles_every_cached_kernel_with_the_memory_stages_types(two_bl
             "pipeline.memory.sparse._compact_rows", "pipeline.splat.numba_backend._forward",
             "pipeline.splat.numba_backend._backward", "pipeline.splat.numba_backend._weights",
             "pipeline.splat.numba32_backend._forward32", "pipeline.splat.numba32_backend._backward32",
-            "pipeline.splat.numba32_backend._weights32"} <= set(kernels)
+            "pipeline.splat.numba32_backend._weights32", "pipeline.world.explore._carve"} <= set(kernels)
     not_cached = [n for n, k in kernels.items() if isinstance(k._cache, NullCache)]
     assert not not_cached, f"kernels without cache=True: {not_cached}"
     assert all(k.signatures for k in kernels.values())

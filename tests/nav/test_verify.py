@@ -79,3 +79,22 @@ def test_orb_keypoints_on_procedural_frames(setup):
     counts = [len(orb_keypoints(_view(sim, i).rgb, cfg.nav.verify)[0])
               for i in sim.house.instances if not i.is_structure][:6]
     assert min(counts) > 20
+
+
+def test_observations_colour_themselves_only_when_looked_at(setup, monkeypatch):
+    """The simulator's frames: depth at once, the colour on the first read of ``rgb`` (once), and the same
+    pixels as the renderer's eager frame of that pose."""
+    import pipeline.world.render as render_mod
+
+    _, sim, _ = setup
+    inst = _inst(sim, "stool")
+    calls = []
+    real = render_mod.texture_factor
+    monkeypatch.setattr(render_mod, "texture_factor", lambda *a: calls.append(1) or real(*a))
+    obs = _view(sim, inst)
+    assert not calls and (obs.depth > 0).any()
+    eager = sim.renderer.render(obs.c2w, sim.intrinsics, sim.depth_range)
+    assert len(calls) == 1
+    np.testing.assert_array_equal(obs.depth, eager.depth)
+    np.testing.assert_array_equal(obs.rgb, eager.rgb)
+    assert obs.rgb is obs.rgb and len(calls) == 2

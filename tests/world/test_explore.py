@@ -1,6 +1,8 @@
 """Frontier exploration: mapping primitives and full coverage of a two-room house."""
 
 import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from pipeline.camera import Intrinsics, look_at
 from pipeline.world.config import ExploreConfig
@@ -103,3 +105,24 @@ def test_explore_cell_size_must_match_the_house_grid():
     sc = tiny_scene()
     with pytest.raises(UserError, match="explore.cell_m"):
         explore_house(generate_house(sc), sc, ExploreConfig(cell_m=0.1), progress=False)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(1, 40), cell=st.sampled_from([0.05, 0.1, 0.25]))
+def test_compiled_ray_carve_marks_the_cells_of_the_array_version(seed, n, cell):
+    """The occupancy mapper's compiled carve and its NumPy reference mark the same cells, ray ends outside
+    the grid and off-centre origins included."""
+    from pipeline.world.explore import _carve, carve_reference
+    from pipeline.world.geometry import Grid
+
+    rng = np.random.default_rng(seed)
+    ox, oz = rng.uniform(-1, 3, 2)                                          # the camera lies on the grid
+    grid = Grid(origin_x=float(ox - rng.uniform(0, 22 * cell)), origin_z=float(oz - rng.uniform(0, 36 * cell)),
+                cell_m=cell, shape=(37, 23))
+    qx, qz = rng.uniform(-5, 6, (2, int(rng.integers(1, 200))))
+    s = np.linspace(0.0, 1.0, n)
+    a, b = np.zeros(grid.shape, bool), np.zeros(grid.shape, bool)
+    _carve(a, grid.origin_x, grid.origin_z, grid.cell_m, float(ox), float(oz), qx, qz, s)
+    carve_reference(b, grid, float(ox), float(oz), qx, qz, s)
+    np.testing.assert_array_equal(a, b)
+    assert b.any()

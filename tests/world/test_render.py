@@ -93,3 +93,25 @@ def test_textures_are_not_flat():
     assert fr.rgb.reshape(-1, 3).std(0).max() > 3.0
     n = value_noise(np.random.default_rng(0).uniform(-5, 5, (1000, 3)))
     assert n.min() >= 0 and n.max() < 1 and n.std() > 0.05
+
+
+def test_lazy_frame_colours_only_when_looked_at(monkeypatch):
+    """render_lazy: depth and instances from the ray cast alone; the colour (texture + shading) is computed on
+    the first access of ``rgb``, once, and equals :meth:`Renderer.render`'s; depth noise draws the same."""
+    import pipeline.world.render as render_mod
+
+    r = _box_renderer((-0.5, -0.5, -2.5), (0.5, 0.5, -2.0), tex=1)
+    c2w = look_at(np.array([0.2, 0.1, 0.0]), np.array([0.0, 0.0, -2.0]))
+    calls = []
+    real = render_mod.texture_factor
+    monkeypatch.setattr(render_mod, "texture_factor", lambda *a: calls.append(1) or real(*a))
+    eager = r.render(c2w, INTR, (0.5, 4.0), 0.01, np.random.default_rng(3))
+    assert len(calls) == 1
+    lazy = r.render_lazy(c2w, INTR, (0.5, 4.0), 0.01, np.random.default_rng(3))
+    assert len(calls) == 1                                     # nothing coloured yet
+    np.testing.assert_array_equal(lazy.depth, eager.depth)
+    np.testing.assert_array_equal(lazy.instance, eager.instance)
+    assert (lazy.instance == 7).any() and (lazy.instance == -1).any()
+    np.testing.assert_array_equal(lazy.rgb, eager.rgb)
+    np.testing.assert_array_equal(lazy.rgb, eager.rgb)
+    assert len(calls) == 2                                     # coloured once, then kept
