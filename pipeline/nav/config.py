@@ -142,6 +142,10 @@ class VerifyConfig:
     # when that score lies within frame_floor_margin (cosine) of the modality's threshold, before frontier search
     frame_return: bool = False
     frame_floor_margin: float = 0.05
+    # the memory in the frame rule's decision: at the candidate of memory rank k (1 = the memory's best) the
+    # modality's threshold rises by (k - 1) x this (cosine; embedding scores only, not image_mode=orb), so a
+    # candidate the memory ranks low needs a clearer view to pass. 0 = the scan alone decides
+    frame_rank_step: PerModality = field(default_factory=PerModality)
     text_threshold: float = 0.148     # object / text goals: min cosine(mask feature, query embedding)
     min_mask_frac: float = 0.004      # masks smaller than this fraction of the frame are ignored
     max_depth_m: float = 3.5          # a match must lie this close (median mask depth)
@@ -290,6 +294,8 @@ def validate_nav(nav) -> None:
          f"nav.verify.fusion={nav.verify.fusion!r} is unknown; choose one of {', '.join(FUSIONS)}"),
         (float(nav.verify.gate_m) > 0 and float(nav.verify.view_m) >= 0 and int(nav.verify.look_turns) >= 0,
          "nav.verify.gate_m must be > 0, view_m >= 0 and look_turns >= 0"),
+        (min(float(nav.verify.frame_rank_step[m]) for m in ("object", "text", "image")) >= 0,
+         "nav.verify.frame_rank_step must be >= 0 for every modality"),
         (int(nav.verify.frontier_min_views) >= 1, f"nav.verify.frontier_min_views={nav.verify.frontier_min_views} must be >= 1"),
         (str(nav.verify.image_mode) in ("orb", "embedding"),
          f"nav.verify.image_mode={nav.verify.image_mode!r} is unknown; choose orb or embedding"),

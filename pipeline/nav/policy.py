@@ -248,11 +248,11 @@ class Navigator:
         for _ in range(int(self.cfg.scan_turns)):
             obs = self._do("turn_left", "scan")
             if gate:
-                v, pts = self.verifier.check_gated(obs.rgb, obs.depth, obs.c2w, goal, xyz)
+                v, pts = self.verifier.check_gated(obs.rgb, obs.depth, obs.c2w, goal, xyz, rank)
                 if len(pts) and (seen is None or v.score > seen[0]):
                     seen = (float(v.score), pts)
             else:
-                v, pts = self.verifier.check(obs.rgb, obs.depth, goal), None
+                v, pts = self.verifier.check(obs.rgb, obs.depth, goal, rank), None
             o.verify_calls += 1
             if v.accepted and (best is None or v.score > best[0].score):
                 best = (v, obs, pts)
@@ -563,7 +563,7 @@ class Navigator:
                     return self._finish()
             if verify and bool(self.cfg.verify.frame_return) and self.scan_best is not None:
                 score, rank, pts = self.scan_best
-                if score >= self.verifier.frame_threshold(goal) - float(self.cfg.verify.frame_floor_margin):
+                if score >= self.verifier.frame_threshold(goal, rank) - float(self.cfg.verify.frame_floor_margin):
                     self._walk_to(pts[:, [0, 2]], rank, "best_visited")
                     return self._finish()
             if verify:

@@ -126,15 +126,21 @@ class Verifier:
         near = px.any() and float(np.median(depth[px])) <= float(self.cfg.max_depth_m)
         return Verdict(bool(n >= int(self.cfg.orb_min_inliers) and near), float(n), px if px.any() else None)
 
-    def check(self, rgb: np.ndarray, depth: np.ndarray, goal: GoalQuery) -> Verdict:
-        """Does the frame (rgb [H, W, 3] uint8, depth [H, W] metres) show ``goal``?"""
+    def frame_threshold(self, goal: GoalQuery, rank: int = 1) -> float:
+        """The frame rule's raw-cosine threshold for the goal's modality (embedding scores) at the candidate of
+        memory rank ``rank`` (1 = the memory's best; frontier frames and calibration use 1): the modality's
+        threshold plus ``frame_rank_step`` x (rank - 1)."""
+        base = float(self.cfg.image_threshold if goal.modality == "image" else self.cfg.text_threshold)
+        return base + float(self.cfg.frame_rank_step[goal.modality]) * (max(int(rank), 1) - 1)
+
+    def check(self, rgb: np.ndarray, depth: np.ndarray, goal: GoalQuery, rank: int = 1) -> Verdict:
+        """Does the frame (rgb [H, W, 3] uint8, depth [H, W] metres) show ``goal``? ``rank``: the memory rank of
+        the candidate being verified (:meth:`frame_threshold`; ORB inlier counts take no rank step)."""
         self.n_calls += 1
         depth = np.asarray(depth, np.float32)
-        if goal.modality == "image":
-            if str(self.cfg.image_mode) == "orb":
-                return self._orb(rgb, depth, goal)
-            return self._sensor(rgb, depth, goal.embedding, float(self.cfg.image_threshold))
-        return self._sensor(rgb, depth, goal.embedding, float(self.cfg.text_threshold))
+        if goal.modality == "image" and str(self.cfg.image_mode) == "orb":
+            return self._orb(rgb, depth, goal)
+        return self._sensor(rgb, depth, goal.embedding, self.frame_threshold(goal, rank))
 
 
 def pixels_to_world(pixels: np.ndarray, depth: np.ndarray, c2w: np.ndarray, intr) -> np.ndarray:
@@ -342,23 +348,21 @@ class ObjectVerifier(Verifier):
             return False
         return float(np.median(win)) >= z - float(self.cfg.occlusion_tol_m)
 
-    def check_gated(self, rgb: np.ndarray, depth: np.ndarray, c2w: np.ndarray, goal: GoalQuery, xyz) -> tuple[Verdict, np.ndarray]:
-        """The frame rule at a candidate ``xyz`` [3] (world): the best-scoring eligible mask among those within
-        ``gate_m`` of it (:meth:`gated`), the same raw cosine and thresholds as :meth:`check`. Returns the
-        verdict (``pixels`` None) and the mask's world points [P, 3] (empty when no mask is gated)."""
+    def check_gated(self, rgb: np.ndarray, depth: np.ndarray, c2w: np.ndarray, goal: GoalQuery, xyz,
+                    rank: int = 1) -> tuple[Verdict, np.ndarray]:
+        """The frame rule at a candidate ``xyz`` [3] (world) of memory rank ``rank``: the best-scoring eligible
+        mask among those within ``gate_m`` of it (:meth:`gated`), the same raw cosine and thresholds as
+        :meth:`check`. Returns the verdict (``pixels`` None) and the mask's world points [P, 3] (empty when
+        no mask is gated)."""
         fm = self.frame_masks(rgb, depth, c2w)
         idx = self.gated(fm, xyz)
         if len(idx) == 0:
             return Verdict(False, -1.0, None), np.zeros((0, 3))
-        thr = self.frame_threshold(goal)
+        thr = self.frame_threshold(goal, rank)
         sims = fm.features[idx] @ np.asarray(goal.embedding, np.float32)                 # [G]
         j = int(np.argmax(sims))
         s = float(sims[j])
         return Verdict(s >= thr, s, None), fm.points[int(idx[j])]
-
-    def frame_threshold(self, goal: GoalQuery) -> float:
-        """The frame rule's raw-cosine threshold for the goal's modality (embedding mode)."""
-        return float(self.cfg.image_threshold if goal.modality == "image" else self.cfg.text_threshold)
 
     def gated(self, fm: FrameMasks, xyz) -> np.ndarray:
         """Indices of the eligible masks whose centre lies within ``gate_m`` of ``xyz`` (ground plane)."""

@@ -39,6 +39,9 @@ def test_validate_nav_rejects_bad_values():
     cfg = compose(["nav.scan_decision=vote"])
     with pytest.raises(UserError, match="scan_decision"):
         validate_nav(cfg.nav)
+    cfg = compose(["nav.verify.frame_rank_step.image=-0.01"])
+    with pytest.raises(UserError, match="frame_rank_step"):
+        validate_nav(cfg.nav)
 
 
 def _queries(n=2):

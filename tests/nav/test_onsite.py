@@ -128,12 +128,12 @@ class GateScriptVerifier:
     def __init__(self, obj):
         self.obj, self.gated_calls, self.plain_calls = np.asarray(obj, float), 0, 0
 
-    def check(self, rgb, depth, goal):
+    def check(self, rgb, depth, goal, rank=1):
         from pipeline.nav.verify import Verdict
         self.plain_calls += 1
         return Verdict(False, 0.0, None)
 
-    def check_gated(self, rgb, depth, c2w, goal, xyz):
+    def check_gated(self, rgb, depth, c2w, goal, xyz, rank=1):
         from pipeline.nav.verify import Verdict
         self.gated_calls += 1
         assert np.allclose(xyz, [3.0, 0.5, 3.0])                   # gated on the candidate being scanned
@@ -165,16 +165,18 @@ def test_frame_rule_scan_uses_the_gate_and_walks_to_the_gated_object(gate):
 
 class ReturnScriptVerifier:
     """Gated scans that never pass: candidate i's object sits at ``objs[i]`` and scores ``scores[i]``
-    (threshold 0.148); the frame facing away from every candidate shows nothing."""
+    (threshold 0.148 + ``step`` x (rank - 1)); the frame facing away from every candidate shows nothing.
+    ``ranks`` records the rank each gated check was made for."""
 
-    def __init__(self, objs, scores):
-        self.objs, self.scores = [np.asarray(o, float) for o in objs], list(scores)
+    def __init__(self, objs, scores, step=0.0):
+        self.objs, self.scores, self.step, self.ranks = [np.asarray(o, float) for o in objs], list(scores), step, []
 
-    def frame_threshold(self, goal):
-        return 0.148
+    def frame_threshold(self, goal, rank=1):
+        return 0.148 + self.step * (rank - 1)
 
-    def check_gated(self, rgb, depth, c2w, goal, xyz):
+    def check_gated(self, rgb, depth, c2w, goal, xyz, rank=1):
         from pipeline.nav.verify import Verdict
+        self.ranks.append(rank)
         i = int(np.argmin([np.hypot(o[0] - xyz[0], o[2] - xyz[2]) for o in self.objs]))
         return Verdict(False, self.scores[i], None), np.repeat(self.objs[i][None], 5, axis=0)
 
@@ -204,6 +206,44 @@ def test_frame_return_goes_back_to_the_best_scanned_candidate(frame_return, marg
         assert np.hypot(x - 1.5, z - 3.2) <= cfg.stop_near_m + 0.25
     else:
         assert out.accepted_rank == -1
+
+
+@pytest.mark.parametrize("step, expect", [(0.0, "best_visited"), (0.04, "no_frontier")])
+def test_frame_return_floor_is_the_raised_threshold_of_the_best_scans_rank(step, expect):
+    """The better scan is at rank 2 (0.13 against 0.10 at rank 1): each gated check is made for the rank of
+    the candidate scanned, and ``frame_return``'s floor is that rank's threshold minus the margin: 0.098
+    without a rank step (0.13 passes), 0.138 with a step of 0.04 (it does not)."""
+    from tests.nav.helpers import cell_xz
+
+    free = world((80, 80))
+    sim = GridSim(free)
+    sim.reset(*cell_xz(40, 10), 0.0)
+    cfg = nav_cfg(**{"verify.rule": "frame", "verify.frame_gate": True, "verify.frame_return": True,
+                     "verify.frame_floor_margin": 0.05, "max_steps": 200})
+    v = ReturnScriptVerifier([[1.5, 0.5, 3.2], [3.0, 0.5, 1.2]], [0.10, 0.13], step=step)
+    nav = Navigator(AgentView(sim), empty_map(free.shape, cfg), cfg, v, 30.0)
+    nav.observe_and_map()
+    nav._frontier = lambda goal: setattr(nav.out, "outcome", "no_frontier")
+    out = nav.run(GoalQuery("g", "object", E[0]), np.array([[1.5, 0.5, 3.0], [3.0, 0.5, 1.0]]), True)
+    assert out.rejected == [1, 2] and out.outcome == expect
+    assert set(v.ranks) == {1, 2} and v.ranks == sorted(v.ranks)          # rank 1's scan first, then rank 2's
+    assert out.accepted_rank == (2 if expect == "best_visited" else -1)
+
+
+def test_frame_rank_step_raises_the_threshold_with_the_memory_rank():
+    """Threshold at rank k = the modality's threshold + step x (k - 1), for the gated and the plain check
+    alike: the right object scores 0.958 against a threshold of 0.9 and a step of 0.05, so it passes at
+    ranks 1 and 2 (0.90, 0.95) and fails at rank 3 (1.00); the step is per modality."""
+    labels, depth = two_object_frame()
+    right = unit([1.0, 0.3, 0, 0])
+    v = ObjectVerifier(FakeSegmenter(labels), FakeEncoder([right, right]), vcfg(
+        gate_m=0.8, text_threshold=0.9, image_threshold=0.5, **{"frame_rank_step.object": 0.05}), INTR)
+    goal, rgb, at = GoalQuery("g", "object", E[0]), np.zeros((30, 40, 3), np.uint8), np.array([0.0, 0.0, 2.0])
+    assert [v.frame_threshold(goal, k) for k in (1, 2, 3)] == pytest.approx([0.90, 0.95, 1.00])
+    assert v.frame_threshold(GoalQuery("i", "image", E[0]), 3) == pytest.approx(0.5)    # image step 0
+    assert [v.check_gated(rgb, depth, C2W, goal, at, k)[0].accepted for k in (1, 2, 3)] == [True, True, False]
+    assert [v.check(rgb, depth, goal, k).accepted for k in (1, 2, 3)] == [True, True, False]
+    assert v.check(rgb, depth, goal).accepted                            # frontier / calibration: rank 1
 
 
 def test_visible_needs_the_candidate_in_the_image_in_front_and_not_occluded():

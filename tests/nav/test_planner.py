@@ -238,7 +238,7 @@ class ScriptedVerifier:
     def __init__(self, scores):
         self.scores, self.calls = list(scores), 0
 
-    def check(self, rgb, depth, goal):
+    def check(self, rgb, depth, goal, rank=1):
         from pipeline.nav.verify import Verdict
 
         s = self.scores[self.calls]
