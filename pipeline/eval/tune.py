@@ -76,7 +76,7 @@ def load_study(method: str) -> dict:
 def check_study_rules(study: dict, keys: tuple, where: str = "study") -> None:
     """The rules every dev-house study follows (this module's and :mod:`pipeline.eval.tune_nav`'s):
     all ``keys`` present, dev houses only, ``len(configs) == budget``, exactly one configuration without
-    overrides (today's default), unique names. Raises :class:`UserError`."""
+    overrides (today's default), unique string names. Raises :class:`UserError`."""
     missing = [k for k in keys if k not in study]
     if missing:
         raise UserError(f"{where}: missing keys {missing}")
@@ -90,6 +90,9 @@ def check_study_rules(study: dict, keys: tuple, where: str = "study") -> None:
     if sum(1 for c in configs if not list(c["overrides"])) != 1:
         raise UserError(f"{where}: exactly one configuration must be today's default (no overrides)")
     names = [c["name"] for c in configs]
+    if not all(isinstance(n, str) and n for n in names):
+        raise UserError(f"{where}: configuration names must be non-empty strings (YAML reads off / no / yes as "
+                        f"booleans: quote them): {names}")
     if len(set(names)) != len(names):
         raise UserError(f"{where}: configuration names repeat: {names}")
 

@@ -41,6 +41,7 @@ def test_the_shipped_studies_follow_the_rules_and_share_their_protocol():
     ({"houses": [2, 1003]}, "1003"), ({"budget": 3}, "budget"),
     ({"configs": [{"name": "a", "overrides": ["x=1"]}, {"name": "b", "overrides": ["y=1"]}]}, "default"),
     ({"configs": [{"name": "a", "overrides": []}, {"name": "a", "overrides": ["y=1"]}]}, "repeat"),
+    ({"configs": [{"name": False, "overrides": []}, {"name": "a", "overrides": ["y=1"]}]}, "strings"),
     ({"episodes": 0}, "episodes")])
 def test_rule_breaks_are_refused(over, words):
     with pytest.raises(UserError, match=words):

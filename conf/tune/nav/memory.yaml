@@ -10,7 +10,7 @@
 # text goals get no step. Both memory methods use the frame rule and rank their candidates, so the step
 # applies to both alike; frontier and lagmemo_noverify cannot change and ride along as references.
 # Same houses, episodes, methods and selection rule as follow.yaml; ties go to the earlier configuration,
-# i.e. to the default (off).
+# i.e. to the default (no-step).
 scene: eval_house
 houses: [2, 3, 4]          # dev seeds (pipeline/world/splits.py: 0-999); never test seeds
 episodes: 1
@@ -18,6 +18,6 @@ methods: [lagmemo, vlmaps, frontier, lagmemo_noverify]
 budget: 3
 selection: highest mean SR over methods on the study houses; ties go to the earlier configuration
 configs:
-  - {name: off, overrides: []}
+  - {name: no-step, overrides: []}
   - {name: rank-0.25sd, overrides: [nav.verify.frame_rank_step.object=0.017, nav.verify.frame_rank_step.image=0.03]}
   - {name: rank-0.5sd, overrides: [nav.verify.frame_rank_step.object=0.034, nav.verify.frame_rank_step.image=0.06]}
