@@ -85,7 +85,8 @@ verify:
   # frame_return kept off by `make tune-nav ARGS=study=return` (dev mean SR 18.3 for off, margin 0.05 and 1.0 alike: a tie)
   frame_return: false       # no gated scan passed: go back to the best-scoring scanned candidate before frontier search ...
   frame_floor_margin: 0.05  # ... when its best gated mask lies this close (cosine) below the threshold (a priori)
-  # the memory's rank in the frame rule: candidate k's threshold rises by (k - 1) x this (cosine; 0 = off)
+  # the memory's rank in the frame rule: candidate k's threshold rises by (k - 1) x this (cosine; 0 = off);
+  # kept off by `make tune-nav ARGS=study=memory` (dev mean SR 18.7 for off and 0.25 sd per rank, 18.3 for 0.5 sd)
   frame_rank_step: {object: 0.0, text: 0.0, image: 0.0}
   text_threshold: 0.148
   min_mask_frac: 0.004
