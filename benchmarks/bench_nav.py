@@ -53,10 +53,8 @@ def per_step(quick: bool) -> dict:
     from pipeline.nav.maps import NavMap, mapper_for
     from pipeline.nav.policy import Navigator
     from pipeline.nav.sim import AgentView, ProceduralSim
-    from pipeline.nav.verify import GoalQuery, Verifier
-    from pipeline.perception import build_encoder, build_segmenter
-    from pipeline.perception.config import PerceptionConfig
-    from pipeline.world.config import ExploreConfig, SceneConfig
+    from pipeline.nav.verify import GoalQuery, build_verifier
+    from pipeline.world.config import SceneConfig
     from pipeline.world.house import generate_house
 
     sc = SceneConfig(name="tiny", n_rooms=2, area_m2=30.0, aspect_max=1.4) if quick else SceneConfig()
@@ -68,10 +66,11 @@ def per_step(quick: bool) -> dict:
     ex, nav, pc = cfg.explore, cfg.nav, cfg.perception
     house = generate_house(sc)
     sim = ProceduralSim(house, sc, ex)
-    ver = Verifier(build_segmenter(pc, intrinsics=sim.intrinsics), build_encoder(pc), nav.verify)
+    ver = build_verifier(pc, nav.verify, sim.intrinsics)    # the navigate stage's: gated scans at candidates
     render, update, plan, verify = [], [], [], []
     _timed(sim, "observe", render)
-    _timed(ver, "check", verify)
+    _timed(ver, "check", verify)                           # frontier frames (and ungated scans)
+    _timed(ver, "check_gated", verify)                     # scan frames at a candidate
     rng = np.random.default_rng(0)
     rr, cc = np.nonzero(sim.navigable)
     n_goals = 3 if quick else 6
