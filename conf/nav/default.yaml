@@ -38,7 +38,7 @@ map:
 planner:
   ring_min_cells: 4.0
   ring_max_cells: 5.0
-  turn_tol_deg: 15.0
+  turn_tol_deg: 20.0       # chosen by `make tune-nav ARGS=study=follow` over 15 and the 0.5 / 1.0 m lookaheads (dev mean SR 19.6 vs 18.7 / 17.9 / 17.5)
   lookahead_m: 0.0        # 0: the ring's best cell; > 0: the farthest descent-path cell in straight sight this close
   reach_m: 0.2
   replan_lookahead_m: 3.0

@@ -65,7 +65,7 @@ class PlannerConfig:
 
     ring_min_cells: float = 4.0       # short-term goal: the best cell on a ring this far out ...
     ring_max_cells: float = 5.0       # ... to this far (cells)
-    turn_tol_deg: float = 15.0        # turn while the heading error exceeds this
+    turn_tol_deg: float = 20.0        # turn while the heading error exceeds this (deg; dev study conf/tune/nav/follow.yaml)
     lookahead_m: float = 0.0          # > 0: aim at the farthest descent-path cell this close that is in straight sight (0 = the ring)
     reach_m: float = 0.2              # a goal cell set counts as reached within this geodesic distance
     replan_lookahead_m: float = 3.0   # replan when a newly blocked cell lies on the descent path this far ahead (0 = all of it)

@@ -106,7 +106,7 @@ def test_two_configurations_on_a_tiny_dev_house(tmp_path, monkeypatch):
     assert "(selected)" in (out / "tune_nav_tiny.md").read_text()
 
 
-@pytest.mark.parametrize("name", ["onsite", "planner", "return", "unstick", "memory"])
+@pytest.mark.parametrize("name", ["onsite", "planner", "return", "unstick", "memory", "follow"])
 def test_the_defaults_hold_each_published_selection(name):
     """A published study's selected configuration, applied to today's defaults, changes nothing: its choice
     is the default (the rule, the budget return, the planner margin)."""
